@@ -1,0 +1,220 @@
+"""Batched A1 simulation: ``env_count`` worlds in one Newton model, stepped by SolverMuJoCo.
+
+One policy step is ``action_repeat`` physics steps of ``physics_dt``; each physics step runs
+the PD kernel, the actuator kernel (its internal substeps included) and one Newton step. The
+whole policy step is a fixed sequence of kernel launches with no host round trip, so on CUDA
+it is captured once into a CUDA graph and replayed; on the CPU it runs the launches directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
+
+import warp as wp
+
+import newton
+
+from .actuator import AK80_6Config, MotorDrive, PDGains
+from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, MOTOR_COUNT, add_a1
+
+if TYPE_CHECKING:
+    from .course import CourseSpec
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """Simulation settings shared by every env."""
+
+    physics_dt: float = 1e-3
+    """Rigid-body, contact and PD step [s] (1 kHz)."""
+    action_repeat: int = 10
+    """Physics steps per policy step (10 gives a 100 Hz policy)."""
+    use_mujoco_contacts: bool = True
+    """Use MuJoCo Warp's own collision detection; ``False`` uses Newton's CollisionPipeline."""
+    base_height: float = 0.30
+    """Initial trunk height above the course surface [m]."""
+    njmax: int = 160
+    """Constraint rows per world reserved in MuJoCo Warp."""
+    nconmax: int = 64
+    """Contacts per world reserved in MuJoCo Warp."""
+    pd: PDGains = PDGains()
+    """Joint PD gains."""
+    actuator: AK80_6Config = AK80_6Config()
+    """Actuator model parameters."""
+
+
+@wp.kernel
+def _reset_envs_kernel(
+    mask: wp.array[bool],
+    initial_q: wp.array2d[float],
+    joint_q: wp.array2d[float],
+    joint_qd: wp.array2d[float],
+    joint_f: wp.array2d[float],
+    current: wp.array2d[float],
+    target_q: wp.array2d[float],
+    motor_q_offset: int,
+):
+    env = wp.tid()
+    if not mask[env]:
+        return
+    for i in range(joint_q.shape[1]):
+        joint_q[env, i] = initial_q[env, i]
+    for i in range(joint_qd.shape[1]):
+        joint_qd[env, i] = 0.0
+        joint_f[env, i] = 0.0
+    for m in range(current.shape[1]):
+        current[env, m] = 0.0
+        target_q[env, m] = initial_q[env, motor_q_offset + m]
+
+
+def _check_device(device: wp.context.Devicelike) -> wp.context.Device:
+    try:
+        return wp.get_device(device)
+    except (RuntimeError, ValueError, KeyError) as exc:
+        available = ", ".join(str(d) for d in wp.get_devices())
+        raise ValueError(f"device {device!r} is not available (available: {available})") from exc
+
+
+class A1Sim:
+    """``env_count`` A1 robots, each in its own Newton world, on one device.
+
+    Attributes of interest (all live on ``device`` and are updated in place):
+
+    * :attr:`joint_q`, :attr:`joint_qd` -- per-env views ``(env_count, 19)`` / ``(env_count, 18)``
+      of the state's joint coordinates [m, quaternion, rad] and velocities [m/s, rad/s];
+      the motors start at :data:`~agile_newton.robot.BASE_COORD_COUNT` /
+      :data:`~agile_newton.robot.BASE_DOF_COUNT`.
+    * :attr:`body_q` -- per-env view ``(env_count, bodies_per_env)`` of body poses; body 0 is
+      the trunk.
+    * :attr:`drive` -- the :class:`~agile_newton.actuator.MotorDrive` with the PD targets
+      (:attr:`MotorDrive.target_q`) and the per-motor records of the last physics step.
+
+    Args:
+        env_count: Number of envs (worlds); must be positive.
+        device: Warp device name, e.g. ``"cpu"`` or ``"cuda:0"``.
+        config: Simulation settings.
+        course: Course to add to every world. ``None`` gives every world a flat ground box
+            (20 m x 4 m, top surface at z = 0).
+    """
+
+    def __init__(
+        self,
+        env_count: int,
+        *,
+        device: wp.context.Devicelike = "cpu",
+        config: SimConfig = SimConfig(),
+        course: CourseSpec | None = None,
+    ):
+        if not isinstance(env_count, int) or env_count <= 0:
+            raise ValueError(f"env_count must be a positive integer, got {env_count!r}")
+        if config.action_repeat < 1:
+            raise ValueError(f"config.action_repeat must be >= 1, got {config.action_repeat}")
+        self.device = _check_device(device)
+        self.env_count = env_count
+        self.config = config
+        self.drive = MotorDrive(
+            env_count, device=self.device, gains=config.pd, actuator=config.actuator, physics_dt=config.physics_dt
+        )
+
+        world = newton.ModelBuilder()
+        add_a1(world, base_height=config.base_height)
+        self.course_shape_ids: list[int] = []
+        if course is not None:
+            from .course import add_course  # noqa: PLC0415  (course needs pxr only when used)
+
+            self.course_shape_ids = add_course(world, course)
+        else:
+            world.add_shape_box(
+                body=-1, xform=wp.transform(wp.vec3(0.0, 0.0, -0.5), wp.quat_identity()), hx=10.0, hy=2.0, hz=0.5
+            )
+        self.bodies_per_env = world.body_count
+        self.shapes_per_env = world.shape_count
+
+        scene = newton.ModelBuilder()
+        scene.replicate(world, env_count)
+        self.model = scene.finalize(device=self.device)
+        self.solver = newton.solvers.SolverMuJoCo(
+            self.model,
+            use_mujoco_contacts=config.use_mujoco_contacts,
+            njmax=config.njmax,
+            nconmax=config.nconmax,
+        )
+        self.state = self.model.state()
+        self.control = self.model.control()
+        newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state)
+        if config.use_mujoco_contacts:
+            self._collision = None
+            self.contacts = None
+        else:
+            self._collision = newton.CollisionPipeline(self.model)
+            self.contacts = self._collision.contacts()
+
+        coords = self.model.joint_coord_count // env_count
+        dofs = self.model.joint_dof_count // env_count
+        self.joint_q = self.state.joint_q.reshape((env_count, coords))
+        self.joint_qd = self.state.joint_qd.reshape((env_count, dofs))
+        self.joint_f = self.control.joint_f.reshape((env_count, dofs))
+        self.body_q = self.state.body_q.reshape((env_count, self.bodies_per_env))
+        self.body_qd = self.state.body_qd.reshape((env_count, self.bodies_per_env))
+        self.initial_q = wp.clone(self.model.joint_q).reshape((env_count, coords))
+        self._graph = None
+        self.reset_envs(wp.full(env_count, True, dtype=bool, device=self.device))
+
+    @property
+    def policy_dt(self) -> float:
+        """Duration of one policy step [s]."""
+        return self.config.physics_dt * self.config.action_repeat
+
+    def physics_step(self) -> None:
+        """Advance every env by one physics step: PD, actuator substeps, Newton step."""
+        self.drive.compute_pd(self.joint_q, self.joint_qd, q_offset=BASE_COORD_COUNT, qd_offset=BASE_DOF_COUNT)
+        self.drive.apply_actuators(self.joint_qd, self.joint_f, qd_offset=BASE_DOF_COUNT)
+        self.newton_step()
+
+    def newton_step(self) -> None:
+        """Advance the rigid-body dynamics by one physics step with the forces in ``joint_f``."""
+        if self._collision is not None:
+            self._collision.collide(self.state, self.contacts)
+        self.solver.step(self.state, self.state, self.control, self.contacts, self.config.physics_dt)
+
+    def _policy_step_launches(self) -> None:
+        for _ in range(self.config.action_repeat):
+            self.physics_step()
+
+    def step(self) -> None:
+        """Advance every env by one policy step (``action_repeat`` physics steps).
+
+        On CUDA the launches are captured into a graph on the first call and replayed after.
+        """
+        if not self.device.is_cuda:
+            self._policy_step_launches()
+            return
+        if self._graph is None:
+            with wp.ScopedCapture(device=self.device) as capture:
+                self._policy_step_launches()
+            self._graph = capture.graph
+        wp.capture_launch(self._graph)
+
+    def reset_envs(self, mask: wp.array) -> None:
+        """Put the envs where ``mask`` is true back at their initial pose, at rest.
+
+        Joint coordinates and velocities, applied forces, actuator currents and PD targets of
+        those envs are reset; other envs are untouched.
+
+        Args:
+            mask: Boolean array of shape ``(env_count,)`` on the sim's device.
+        """
+        if mask.shape != (self.env_count,):
+            raise ValueError(f"mask must have shape ({self.env_count},), got {mask.shape}")
+        wp.launch(
+            _reset_envs_kernel,
+            dim=self.env_count,
+            inputs=[mask, self.initial_q, self.joint_q, self.joint_qd, self.joint_f, self.drive.current,
+                    self.drive.target_q, BASE_COORD_COUNT],
+            device=self.device,
+        )
+        newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=mask)
+
+
+__all__ = ["A1Sim", "SimConfig", "MOTOR_COUNT"]

@@ -1,0 +1,213 @@
+"""Throughput of the batched A1 simulation, against PyBullet and MuJoCo C on the same machine.
+
+Prints one JSON object on stdout. Every figure is timed in this run:
+
+* ``physics_steps_per_s``: env-steps per second of the full physics step (PD, 10 actuator
+  substeps, Newton step), timed through :meth:`agile_newton.sim.A1Sim.step`.
+* ``bare_physics_steps_per_s``: the same model stepped with the PD torque written straight
+  into ``joint_f`` (no actuator model).
+* ``pybullet_steps_per_s`` / ``mujoco_c_steps_per_s``: one A1 from the same URDF, same PD at
+  1 ms, stepped from a Python loop (PyBullet 3, MuJoCo C through Newton's MuJoCo model of one
+  world).
+
+Usage::
+
+    python -m benchmarks.throughput --num-envs 1024
+    python -m benchmarks.throughput --num-envs 64 --policy-steps 5 --reference-steps 500
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from typing import Literal
+
+import numpy as np
+import tyro
+import warp as wp
+
+from agile_newton import robot
+
+
+@dataclasses.dataclass(kw_only=True)
+class Args:
+    """Options of the throughput benchmark."""
+
+    num_envs: int = 1024
+    """Number of batched envs."""
+    device: str = "cpu"
+    """Warp device, e.g. ``cpu`` or ``cuda:0``."""
+    policy_steps: int = 10
+    """Timed policy steps (of 10 physics steps each) per measurement."""
+    warmup_steps: int = 2
+    """Untimed policy steps before each measurement (kernel loading, graph capture)."""
+    reference_steps: int = 2000
+    """Timed 1 ms steps of the single-robot PyBullet and MuJoCo C references."""
+    contacts: Literal["mujoco", "newton", "both"] = "mujoco"
+    """Contact detection: MuJoCo Warp's own, Newton's CollisionPipeline, or time both."""
+    skip_references: bool = False
+    """Skip the PyBullet and MuJoCo C references."""
+
+
+@wp.kernel
+def _pd_into_joint_f(tau: wp.array2d[float], joint_f: wp.array2d[float], offset: int):
+    env, m = wp.tid()
+    joint_f[env, offset + m] = tau[env, m]
+
+
+def _time(fn, *, steps: int, warmup: int) -> float:
+    for _ in range(warmup):
+        fn()
+    wp.synchronize()
+    start = time.perf_counter()
+    for _ in range(steps):
+        fn()
+    wp.synchronize()
+    return time.perf_counter() - start
+
+
+def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
+    """Time the full and the bare physics step of :class:`A1Sim` [env-steps/s]."""
+    from agile_newton.sim import A1Sim, SimConfig  # noqa: PLC0415
+
+    sim = A1Sim(args.num_envs, device=args.device, config=SimConfig(use_mujoco_contacts=use_mujoco_contacts))
+    repeat = sim.config.action_repeat
+    full_s = _time(sim.step, steps=args.policy_steps, warmup=args.warmup_steps)
+
+    def bare_policy_step():
+        for _ in range(repeat):
+            sim.drive.compute_pd(sim.joint_q, sim.joint_qd, q_offset=robot.BASE_COORD_COUNT,
+                                 qd_offset=robot.BASE_DOF_COUNT)
+            wp.launch(_pd_into_joint_f, dim=(sim.env_count, robot.MOTOR_COUNT),
+                      inputs=[sim.drive.tau_demand, sim.joint_f, robot.BASE_DOF_COUNT], device=sim.device)
+            sim.newton_step()
+
+    sim.reset_envs(wp.full(sim.env_count, True, dtype=bool, device=sim.device))
+    bare_s = _time(bare_policy_step, steps=args.policy_steps, warmup=args.warmup_steps)
+    env_steps = args.num_envs * repeat * args.policy_steps
+    return {"physics_steps_per_s": env_steps / full_s, "bare_physics_steps_per_s": env_steps / bare_s}
+
+
+def _pd_torque(q: np.ndarray, qd: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+    return kp * (np.asarray(robot.STANDING_POSE) - q) - kd * qd
+
+
+def measure_pybullet(steps: int) -> float:
+    """One A1 on a plane in PyBullet (DIRECT), PD torques from Python, 1 ms steps [steps/s]."""
+    import pybullet as p  # noqa: PLC0415
+    import pybullet_data  # noqa: PLC0415
+
+    from agile_newton.actuator import PDGains  # noqa: PLC0415
+
+    kp, kd = PDGains().per_motor()
+    client = p.connect(p.DIRECT)
+    try:
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+        p.setGravity(0, 0, -9.81, physicsClientId=client)
+        p.setTimeStep(1e-3, physicsClientId=client)
+        p.loadURDF("plane.urdf", physicsClientId=client)
+        a1 = p.loadURDF(robot.urdf_path(), [0, 0, 0.30], physicsClientId=client)
+        name_to_index = {
+            p.getJointInfo(a1, j, physicsClientId=client)[1].decode(): j
+            for j in range(p.getNumJoints(a1, physicsClientId=client))
+        }
+        joints = [name_to_index[n] for n in robot.JOINT_NAMES]
+        for j, q in zip(joints, robot.STANDING_POSE):
+            p.resetJointState(a1, j, q, physicsClientId=client)
+        p.setJointMotorControlArray(a1, joints, p.VELOCITY_CONTROL, forces=[0.0] * 12, physicsClientId=client)
+
+        def step():
+            states = p.getJointStates(a1, joints, physicsClientId=client)
+            q = np.array([s[0] for s in states])
+            qd = np.array([s[1] for s in states])
+            tau = _pd_torque(q, qd, kp, kd)
+            p.setJointMotorControlArray(a1, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client)
+            p.stepSimulation(physicsClientId=client)
+
+        for _ in range(100):
+            step()
+        start = time.perf_counter()
+        for _ in range(steps):
+            step()
+        return steps / (time.perf_counter() - start)
+    finally:
+        p.disconnect(client)
+
+
+def measure_mujoco_c(steps: int) -> float:
+    """One A1 in MuJoCo C (the model Newton hands to MuJoCo), PD torques from Python [steps/s]."""
+    import mujoco  # noqa: PLC0415
+
+    import newton  # noqa: PLC0415
+
+    from agile_newton.actuator import PDGains  # noqa: PLC0415
+
+    kp, kd = PDGains().per_motor()
+    builder = newton.ModelBuilder()
+    robot.add_a1(builder)
+    builder.add_shape_box(body=-1, xform=wp.transform(wp.vec3(0.0, 0.0, -0.5), wp.quat_identity()),
+                          hx=10.0, hy=2.0, hz=0.5)
+    model = builder.finalize(device="cpu")
+    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True)
+    mj_model = solver.mj_model
+    mj_model.opt.timestep = 1e-3
+    data = mujoco.MjData(mj_model)
+    data.qpos[:] = model.joint_q.numpy()
+    motor_q = slice(robot.BASE_COORD_COUNT, robot.BASE_COORD_COUNT + robot.MOTOR_COUNT)
+    motor_qd = slice(robot.BASE_DOF_COUNT, robot.BASE_DOF_COUNT + robot.MOTOR_COUNT)
+
+    def step():
+        data.qfrc_applied[motor_qd] = _pd_torque(data.qpos[motor_q], data.qvel[motor_qd], kp, kd)
+        mujoco.mj_step(mj_model, data)
+
+    for _ in range(100):
+        step()
+    start = time.perf_counter()
+    for _ in range(steps):
+        step()
+    return steps / (time.perf_counter() - start)
+
+
+def run(args: Args) -> dict:
+    """Run the benchmark and return the result dictionary."""
+    if args.num_envs <= 0:
+        raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
+    result: dict = {"device": str(wp.get_device(args.device)), "num_envs": args.num_envs,
+                    "policy_steps": args.policy_steps}
+    variants = {"mujoco": [True], "newton": [False], "both": [True, False]}[args.contacts]
+    for use_mujoco_contacts in variants:
+        measured = measure_newton(args, use_mujoco_contacts=use_mujoco_contacts)
+        if len(variants) == 1:
+            result["contacts"] = args.contacts
+            result.update(measured)
+        else:
+            key = "mujoco_contacts" if use_mujoco_contacts else "newton_contacts"
+            result[key] = measured
+    if len(variants) > 1:
+        best = max(("mujoco_contacts", "newton_contacts"), key=lambda k: result[k]["physics_steps_per_s"])
+        result["contacts"] = best.removesuffix("_contacts")
+        result.update(result[best])
+    result["actuator_over_bare"] = result["physics_steps_per_s"] / result["bare_physics_steps_per_s"]
+    if not args.skip_references:
+        result["pybullet_steps_per_s"] = measure_pybullet(args.reference_steps)
+        result["mujoco_c_steps_per_s"] = measure_mujoco_c(args.reference_steps)
+        result["over_pybullet"] = result["physics_steps_per_s"] / result["pybullet_steps_per_s"]
+        result["over_mujoco_c"] = result["physics_steps_per_s"] / result["mujoco_c_steps_per_s"]
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    wp.config.log_level = wp.LOG_WARNING
+    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
+    try:
+        result = run(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from exc
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,118 @@
+"""The A1 model, the batched simulation, standing, world isolation and input checks."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from agile_newton import robot
+from agile_newton.actuator import MotorDrive
+from agile_newton.sim import A1Sim, SimConfig
+
+import newton
+
+
+def test_a1_model_matches_urdf():
+    builder = newton.ModelBuilder()
+    robot.add_a1(builder)
+    assert sum(builder.body_mass) == pytest.approx(12.458, abs=0.01)
+    assert builder.body_count == 13
+    assert builder.joint_dof_count == 18
+    names = [label.rsplit("/", 1)[-1] for label in builder.joint_label[1:]]
+    assert tuple(names) == robot.JOINT_NAMES
+    lower, upper = robot.joint_limits()
+    np.testing.assert_allclose(builder.joint_limit_lower[6:], lower, rtol=1e-6)
+    np.testing.assert_allclose(builder.joint_limit_upper[6:], upper, rtol=1e-6)
+    np.testing.assert_allclose(lower[:3], [-0.802851455917, -1.0471975512, -2.69653369433], rtol=1e-6)
+    np.testing.assert_allclose(upper[:3], [0.802851455917, 4.18879020479, -0.916297857297], rtol=1e-6)
+    assert builder.joint_q[7:] == list(robot.STANDING_POSE)
+    effort = int(newton.JointTargetMode.EFFORT)
+    assert all(builder.joint_target_mode[d] == effort for d in range(6, 18))
+    assert all(builder.joint_target_ke[d] == 0.0 for d in range(6, 18))
+
+
+def test_collision_geometry_is_primitives_only():
+    builder = newton.ModelBuilder()
+    robot.add_a1(builder)
+    primitive = {int(newton.GeoType.BOX), int(newton.GeoType.CYLINDER), int(newton.GeoType.SPHERE)}
+    assert set(int(t) for t in builder.shape_type) <= primitive
+    assert "<visual" not in robot.collision_urdf()
+
+
+def test_a1_stands_for_two_seconds(device):
+    sim = A1Sim(3, device=device)
+    q0 = sim.joint_q.numpy()
+    assert np.allclose(q0[:, 2], 0.30)
+    assert np.allclose(q0[:, 7:], robot.STANDING_POSE)
+    steps = round(2.0 / sim.policy_dt)
+    for _ in range(steps):
+        sim.step()
+    q = sim.joint_q.numpy()
+    height = q[:, 2]
+    quat = q[:, 3:7]  # x, y, z, w
+    # tilt: angle between the trunk's z axis and the world's z axis
+    up_z = 1.0 - 2.0 * (quat[:, 0] ** 2 + quat[:, 1] ** 2)
+    tilt = np.degrees(np.arccos(np.clip(up_z, -1.0, 1.0)))
+    assert np.all((height > 0.22) & (height < 0.32)), height
+    assert np.all(tilt < 10.0), tilt
+    torque = sim.drive.torque.numpy()
+    assert np.all(np.isfinite(torque)) and np.abs(torque).max() < 12.5
+
+
+def _trajectory(device, perturb_env0: bool, steps: int = 20) -> np.ndarray:
+    sim = A1Sim(2, device=device)
+    if perturb_env0:
+        target = sim.drive.target_q.numpy()
+        target[0] += np.array([0.3, -0.4, 0.5] * 4, np.float32)
+        sim.drive.target_q.assign(target)
+    frames = []
+    for _ in range(steps):
+        sim.step()
+        frames.append(sim.joint_q.numpy())
+    return np.stack(frames)
+
+
+def test_worlds_are_isolated(device):
+    base = _trajectory(device, perturb_env0=False)
+    perturbed = _trajectory(device, perturb_env0=True)
+    assert not np.allclose(base[:, 0], perturbed[:, 0], atol=1e-3)  # env 0 did move differently
+    np.testing.assert_array_equal(base[:, 1], perturbed[:, 1])
+
+
+def test_reset_envs_only_touches_masked_envs(device):
+    sim = A1Sim(2, device=device)
+    target = sim.drive.target_q.numpy()
+    target += 0.3
+    sim.drive.target_q.assign(target)
+    for _ in range(5):
+        sim.step()
+    before = sim.joint_q.numpy()
+    sim.reset_envs(wp.array([True, False], dtype=bool, device=device))
+    after = sim.joint_q.numpy()
+    np.testing.assert_allclose(after[0], sim.initial_q.numpy()[0])
+    np.testing.assert_array_equal(after[1], before[1])
+    assert np.all(sim.joint_qd.numpy()[0] == 0.0)
+    assert np.all(sim.drive.current.numpy()[0] == 0.0)
+    np.testing.assert_allclose(sim.drive.target_q.numpy()[0], robot.STANDING_POSE)
+    trunk = sim.body_q.numpy()[0, robot.TRUNK_BODY]
+    np.testing.assert_allclose(trunk[:3], [0.0, 0.0, 0.30], atol=1e-6)
+
+
+@pytest.mark.parametrize("env_count", [0, -3])
+def test_bad_env_count_raises(env_count):
+    with pytest.raises(ValueError, match="env_count"):
+        A1Sim(env_count, device="cpu")
+
+
+def test_unknown_device_raises():
+    with pytest.raises(ValueError, match="device"):
+        A1Sim(1, device="tpu:7")
+
+
+def test_bad_gain_shape_raises():
+    with pytest.raises(ValueError, match="gains"):
+        MotorDrive(1, device="cpu", gains=(np.ones((2, 12)), np.ones(12)))
+
+
+def test_bad_action_repeat_raises():
+    with pytest.raises(ValueError, match="action_repeat"):
+        A1Sim(1, device="cpu", config=SimConfig(action_repeat=0))

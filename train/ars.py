@@ -1,0 +1,245 @@
+"""Augmented Random Search V2-t (Mania, Guy and Recht 2018) for a population of policies.
+
+Every iteration, member ``p`` draws N Gaussian directions ``delta_k`` in its flat parameter space
+and runs the policies ``theta_p + nu * delta_k`` and ``theta_p - nu * delta_k``. All members'
+perturbations run side by side in one batched environment of ``P * 2N`` envs: member ``p`` owns
+the block ``[p * 2N, (p + 1) * 2N)``, in which env ``2k`` runs ``+delta_k`` and env ``2k + 1`` runs
+``-delta_k``. Each env's return is the undiscounted sum of rewards of its first episode (cut at the
+horizon). The ``b`` directions with the largest ``max(r+_k, r-_k)`` give the update
+
+    theta_p += alpha / (b * sigma_R) * sum_k (r+_k - r-_k) delta_k,
+
+where ``sigma_R`` is the standard deviation of the 2b returns used. Observations are normalised by
+per-member running statistics over every state visited in the member's rollouts ("V2"); the
+statistics are frozen during a rollout and merged after it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+
+from train.networks import ARSPolicy, load_member_state_dict, member_state_dict
+from train.normalizer import RunningNormalizer
+from train.rollout import VecEnv, run_first_episodes
+
+__all__ = ["ARS", "ARSConfig"]
+
+
+@dataclasses.dataclass(kw_only=True)
+class ARSConfig:
+    """ARS hyperparameters (defaults from the PyBullet PMTG Laikago ARS example, unless noted).
+
+    Attributes:
+        step_size: alpha, the update step size.
+        noise_std: nu, the standard deviation of the parameter perturbations.
+        num_directions: N, directions sampled per member and iteration (2N rollouts).
+        num_top_directions: b <= N, directions used in the update.
+        horizon: Maximum policy steps per rollout (chosen: 1000, i.e. 10 s at 100 Hz; the env's
+            own time limit normally ends episodes first).
+        hidden_dims: Hidden widths of the policy (paper: two layers of 32, tanh here).
+        observation_clip: Clip of the normalised observations.
+    """
+
+    step_size: float = 0.02
+    noise_std: float = 0.03
+    num_directions: int = 16
+    num_top_directions: int = 16
+    horizon: int = 1000
+    hidden_dims: tuple[int, ...] = (32, 32)
+    observation_clip: float = 10.0
+
+
+class ARS:
+    """ARS V2-t trainer of P independent policies (see module docstring)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        population: int,
+        *,
+        config: ARSConfig,
+        device: torch.device | str,
+        seed: int,
+    ) -> None:
+        """Creates policies and normaliser.
+
+        Args:
+            obs_dim: Observation width.
+            action_dim: Action width.
+            population: Number of members P.
+            config: Hyperparameters.
+            device: Device of all tensors.
+            seed: Seed of the initialisation and perturbation generators.
+        """
+        if not 1 <= config.num_top_directions <= config.num_directions:
+            raise ValueError(
+                f"need 1 <= num_top_directions ({config.num_top_directions}) <= "
+                f"num_directions ({config.num_directions})"
+            )
+        self.config = config
+        self.device = torch.device(device)
+        self.population = population
+        self.obs_dim = obs_dim
+        self.action_dim = action_dim
+        self.policy = ARSPolicy(obs_dim, action_dim, hidden_dims=config.hidden_dims)
+        self.params = self.policy.init_params(
+            population, generator=torch.Generator().manual_seed(seed), device=self.device
+        )
+        self.normalizer = RunningNormalizer(population, obs_dim, clip=config.observation_clip, device=self.device)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+
+    @classmethod
+    def for_env(cls, env: VecEnv, *, config: ARSConfig, seed: int) -> ARS:
+        """Creates a trainer sized for ``env`` (its widths, population and device)."""
+        return cls(env.obs_dim, env.action_dim, env.population, config=config, device=env.device, seed=seed)
+
+    @property
+    def num_envs(self) -> int:
+        """Envs the training env must have: ``P * 2N``."""
+        return self.population * 2 * self.config.num_directions
+
+    def _policy_actions(self, params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """Actions of ``M`` parameter sets, each driving ``E / M`` consecutive envs.
+
+        Args:
+            params: ``(M, num_params)``; set ``m`` belongs to member ``m * P // M``.
+            obs: Raw observations ``(E, obs_dim)``.
+
+        Returns:
+            Actions ``(E, action_dim)``.
+        """
+        obs_n = self.normalizer(obs.view(self.population, -1, self.obs_dim))
+        return self.policy(params, obs_n.reshape(params.shape[0], -1, self.obs_dim)).reshape(obs.shape[0], -1)
+
+    @torch.no_grad()
+    def act_deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        """Actions of the unperturbed policies.
+
+        Args:
+            obs: Observations of shape ``(E, obs_dim)``, E a multiple of P.
+
+        Returns:
+            Actions of shape ``(E, action_dim)``.
+        """
+        return self._policy_actions(self.params, obs)
+
+    @torch.no_grad()
+    def train_iteration(self, env: VecEnv, *, seed: int | None = None) -> dict[str, torch.Tensor]:
+        """Runs the 2N perturbed rollouts of every member and updates every member.
+
+        Args:
+            env: Batched environment with exactly :attr:`num_envs` envs and ``population == P``.
+            seed: Passed to ``env.reset``.
+
+        Returns:
+            Per-member metrics of shape ``(P,)``: ``return_mean`` / ``return_max`` over the 2N
+            perturbed rollouts, ``length_mean``, ``success_rate``, ``env_steps`` (policy steps
+            taken inside first episodes), ``reward_std`` (sigma_R) and ``update_norm`` (norm of the
+            parameter change).
+        """
+        cfg = self.config
+        if env.num_envs != self.num_envs or env.population != self.population:
+            raise ValueError(
+                f"ARS needs {self.num_envs} envs in {self.population} member blocks, "
+                f"env has {env.num_envs} in {env.population}"
+            )
+        p, n, b = self.population, cfg.num_directions, cfg.num_top_directions
+        deltas = torch.randn(
+            (p, n, self.policy.num_params), generator=self.generator, device=self.device
+        )
+        signs = torch.tensor([1.0, -1.0], device=self.device).view(1, 1, 2, 1)
+        perturbed = self.params.view(p, 1, 1, -1) + cfg.noise_std * signs * deltas.unsqueeze(2)
+        perturbed = perturbed.reshape(p * n * 2, -1)
+
+        visited = RunningNormalizer(p, self.obs_dim, device=self.device)
+
+        def observe(obs: torch.Tensor, alive: torch.Tensor) -> None:
+            visited.update(obs.view(p, -1, self.obs_dim), alive.view(p, -1))
+
+        outcome = run_first_episodes(
+            env,
+            lambda obs: self._policy_actions(perturbed, obs),
+            horizon=cfg.horizon,
+            observe=observe,
+            seed=seed,
+        )
+
+        returns = outcome.returns.view(p, n, 2)
+        r_plus, r_minus = returns[..., 0], returns[..., 1]
+        top = torch.maximum(r_plus, r_minus).topk(b, dim=1).indices
+        r_plus, r_minus = r_plus.gather(1, top), r_minus.gather(1, top)
+        reward_std = torch.cat((r_plus, r_minus), dim=1).std(dim=1, unbiased=False)
+        scale = cfg.step_size / (b * torch.where(reward_std > 1e-8, reward_std, 1.0))
+        top_deltas = deltas.gather(1, top.unsqueeze(-1).expand(-1, -1, self.policy.num_params))
+        step = scale.unsqueeze(-1) * ((r_plus - r_minus).unsqueeze(-1) * top_deltas).sum(dim=1)
+        self.params += step
+        self.normalizer.merge(visited.mean, visited.var, visited.count)
+
+        metrics = outcome.per_member(p)
+        metrics["env_steps"] = outcome.lengths.view(p, -1).sum(dim=1).float()
+        metrics["reward_std"] = reward_std
+        metrics["update_norm"] = step.norm(dim=1)
+        return metrics
+
+    def evaluate(self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None) -> dict[str, torch.Tensor]:
+        """Runs the unperturbed policies for one episode per env (resets ``env``).
+
+        Args:
+            env: Batched environment whose ``population`` equals P (any number of envs per member).
+            horizon: Maximum policy steps (default ``config.horizon``).
+            seed: Passed to ``env.reset``.
+
+        Returns:
+            ``return_mean``, ``return_max``, ``length_mean``, ``success_rate``, each ``(P,)``.
+        """
+        outcome = run_first_episodes(
+            env, self.act_deterministic, horizon=self.config.horizon if horizon is None else horizon, seed=seed
+        )
+        return outcome.per_member(self.population)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Full trainer state (parameters, normaliser, random generator)."""
+        return {
+            "params": self.params.clone(),
+            "normalizer": self.normalizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restores a state returned by :meth:`state_dict` (same population and sizes)."""
+        self.params.copy_(state["params"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        self.generator.set_state(state["generator"])
+
+    def member_state_dict(self, index: int) -> dict[str, Any]:
+        """One member's flat parameters and observation statistics (no population axis).
+
+        Args:
+            index: Member index.
+
+        Returns:
+            ``{"params": (num_params,), "normalizer": ...}``.
+        """
+        return {"params": self.params[index].clone(), "normalizer": member_state_dict(self.normalizer, index)}
+
+    def load_member_state_dict(
+        self, state: Mapping[str, Any], members: Sequence[int] | torch.Tensor | None = None
+    ) -> None:
+        """Copies one member's state into some (default: all) members, e.g. to warm-start.
+
+        Args:
+            state: Output of :meth:`member_state_dict`.
+            members: Members to overwrite; ``None`` overwrites every member.
+        """
+        params = state["params"].to(self.params)
+        if members is None:
+            self.params.copy_(params.expand_as(self.params))
+        else:
+            index = torch.as_tensor(members, dtype=torch.long, device=self.device)
+            self.params.index_copy_(0, index, params.expand(len(index), -1).contiguous())
+        load_member_state_dict(self.normalizer, state["normalizer"], members)

@@ -1,0 +1,687 @@
+"""Proximal Policy Optimization for a population of independent policies trained in one batch.
+
+P members share one batched environment: member ``p`` owns envs
+``[p * envs_per_member, (p + 1) * envs_per_member)`` and learns only from them. All members'
+networks are stacked (:class:`~train.networks.PopulationActorCritic`), so acting and learning are
+batched over the population. Nothing couples members:
+
+* the loss is the sum over members of each member's own mean loss, so a member's gradient depends
+  only on its own data;
+* gradients are clipped by each member's own norm (:func:`clip_grad_norm_per_member_`);
+* observations, advantages and minibatch shuffling are per member;
+* :class:`PopulationAdam` is elementwise and keeps a learning rate per member, which the adaptive
+  KL schedule adjusts from that member's KL divergence alone.
+
+Typical loop::
+
+    ppo = PPO.for_env(env, config=PPOConfig(), seed=0)
+    obs = env.reset(seed=0)
+    for _ in range(iterations):
+        obs, losses = ppo.train_iteration(env, obs)
+        episodes = ppo.episode_statistics()   # per-member returns of finished episodes
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, Literal
+
+import torch
+
+from train.networks import PopulationActorCritic, load_member_state_dict, member_state_dict
+from train.normalizer import RunningNormalizer
+from train.rollout import VecEnv, run_first_episodes
+
+__all__ = [
+    "PPO",
+    "PPOConfig",
+    "PopulationAdam",
+    "RolloutStorage",
+    "clip_grad_norm_per_member_",
+]
+
+
+@dataclasses.dataclass(kw_only=True)
+class PPOConfig:
+    """PPO hyperparameters (defaults follow rsl_rl / legged_gym unless noted).
+
+    Attributes:
+        num_steps_per_env: Policy steps collected per env per iteration (rollout length T).
+        num_learning_epochs: Passes over each rollout.
+        num_mini_batches: Minibatches per pass; each member's T * envs_per_member samples are
+            split into this many parts.
+        clip_param: PPO ratio clip epsilon (also the value clip range).
+        gamma: Discount factor per policy step.
+        lam: GAE lambda.
+        value_loss_coef: Weight of the value loss.
+        use_clipped_value_loss: Clip the value prediction around its rollout value.
+        entropy_coef: Weight of the entropy bonus.
+        learning_rate: Initial Adam learning rate of every member.
+        schedule: ``"adaptive"`` adapts each member's learning rate from its own KL divergence
+            (divide by 1.5 when KL > 2 * desired_kl, multiply by 1.5 when KL < desired_kl / 2);
+            ``"fixed"`` keeps ``learning_rate``.
+        desired_kl: Target KL divergence per minibatch for the adaptive schedule.
+        min_learning_rate: Lower bound of the adaptive learning rate.
+        max_learning_rate: Upper bound of the adaptive learning rate.
+        max_grad_norm: Bound on each member's own gradient norm.
+        normalize_advantage: Standardise advantages per member over the whole rollout.
+        normalize_observations: Normalise observations with per-member running statistics.
+        observation_clip: Clip of the normalised observations.
+        init_noise_std: Initial action standard deviation (actions are in [-1, 1] env units).
+        lidar_hidden_dims: LiDAR encoder widths (paper: (32, 16, 4)).
+        proprio_hidden_dims: Proprioceptive encoder widths (not given in the paper; chosen).
+        policy_hidden_dims: Policy head widths (paper: (256, 128)).
+        value_hidden_dims: Value head widths (paper: (512, 256)).
+    """
+
+    num_steps_per_env: int = 24
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 1.0
+    use_clipped_value_loss: bool = True
+    entropy_coef: float = 0.005
+    learning_rate: float = 1e-3
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    desired_kl: float = 0.01
+    min_learning_rate: float = 1e-5
+    max_learning_rate: float = 1e-2
+    max_grad_norm: float = 1.0
+    normalize_advantage: bool = True
+    normalize_observations: bool = True
+    observation_clip: float = 10.0
+    init_noise_std: float = 1.0
+    lidar_hidden_dims: tuple[int, ...] = (32, 16, 4)
+    proprio_hidden_dims: tuple[int, ...] = (128, 64)
+    policy_hidden_dims: tuple[int, ...] = (256, 128)
+    value_hidden_dims: tuple[int, ...] = (512, 256)
+
+
+def _member_view(x: torch.Tensor, ndim: int) -> torch.Tensor:
+    """Reshapes a ``(P,)`` tensor to broadcast against a tensor of ``ndim`` dims led by P."""
+    return x.view(-1, *([1] * (ndim - 1)))
+
+
+@torch.no_grad()
+def clip_grad_norm_per_member_(parameters: Iterable[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """Scales each member's gradient so that its own norm is at most ``max_norm``.
+
+    Every parameter must have the population as its leading dimension. The norm of member ``p``
+    is taken over the slices ``[p]`` of all gradients; members never share a scale factor.
+
+    Args:
+        parameters: Population parameters with gradients.
+        max_norm: Bound on each member's gradient norm.
+
+    Returns:
+        The per-member gradient norms before clipping, shape ``(P,)``.
+    """
+    grads = [p.grad for p in parameters if p.grad is not None]
+    norm = torch.stack([g.flatten(1).square().sum(dim=1) for g in grads]).sum(dim=0).sqrt()
+    scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(_member_view(scale, g.dim()))
+    return norm
+
+
+class PopulationAdam:
+    """Adam (Kingma and Ba) over population parameters with one learning rate per member.
+
+    The update is elementwise and identical to ``torch.optim.Adam`` (no weight decay, no amsgrad)
+    except that member ``p``'s slice uses ``lr[p]`` and its own step count, so members can be
+    reset or rescheduled independently.
+    """
+
+    def __init__(
+        self,
+        params: Sequence[torch.nn.Parameter],
+        lr: torch.Tensor,
+        *,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ) -> None:
+        """Creates the optimiser.
+
+        Args:
+            params: Parameters, each with the population as leading dimension.
+            lr: Learning rates of shape ``(P,)`` (kept and may be reassigned via :attr:`lr`).
+            betas: Decay rates of the first and second moment estimates.
+            eps: Term added to the denominator.
+        """
+        self.params = list(params)
+        self.lr = lr.clone()
+        self.betas = betas
+        self.eps = eps
+        self.exp_avg = [torch.zeros_like(p) for p in self.params]
+        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+        self.steps = torch.zeros_like(self.lr)
+
+    def zero_grad(self) -> None:
+        """Drops all gradients."""
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """Applies one Adam step to every member."""
+        beta1, beta2 = self.betas
+        self.steps += 1.0
+        step_size = self.lr / (1.0 - beta1**self.steps)
+        bias_correction2_sqrt = (1.0 - beta2**self.steps).sqrt()
+        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq):
+            if p.grad is None:
+                continue
+            m.lerp_(p.grad, 1.0 - beta1)
+            v.mul_(beta2).addcmul_(p.grad, p.grad, value=1.0 - beta2)
+            denom = (v.sqrt() / _member_view(bias_correction2_sqrt, p.dim())).add_(self.eps)
+            p.sub_(_member_view(step_size, p.dim()) * m / denom)
+
+    @torch.no_grad()
+    def reset_members(self, members: torch.Tensor, lr: float) -> None:
+        """Clears the moment estimates and step count of some members and sets their rate.
+
+        Args:
+            members: Indices of the members to reset.
+            lr: Their new learning rate.
+        """
+        for state in (*self.exp_avg, *self.exp_avg_sq):
+            state.index_fill_(0, members, 0.0)
+        self.steps.index_fill_(0, members, 0.0)
+        self.lr.index_fill_(0, members, lr)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Returns the optimiser state (moments, step counts and learning rates)."""
+        return {
+            "lr": self.lr.clone(),
+            "steps": self.steps.clone(),
+            "exp_avg": [m.clone() for m in self.exp_avg],
+            "exp_avg_sq": [v.clone() for v in self.exp_avg_sq],
+        }
+
+    @torch.no_grad()
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restores a state returned by :meth:`state_dict`."""
+        self.lr.copy_(state["lr"])
+        self.steps.copy_(state["steps"])
+        for own, saved in zip((*self.exp_avg, *self.exp_avg_sq), (*state["exp_avg"], *state["exp_avg_sq"])):
+            own.copy_(saved)
+
+
+class RolloutStorage:
+    """Fixed-size buffer of one rollout, every field shaped ``(T, E, ...)``.
+
+    Observations are stored normalised (with the statistics in effect when they were acted on),
+    so the first PPO epoch reproduces the behaviour policy exactly.
+    """
+
+    def __init__(
+        self, num_steps: int, num_envs: int, obs_dim: int, action_dim: int, *, device: torch.device
+    ) -> None:
+        """Allocates the buffer.
+
+        Args:
+            num_steps: Rollout length T.
+            num_envs: Number of envs E.
+            obs_dim: Observation width.
+            action_dim: Action width.
+            device: Device of the buffer.
+        """
+        shape = (num_steps, num_envs)
+        self.num_steps = num_steps
+        self.observations = torch.zeros(*shape, obs_dim, device=device)
+        self.actions = torch.zeros(*shape, action_dim, device=device)
+        self.action_mean = torch.zeros(*shape, action_dim, device=device)
+        self.action_std = torch.zeros(*shape, action_dim, device=device)
+        self.log_probs = torch.zeros(shape, device=device)
+        self.values = torch.zeros(shape, device=device)
+        self.rewards = torch.zeros(shape, device=device)
+        self.dones = torch.zeros(shape, dtype=torch.bool, device=device)
+        self.returns = torch.zeros(shape, device=device)
+        self.advantages = torch.zeros(shape, device=device)
+        self.step = 0
+
+    def compute_returns(self, last_values: torch.Tensor, *, gamma: float, lam: float) -> None:
+        """Fills ``advantages`` (GAE) and ``returns`` (advantage + value).
+
+        ``rewards`` must already include the bootstrap ``gamma * V(final_obs)`` at truncations;
+        ``dones`` (terminated or truncated) stop bootstrapping from the next observation.
+
+        Args:
+            last_values: Values of the observations after the last step, shape ``(E,)``.
+            gamma: Discount factor.
+            lam: GAE lambda.
+        """
+        advantage = torch.zeros_like(last_values)
+        next_values = last_values
+        for t in reversed(range(self.num_steps)):
+            not_done = (~self.dones[t]).float()
+            delta = self.rewards[t] + gamma * not_done * next_values - self.values[t]
+            advantage = delta + gamma * lam * not_done * advantage
+            self.advantages[t] = advantage
+            next_values = self.values[t]
+        self.returns.copy_(self.advantages + self.values)
+
+
+class PPO:
+    """PPO trainer of P independent Gaussian actor-critics (see module docstring)."""
+
+    def __init__(
+        self,
+        obs_layout: Mapping[str, tuple[int, int]],
+        obs_dim: int,
+        action_dim: int,
+        population: int,
+        envs_per_member: int,
+        *,
+        config: PPOConfig,
+        device: torch.device | str,
+        seed: int,
+    ) -> None:
+        """Creates networks, normaliser, optimiser and rollout storage.
+
+        Args:
+            obs_layout: Observation layout ``name -> (start, stop)``; must contain ``"lidar"``.
+            obs_dim: Observation width.
+            action_dim: Action width.
+            population: Number of members P.
+            envs_per_member: Envs per member; the env has ``population * envs_per_member`` envs.
+            config: Hyperparameters.
+            device: Device of all tensors.
+            seed: Seed of the initialisation, action-noise and minibatch generators.
+        """
+        self.config = config
+        self.device = torch.device(device)
+        self.population = population
+        self.envs_per_member = envs_per_member
+        self.num_envs = population * envs_per_member
+        self.obs_dim = obs_dim
+        self.action_dim = action_dim
+        self.actor_critic = PopulationActorCritic(
+            obs_layout,
+            obs_dim,
+            action_dim,
+            population,
+            lidar_hidden_dims=config.lidar_hidden_dims,
+            proprio_hidden_dims=config.proprio_hidden_dims,
+            policy_hidden_dims=config.policy_hidden_dims,
+            value_hidden_dims=config.value_hidden_dims,
+            init_noise_std=config.init_noise_std,
+            generator=torch.Generator().manual_seed(seed),
+            device=self.device,
+        )
+        self.normalizer = RunningNormalizer(
+            population, obs_dim, clip=config.observation_clip, device=self.device
+        )
+        self.optimizer = PopulationAdam(
+            list(self.actor_critic.parameters()),
+            torch.full((population,), config.learning_rate, device=self.device),
+        )
+        self.storage = RolloutStorage(
+            config.num_steps_per_env, self.num_envs, obs_dim, action_dim, device=self.device
+        )
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self._episode_return = torch.zeros(self.num_envs, device=self.device)
+        self._episode_length = torch.zeros(self.num_envs, device=self.device)
+        self._reset_episode_statistics()
+
+    @classmethod
+    def for_env(cls, env: VecEnv, *, config: PPOConfig, seed: int) -> PPO:
+        """Creates a trainer sized for ``env`` (its layout, widths, population and device)."""
+        return cls(
+            env.obs_layout,
+            env.obs_dim,
+            env.action_dim,
+            env.population,
+            env.num_envs // env.population,
+            config=config,
+            device=env.device,
+            seed=seed,
+        )
+
+    @property
+    def learning_rate(self) -> torch.Tensor:
+        """Current learning rate of every member, shape ``(P,)``."""
+        return self.optimizer.lr.clone()
+
+    def _normalize(self, obs: torch.Tensor, *, update: bool) -> torch.Tensor:
+        """Reshapes ``(E, obs_dim)`` to ``(P, E / P, obs_dim)`` and normalises per member."""
+        obs = obs.view(self.population, -1, self.obs_dim)
+        if not self.config.normalize_observations:
+            return obs
+        if update:
+            self.normalizer.update(obs)
+        return self.normalizer(obs)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """Samples actions for a training step and records them in the rollout storage.
+
+        Updates the observation statistics with ``obs`` first.
+
+        Args:
+            obs: Observations of shape ``(E, obs_dim)``.
+
+        Returns:
+            Unbounded Gaussian actions of shape ``(E, action_dim)``.
+        """
+        storage = self.storage
+        if storage.step >= storage.num_steps:
+            raise RuntimeError("rollout storage is full; call update() before acting again")
+        obs_n = self._normalize(obs, update=True)
+        mean = self.actor_critic.action_mean(obs_n)
+        std = self.actor_critic.action_std.unsqueeze(1).expand_as(mean)
+        noise = torch.randn(mean.shape, generator=self.generator, device=self.device)
+        actions = mean + std * noise
+        log_prob = (-0.5 * noise.square() - std.log() - 0.5 * math.log(2.0 * math.pi)).sum(-1)
+        t = storage.step
+        storage.observations[t] = obs_n.reshape(self.num_envs, -1)
+        storage.actions[t] = actions.reshape(self.num_envs, -1)
+        storage.action_mean[t] = mean.reshape(self.num_envs, -1)
+        storage.action_std[t] = std.reshape(self.num_envs, -1)
+        storage.log_probs[t] = log_prob.reshape(-1)
+        storage.values[t] = self.actor_critic.value(obs_n).reshape(-1)
+        return storage.actions[t].clone()
+
+    @torch.no_grad()
+    def act_deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        """Action means for evaluation; touches neither statistics nor storage.
+
+        Args:
+            obs: Observations of shape ``(E, obs_dim)``, E a multiple of P.
+
+        Returns:
+            Actions of shape ``(E, action_dim)``.
+        """
+        return self.actor_critic.action_mean(self._normalize(obs, update=False)).reshape(obs.shape[0], -1)
+
+    @torch.no_grad()
+    def process_step(
+        self,
+        rewards: torch.Tensor,
+        terminated: torch.Tensor,
+        truncated: torch.Tensor,
+        info: Mapping[str, torch.Tensor],
+    ) -> None:
+        """Records the outcome of the step whose actions :meth:`act` returned last.
+
+        On truncation (and not termination) the reward is bootstrapped with
+        ``gamma * V(info["final_obs"])``; on termination it is not.
+
+        Args:
+            rewards: Rewards of shape ``(E,)``.
+            terminated: ``(E,)`` bool, episode ended in a terminal state.
+            truncated: ``(E,)`` bool, episode cut off (time limit).
+            info: Env info; needs ``"final_obs"`` when any env is truncated, may hold
+                ``"success"`` (``(E,)`` bool) for the episode statistics.
+        """
+        storage = self.storage
+        t = storage.step
+        done = terminated | truncated
+        bootstrap = truncated & ~terminated
+        stored = rewards.float()
+        if bool(bootstrap.any()):
+            final_values = self.actor_critic.value(self._normalize(info["final_obs"], update=False)).reshape(-1)
+            stored = stored + self.config.gamma * torch.where(bootstrap, final_values, 0.0)
+        storage.rewards[t] = stored
+        storage.dones[t] = done
+        storage.step += 1
+        self._track_episodes(rewards.float(), done, info.get("success"))
+
+    @torch.no_grad()
+    def compute_returns(self, last_obs: torch.Tensor) -> None:
+        """Computes GAE advantages and returns of the full rollout.
+
+        Args:
+            last_obs: Observations after the last step, shape ``(E, obs_dim)``.
+        """
+        if self.storage.step != self.storage.num_steps:
+            raise RuntimeError(f"rollout holds {self.storage.step} of {self.storage.num_steps} steps")
+        last_values = self.actor_critic.value(self._normalize(last_obs, update=False)).reshape(-1)
+        self.storage.compute_returns(last_values, gamma=self.config.gamma, lam=self.config.lam)
+
+    def _by_member(self, x: torch.Tensor) -> torch.Tensor:
+        """``(T, E, ...)`` -> ``(P, T * E / P, ...)``."""
+        t = x.shape[0]
+        x = x.view(t, self.population, self.envs_per_member, *x.shape[2:]).transpose(0, 1)
+        return x.reshape(self.population, t * self.envs_per_member, *x.shape[3:])
+
+    def update(self) -> dict[str, torch.Tensor]:
+        """Runs the PPO epochs on the stored rollout (after :meth:`compute_returns`) and clears it.
+
+        Returns:
+            Per-member metrics, each of shape ``(P,)``, averaged over minibatches:
+            ``surrogate_loss``, ``value_loss``, ``entropy``, ``kl`` (behaviour to current policy),
+            ``clip_fraction``, ``grad_norm`` (before clipping), and after the update
+            ``learning_rate`` and ``action_std`` (mean over action dimensions).
+        """
+        cfg = self.config
+        s = self.storage
+        obs = self._by_member(s.observations)
+        actions = self._by_member(s.actions)
+        old_mean = self._by_member(s.action_mean)
+        old_std = self._by_member(s.action_std)
+        old_log_prob = self._by_member(s.log_probs)
+        old_values = self._by_member(s.values)
+        returns = self._by_member(s.returns)
+        advantages = self._by_member(s.advantages)
+        if cfg.normalize_advantage:
+            advantages = (advantages - advantages.mean(dim=1, keepdim=True)) / (
+                advantages.std(dim=1, keepdim=True) + 1e-8
+            )
+        num_samples = obs.shape[1]
+        totals: dict[str, torch.Tensor] = {}
+        num_updates = 0
+        for _ in range(cfg.num_learning_epochs):
+            order = torch.rand(
+                (self.population, num_samples), generator=self.generator, device=self.device
+            ).argsort(dim=1)
+            for idx in order.tensor_split(cfg.num_mini_batches, dim=1):
+
+                def take(x: torch.Tensor, idx: torch.Tensor = idx) -> torch.Tensor:
+                    index = idx.view(*idx.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
+                    return x.gather(1, index)
+
+                batch_adv = take(advantages)
+                dist = self.actor_critic.distribution(take(obs))
+                log_prob = dist.log_prob(take(actions)).sum(-1)
+                entropy = dist.entropy().sum(-1).mean(dim=1)
+                values = self.actor_critic.value(take(obs))
+
+                with torch.no_grad():
+                    mb_old_mean, mb_old_std = take(old_mean), take(old_std)
+                    kl = (
+                        torch.log(dist.stddev / mb_old_std)
+                        + (mb_old_std.square() + (mb_old_mean - dist.mean).square()) / (2.0 * dist.variance)
+                        - 0.5
+                    ).sum(-1).mean(dim=1)
+                    if cfg.schedule == "adaptive":
+                        lr = self.optimizer.lr
+                        lr = torch.where(kl > 2.0 * cfg.desired_kl, lr / 1.5, lr)
+                        lr = torch.where(kl < 0.5 * cfg.desired_kl, lr * 1.5, lr)
+                        self.optimizer.lr = lr.clamp(cfg.min_learning_rate, cfg.max_learning_rate)
+
+                ratio = torch.exp(log_prob - take(old_log_prob))
+                surrogate = torch.maximum(
+                    -batch_adv * ratio,
+                    -batch_adv * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param),
+                ).mean(dim=1)
+                batch_returns = take(returns)
+                if cfg.use_clipped_value_loss:
+                    batch_old_values = take(old_values)
+                    clipped = batch_old_values + (values - batch_old_values).clamp(-cfg.clip_param, cfg.clip_param)
+                    value_loss = torch.maximum(
+                        (values - batch_returns).square(), (clipped - batch_returns).square()
+                    ).mean(dim=1)
+                else:
+                    value_loss = (values - batch_returns).square().mean(dim=1)
+                loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+
+                self.optimizer.zero_grad()
+                loss.sum().backward()
+                grad_norm = clip_grad_norm_per_member_(self.optimizer.params, cfg.max_grad_norm)
+                self.optimizer.step()
+
+                metrics = {
+                    "surrogate_loss": surrogate.detach(),
+                    "value_loss": value_loss.detach(),
+                    "entropy": entropy.detach(),
+                    "kl": kl,
+                    "clip_fraction": ((ratio.detach() - 1.0).abs() > cfg.clip_param).float().mean(dim=1),
+                    "grad_norm": grad_norm,
+                }
+                for key, value in metrics.items():
+                    totals[key] = totals.get(key, 0.0) + value
+                num_updates += 1
+        self.optimizer.zero_grad()
+        s.step = 0
+        result = {key: value / num_updates for key, value in totals.items()}
+        result["learning_rate"] = self.learning_rate
+        result["action_std"] = self.actor_critic.action_std.detach().mean(dim=1)
+        return result
+
+    def rollout(self, env: VecEnv, obs: torch.Tensor) -> torch.Tensor:
+        """Collects ``num_steps_per_env`` steps from ``env`` and computes returns.
+
+        Args:
+            env: Batched environment with ``population * envs_per_member`` envs.
+            obs: Current observations of shape ``(E, obs_dim)``.
+
+        Returns:
+            Observations after the rollout (pass them to the next call).
+        """
+        for _ in range(self.config.num_steps_per_env):
+            actions = self.act(obs)
+            obs, rewards, terminated, truncated, info = env.step(actions)
+            self.process_step(rewards, terminated, truncated, info)
+        self.compute_returns(obs)
+        return obs
+
+    def train_iteration(self, env: VecEnv, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """One rollout followed by one update.
+
+        Args:
+            env: Batched environment.
+            obs: Current observations of shape ``(E, obs_dim)``.
+
+        Returns:
+            The observations after the rollout and the metrics of :meth:`update`.
+        """
+        obs = self.rollout(env, obs)
+        return obs, self.update()
+
+    def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
+        """Runs the deterministic policies for one episode per env (resets ``env``).
+
+        Args:
+            env: Batched environment whose ``population`` equals P (any number of envs per member).
+            horizon: Maximum policy steps.
+            seed: Passed to ``env.reset``.
+
+        Returns:
+            ``return_mean``, ``return_max``, ``length_mean``, ``success_rate``, each ``(P,)``.
+        """
+        outcome = run_first_episodes(env, self.act_deterministic, horizon=horizon, seed=seed)
+        return outcome.per_member(self.population)
+
+    def _reset_episode_statistics(self) -> None:
+        zeros = torch.zeros(self.population, device=self.device)
+        self._finished_count = zeros.clone()
+        self._finished_return_sum = zeros.clone()
+        self._finished_return_max = torch.full_like(zeros, -math.inf)
+        self._finished_length_sum = zeros.clone()
+        self._finished_success = zeros.clone()
+
+    def _track_episodes(self, rewards: torch.Tensor, done: torch.Tensor, success: torch.Tensor | None) -> None:
+        self._episode_return += rewards
+        self._episode_length += 1.0
+        finished = done.view(self.population, -1)
+        weight = finished.float()
+        returns = self._episode_return.view(self.population, -1)
+        self._finished_count += weight.sum(dim=1)
+        self._finished_return_sum += (weight * returns).sum(dim=1)
+        self._finished_return_max = torch.maximum(
+            self._finished_return_max, torch.where(finished, returns, -math.inf).amax(dim=1)
+        )
+        self._finished_length_sum += (weight * self._episode_length.view(self.population, -1)).sum(dim=1)
+        if success is not None:
+            self._finished_success += (weight * success.view(self.population, -1).float()).sum(dim=1)
+        self._episode_return.masked_fill_(done, 0.0)
+        self._episode_length.masked_fill_(done, 0.0)
+
+    def episode_statistics(self) -> dict[str, torch.Tensor]:
+        """Statistics of the training episodes finished since the previous call (then cleared).
+
+        Returns:
+            Per-member tensors of shape ``(P,)``: ``count`` (episodes finished), ``return_mean``
+            and ``return_max`` (undiscounted returns), ``length_mean`` (policy steps) and
+            ``success_rate`` (fraction with ``info["success"]`` true at their last step); NaN
+            where a member finished no episode.
+        """
+        count = self._finished_count
+        safe = count.clamp(min=1.0)
+        none = count == 0
+        stats = {
+            "count": count.clone(),
+            "return_mean": torch.where(none, math.nan, self._finished_return_sum / safe),
+            "return_max": torch.where(none, math.nan, self._finished_return_max),
+            "length_mean": torch.where(none, math.nan, self._finished_length_sum / safe),
+            "success_rate": torch.where(none, math.nan, self._finished_success / safe),
+        }
+        self._reset_episode_statistics()
+        return stats
+
+    def state_dict(self) -> dict[str, Any]:
+        """Full trainer state (networks, normaliser, optimiser, random generator)."""
+        return {
+            "actor_critic": self.actor_critic.state_dict(),
+            "normalizer": self.normalizer.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restores a state returned by :meth:`state_dict` (same population and sizes)."""
+        self.actor_critic.load_state_dict(state["actor_critic"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+
+    def member_state_dict(self, index: int) -> dict[str, dict[str, torch.Tensor]]:
+        """One member's policy, value function and observation statistics (no population axis).
+
+        Args:
+            index: Member index.
+
+        Returns:
+            ``{"actor_critic": ..., "normalizer": ...}``, loadable into any trainer with the same
+            network sizes via :meth:`load_member_state_dict`.
+        """
+        return {
+            "actor_critic": member_state_dict(self.actor_critic, index),
+            "normalizer": member_state_dict(self.normalizer, index),
+        }
+
+    def load_member_state_dict(
+        self,
+        state: Mapping[str, Mapping[str, torch.Tensor]],
+        members: Sequence[int] | torch.Tensor | None = None,
+    ) -> None:
+        """Copies one member's state into some (default: all) members, e.g. to warm-start.
+
+        The overwritten members' Adam moments are cleared and their learning rate is reset to
+        ``config.learning_rate``.
+
+        Args:
+            state: Output of :meth:`member_state_dict`.
+            members: Members to overwrite; ``None`` overwrites every member.
+        """
+        load_member_state_dict(self.actor_critic, state["actor_critic"], members)
+        load_member_state_dict(self.normalizer, state["normalizer"], members)
+        index = torch.arange(self.population, device=self.device) if members is None else members
+        self.optimizer.reset_members(
+            torch.as_tensor(index, dtype=torch.long, device=self.device), self.config.learning_rate
+        )

@@ -1,0 +1,117 @@
+"""First-episode rollouts of a batched environment, shared by ARS training and policy evaluation."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Protocol
+
+import torch
+
+__all__ = ["EpisodeOutcome", "VecEnv", "run_first_episodes"]
+
+
+class VecEnv(Protocol):
+    """Batched environment interface the trainers expect.
+
+    Envs are grouped contiguously per population member: member ``p`` owns envs
+    ``[p * num_envs / population, (p + 1) * num_envs / population)``. Done envs are reset
+    automatically; ``info["final_obs"]`` holds the last observation before the reset (valid where
+    done), and ``info`` may hold per-env tensors such as ``info["success"]`` (bool).
+    """
+
+    num_envs: int
+    population: int
+    obs_dim: int
+    action_dim: int
+    obs_layout: dict[str, tuple[int, int]]
+    device: torch.device
+
+    def reset(self, *, seed: int | None = None) -> torch.Tensor:
+        """Resets every env; returns observations of shape ``(num_envs, obs_dim)``."""
+        ...
+
+    def step(
+        self, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """Steps every env; returns ``(obs, reward, terminated, truncated, info)``."""
+        ...
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeOutcome:
+    """Result of the first episode of every env, each field of shape ``(num_envs,)``.
+
+    Attributes:
+        returns: Undiscounted sum of rewards of the first episode (up to the horizon).
+        lengths: Policy steps of the first episode (up to the horizon).
+        finished: Whether the first episode ended (terminated or truncated) within the horizon.
+        success: Whether ``info["success"]`` was true at the step that ended the first episode
+            (all false when the env does not report success).
+    """
+
+    returns: torch.Tensor
+    lengths: torch.Tensor
+    finished: torch.Tensor
+    success: torch.Tensor
+
+    def per_member(self, population: int) -> dict[str, torch.Tensor]:
+        """Aggregates over each member's envs.
+
+        Args:
+            population: Number of members P.
+
+        Returns:
+            ``return_mean``, ``return_max``, ``length_mean`` and ``success_rate``, each ``(P,)``.
+        """
+        returns = self.returns.view(population, -1)
+        return {
+            "return_mean": returns.mean(dim=1),
+            "return_max": returns.amax(dim=1),
+            "length_mean": self.lengths.view(population, -1).float().mean(dim=1),
+            "success_rate": self.success.view(population, -1).float().mean(dim=1),
+        }
+
+
+@torch.no_grad()
+def run_first_episodes(
+    env: VecEnv,
+    policy: Callable[[torch.Tensor], torch.Tensor],
+    *,
+    horizon: int,
+    observe: Callable[[torch.Tensor, torch.Tensor], None] | None = None,
+    seed: int | None = None,
+) -> EpisodeOutcome:
+    """Resets the env and runs a policy until every env's first episode ends or ``horizon`` steps.
+
+    What happens in an env after its first episode ends (auto-reset) is ignored.
+
+    Args:
+        env: Batched environment.
+        policy: Maps observations ``(num_envs, obs_dim)`` to actions ``(num_envs, action_dim)``.
+        horizon: Maximum number of policy steps.
+        observe: Optional callback ``observe(obs, alive)`` called before each action with the
+            observations and a ``(num_envs,)`` bool mask of envs still in their first episode.
+        seed: Passed to ``env.reset``.
+
+    Returns:
+        The first-episode outcome of every env.
+    """
+    obs = env.reset(seed=seed)
+    returns = torch.zeros(env.num_envs, device=env.device)
+    lengths = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
+    alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
+    success = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
+    for _ in range(horizon):
+        if observe is not None:
+            observe(obs, alive)
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        returns += torch.where(alive, reward, 0.0)
+        lengths += alive
+        done = terminated | truncated
+        if "success" in info:
+            success |= info["success"] & alive & done
+        alive &= ~done
+        if not bool(alive.any()):
+            break
+    return EpisodeOutcome(returns=returns, lengths=lengths, finished=~alive, success=success)
