@@ -1,0 +1,164 @@
+"""Task configurations of the training stages, the mentor, the reward and the curricula.
+
+A curriculum value is linear in the training progress ``p`` in [0, 1]: ``start + p (end -
+start)``. Gap start and size are drawn per env at every reset, uniformly between a fixed
+lower bound and a curriculum upper bound (``U(low, high(p))``), as in the paper's
+``curriculum(lower, upper)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+
+Stage = Literal["1", "2", "3", "baseline"]
+TaskName = Literal["gap", "hurdle"]
+
+CHECKPOINT_WALKING_HEIGHT = 0.3
+"""The paper's default walking height h in C_z = h + g_s M3 + M4 [m]."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Schedule:
+    """A value that moves linearly from ``start`` to ``end`` over the training progress."""
+
+    start: float
+    """Value at progress 0."""
+    end: float
+    """Value at progress 1."""
+
+    def at(self, progress: float) -> float:
+        """Value at ``progress`` (clamped to [0, 1])."""
+        p = min(max(float(progress), 0.0), 1.0)
+        return self.start + p * (self.end - self.start)
+
+
+def fixed(value: float) -> Schedule:
+    """A schedule that stays at ``value``."""
+    return Schedule(start=value, end=value)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class UniformCurriculum:
+    """``U(low, high(p))`` with a fixed lower bound and a scheduled upper bound."""
+
+    low: float
+    """Lower bound of the uniform draw."""
+    high: Schedule
+    """Upper bound of the uniform draw over the training progress."""
+
+    def bounds(self, progress: float) -> tuple[float, float]:
+        """``(low, high)`` at ``progress``."""
+        return self.low, max(self.low, self.high.at(progress))
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class MentorRanges:
+    """Uniform sampling ranges of the 5 mentor parameters (stage 1 draws one mentor per member).
+
+    ``C_x = g_x + g_s M1 + M2`` and ``C_z = h + g_s M3 + M4`` place the checkpoint near the
+    gap; ``M5`` is its radius. The ranges put the checkpoint between a little before the gap
+    and a little beyond it, from the walking height to 0.35 m above it.
+    """
+
+    m1: tuple[float, float] = (0.0, 1.0)
+    """Checkpoint x as a fraction of the gap size [-]."""
+    m2: tuple[float, float] = (-0.3, 0.3)
+    """Checkpoint x offset [m]."""
+    m3: tuple[float, float] = (0.0, 0.3)
+    """Checkpoint height per metre of gap [-]."""
+    m4: tuple[float, float] = (-0.05, 0.1)
+    """Checkpoint height offset [m]."""
+    m5: tuple[float, float] = (0.15, 0.4)
+    """Checkpoint radius [m]."""
+
+    def sample(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``count`` mentors, shape ``(count, 5)``."""
+        ranges = np.array([self.m1, self.m2, self.m3, self.m4, self.m5], dtype=np.float64)
+        return rng.uniform(ranges[:, 0], ranges[:, 1], size=(count, 5)).astype(np.float32)
+
+
+DEFAULT_MENTOR = (0.5, 0.0, 0.1, 0.0, 0.3)
+"""A mid-range mentor: the checkpoint above the middle of the gap, 0.39 m high for 0.9 m."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TaskConfig:
+    """One training or evaluation task: course, curricula, mentor use and episode rules."""
+
+    course: TaskName = "gap"
+    """Course scene: ``gap`` or ``hurdle`` (a 0.2 m hurdle in a 0.45 m gap)."""
+    gap_start: UniformCurriculum = UniformCurriculum(low=2.0, high=fixed(2.0))
+    """Gap start g_x [m]."""
+    gap_size: UniformCurriculum = UniformCurriculum(low=0.3, high=Schedule(start=0.3, end=0.9))
+    """Gap size g_s [m]."""
+    dropout: Schedule = fixed(0.0)
+    """Probability P_d, per env and step, that the mentor observation is replaced by dummies."""
+    use_mentor: bool = True
+    """Place the mentor's checkpoint; ``False`` makes the track end the target from the start."""
+    checkpoint_bonus: float = 5.0
+    """Bonus B_g paid once when the checkpoint is reached [reward units]."""
+    episode_seconds: float = 4.0
+    """Time limit of an episode [s] (truncation)."""
+    max_tilt: float = 1.0
+    """Fall-over threshold on the trunk tilt from upright [rad]."""
+    min_height: float = 0.12
+    """Fall-over threshold on the trunk height over the course surface [m] (outside the gap)."""
+    fall_height: float = -0.05
+    """The trunk below this height [m] (below the course surface) has fallen into the gap."""
+
+    def curriculum_at(self, progress: float) -> dict[str, float]:
+        """The curriculum values at ``progress``: bounds of gap start and size, and dropout."""
+        gx = self.gap_start.bounds(progress)
+        gs = self.gap_size.bounds(progress)
+        return {
+            "gap_start_low": gx[0],
+            "gap_start_high": gx[1],
+            "gap_size_low": gs[0],
+            "gap_size_high": gs[1],
+            "dropout": self.dropout.at(progress),
+        }
+
+
+def make_task(stage: Stage, course: TaskName = "gap") -> TaskConfig:
+    """The paper's task of a stage (Algorithm 1), or the single-stage baseline.
+
+    * stage 1: g_x = 2 m, g_s ~ U(0.3, 0.3 -> 0.9) (gap) or 0.45 m (hurdle), mentor observed;
+    * stage 2: g_s final, g_x ~ U(2, 2 -> 3), mentor observed;
+    * stage 3: g_s final, g_x ~ U(2, 3), mentor observation dropped with P_d 0 -> 1;
+    * baseline: the stage-3 course without a mentor and without mentor observations.
+    """
+    final_size = 0.9 if course == "gap" else 0.45
+    size_stage1 = (
+        UniformCurriculum(low=0.3, high=Schedule(start=0.3, end=0.9))
+        if course == "gap"
+        else UniformCurriculum(low=final_size, high=fixed(final_size))
+    )
+    final = UniformCurriculum(low=final_size, high=fixed(final_size))
+    random_start = UniformCurriculum(low=2.0, high=fixed(3.0))
+    if stage == "1":
+        return TaskConfig(course=course, gap_start=UniformCurriculum(low=2.0, high=fixed(2.0)), gap_size=size_stage1)
+    if stage == "2":
+        return TaskConfig(course=course, gap_start=UniformCurriculum(low=2.0, high=Schedule(start=2.0, end=3.0)),
+                          gap_size=final)
+    if stage == "3":
+        return TaskConfig(course=course, gap_start=random_start, gap_size=final, dropout=Schedule(start=0.0, end=1.0))
+    if stage == "baseline":
+        return TaskConfig(course=course, gap_start=random_start, gap_size=final, dropout=fixed(1.0), use_mentor=False)
+    raise ValueError(f"stage must be one of 1, 2, 3, baseline; got {stage!r}")
+
+
+def final_task(task: TaskConfig) -> TaskConfig:
+    """The end state of a task's curriculum, held fixed: the paper's per-stage evaluation task.
+
+    Dropout is 0 or 1 only: a stage evaluated with checkpoint observations keeps them all
+    (stages 1, 2), one evaluated without them drops them all (stage 3, baseline).
+    """
+    return dataclasses.replace(
+        task,
+        gap_start=UniformCurriculum(low=task.gap_start.low, high=fixed(task.gap_start.high.end)),
+        gap_size=UniformCurriculum(low=task.gap_size.high.end, high=fixed(task.gap_size.high.end)),
+        dropout=fixed(1.0 if task.dropout.end >= 0.5 else 0.0),
+    )
