@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.resources
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import newton
 import numpy as np
 import warp as wp
 
-import newton
 from kernels.course import ROLE_AFTER, ROLE_BEFORE, ROLE_HURDLE, course_world_frames, layout_course
 
 COURSE_LENGTH = 6.0
@@ -130,7 +129,9 @@ class CourseSpec:
         roles = [box.role for box in self.boxes]
         expected = [r for r in ROLES if r != "hurdle" or self.task == "hurdle"]
         if roles != expected:
-            raise ValueError(f"a {self.task!r} course needs boxes with roles {expected} in that order, got {roles}")
+            raise ValueError(
+                f"a {self.task!r} course needs boxes with roles {expected} in that order, got {roles}"
+            )
         check_gap(
             self.gap_start,
             self.gap_size,
@@ -147,8 +148,9 @@ class CourseSpec:
                 laid_out.half_extents, box.half_extents, atol=_TOLERANCE
             ):
                 raise ValueError(
-                    f"box {box.role!r} (lower {box.lower}, upper {box.upper}) does not follow the gap rule for "
-                    f"gap_start={self.gap_start}, gap_size={self.gap_size}, hurdle_height={self.hurdle_height}"
+                    f"box {box.role!r} (lower {box.lower}, upper {box.upper}) does not follow the gap rule "
+                    f"for gap_start={self.gap_start}, gap_size={self.gap_size}, "
+                    f"hurdle_height={self.hurdle_height}"
                 )
             if box.role != "hurdle" and abs(box.upper[2]) > _TOLERANCE:
                 raise ValueError(f"box {box.role!r} must have its top at z = 0, got {box.upper[2]}")
@@ -163,9 +165,13 @@ class CourseSpec:
         for box in self.boxes:
             if box.role == role:
                 return box
-        raise ValueError(f"role {role!r} not in this {self.task!r} course (roles: {[b.role for b in self.boxes]})")
+        raise ValueError(
+            f"role {role!r} not in this {self.task!r} course (roles: {[b.role for b in self.boxes]})"
+        )
 
-    def with_gap(self, gap_start: float, gap_size: float, *, hurdle_height: float | None = None) -> CourseSpec:
+    def with_gap(
+        self, gap_start: float, gap_size: float, *, hurdle_height: float | None = None
+    ) -> CourseSpec:
         """The same course with its boxes laid out for another gap.
 
         This is the host-side counterpart of what :meth:`CourseState.apply` does on the
@@ -205,7 +211,11 @@ def check_gap(
     """
     g_x = _checked_finite(gap_start, "gap_start")
     g_s = _checked_finite(gap_size, "gap_size")
-    _fail_where(g_x < MIN_GAP_START, g_x, f"gap_start must be at least {MIN_GAP_START} m (the robot starts near x = 0)")
+    _fail_where(
+        g_x < MIN_GAP_START,
+        g_x,
+        f"gap_start must be at least {MIN_GAP_START} m (the robot starts near x = 0)",
+    )
     _fail_where(g_s <= 0.0, g_s, "gap_size must be positive")
     _fail_where(
         g_x + g_s > course_length + _TOLERANCE,
@@ -229,7 +239,10 @@ def _fail_where(bad: np.ndarray, values: np.ndarray, message: str) -> None:
         if np.ndim(bad) == 0:
             raise ValueError(f"{message}, got {float(values)}")
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{message}, got {float(values.flat[i])} at index {i} ({int(np.count_nonzero(bad))} offending entries)")
+        raise ValueError(
+            f"{message}, got {float(values.flat[i])} at index {i} "
+            f"({int(np.count_nonzero(bad))} offending entries)"
+        )
 
 
 def _layout_box(box: CourseBox, gap_start: float, gap_size: float, hurdle_height: float) -> CourseBox:
@@ -269,8 +282,12 @@ def make_course(
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     half_w = 0.5 * COURSE_WIDTH
     templates = [
-        CourseBox.from_bounds("before", (RUNOUT_START_X, -half_w, -GROUND_THICKNESS), (RUNOUT_END_X, half_w, 0.0)),
-        CourseBox.from_bounds("after", (RUNOUT_START_X, -half_w, -GROUND_THICKNESS), (RUNOUT_END_X, half_w, 0.0)),
+        CourseBox.from_bounds(
+            "before", (RUNOUT_START_X, -half_w, -GROUND_THICKNESS), (RUNOUT_END_X, half_w, 0.0)
+        ),
+        CourseBox.from_bounds(
+            "after", (RUNOUT_START_X, -half_w, -GROUND_THICKNESS), (RUNOUT_END_X, half_w, 0.0)
+        ),
     ]
     h = 0.0
     if task == "hurdle":
@@ -311,7 +328,9 @@ def read_course(path: str | Path) -> CourseSpec:
     if UsdGeom.GetStageUpAxis(stage) != UsdGeom.Tokens.z:
         raise ValueError(f"{path}: the stage must be Z-up, got {UsdGeom.GetStageUpAxis(stage)!r}")
     if abs(UsdGeom.GetStageMetersPerUnit(stage) - 1.0) > _TOLERANCE:
-        raise ValueError(f"{path}: the stage must be in meters, got metersPerUnit {UsdGeom.GetStageMetersPerUnit(stage)}")
+        raise ValueError(
+            f"{path}: the stage must be in meters, got metersPerUnit {UsdGeom.GetStageMetersPerUnit(stage)}"
+        )
     root = stage.GetDefaultPrim()
     if not root:
         raise ValueError(f"{path}: the stage has no default prim")
@@ -330,13 +349,18 @@ def read_course(path: str | Path) -> CourseSpec:
             continue
         role = str(role_attr.Get())
         if role not in ROLES:
-            raise ValueError(f"{path}: prim {prim.GetPath()} has {ATTR_ROLE} {role!r}, expected one of {ROLES}")
+            raise ValueError(
+                f"{path}: prim {prim.GetPath()} has {ATTR_ROLE} {role!r}, expected one of {ROLES}"
+            )
         m = np.array(xform_cache.GetLocalToWorldTransform(prim), dtype=np.float64)
         # USD matrices act on row vectors: rows 0-2 are the cube's scaled axes, row 3 its position.
         axes = m[:3, :3]
         scale = np.linalg.norm(axes, axis=1)
         if np.any(scale <= 0.0) or not np.allclose(axes, np.diag(scale), atol=1.0e-9):
-            raise ValueError(f"{path}: prim {prim.GetPath()} must be axis aligned and unmirrored (translate and scale only)")
+            raise ValueError(
+                f"{path}: prim {prim.GetPath()} must be axis aligned and unmirrored "
+                "(translate and scale only)"
+            )
         half = 0.5 * float(UsdGeom.Cube(prim).GetSizeAttr().Get()) * scale
         boxes.append(CourseBox(role, tuple(float(v) for v in m[3, :3]), tuple(float(v) for v in half)))
     boxes.sort(key=lambda b: ROLES.index(b.role))
@@ -410,7 +434,9 @@ class CourseState:
     def __init__(self, model: newton.Model, spec: CourseSpec, shape_ids: Sequence[int]):
         local = np.asarray(shape_ids, dtype=np.int64)
         if local.shape != (len(spec.boxes),):
-            raise ValueError(f"shape_ids must hold {len(spec.boxes)} indices (one per box), got {list(shape_ids)}")
+            raise ValueError(
+                f"shape_ids must hold {len(spec.boxes)} indices (one per box), got {list(shape_ids)}"
+            )
         world_count = model.world_count
         if world_count < 1:
             raise ValueError("model must have at least one world")
@@ -418,7 +444,9 @@ class CourseState:
         ids = starts[:world_count, None] + local[None, :]
         counts = starts[1 : world_count + 1] - starts[:world_count]
         if np.any(local < 0) or np.any(local[None, :] >= counts[:, None]):
-            raise ValueError(f"shape_ids {list(shape_ids)} out of range of the per-world shape counts {counts}")
+            raise ValueError(
+                f"shape_ids {list(shape_ids)} out of range of the per-world shape counts {counts}"
+            )
         half = np.array([box.half_extents for box in spec.boxes])
         if (
             np.any(model.shape_world.numpy()[ids] != np.arange(world_count)[:, None])
@@ -444,7 +472,7 @@ class CourseState:
         self.gap_size = wp.full(world_count, spec.gap_size, dtype=wp.float32, device=device)
         """Per-world gap size [m], shape [world_count]."""
         self.hurdle_height = wp.full(world_count, spec.hurdle_height, dtype=wp.float32, device=device)
-        """Per-world hurdle height [m], 0 without a hurdle; the hurdle is centred in the gap. Shape [world_count]."""
+        """Per-world hurdle height [m], 0 without a hurdle, shape [world_count]; the hurdle is centred in the gap."""
 
         self._box_role = wp.array([_ROLE_ID[r] for r in self.roles], dtype=wp.int32, device=device)
         self._box_center = wp.array([box.center for box in spec.boxes], dtype=wp.vec3, device=device)
@@ -493,7 +521,11 @@ class CourseState:
         mask = self._all_worlds if env_mask is None else self._per_world(env_mask, "env_mask", wp.bool)
         g_x = self._per_world(gap_start, "gap_start", wp.float32)
         g_s = self._per_world(gap_size, "gap_size", wp.float32)
-        h = self.hurdle_height if hurdle_height is None else self._per_world(hurdle_height, "hurdle_height", wp.float32)
+        h = (
+            self.hurdle_height
+            if hurdle_height is None
+            else self._per_world(hurdle_height, "hurdle_height", wp.float32)
+        )
         if validate:
             # Unmasked entries are ignored: check them as the (valid) built values.
             m = mask.numpy()
@@ -508,7 +540,17 @@ class CourseState:
         wp.launch(
             layout_course,
             dim=(self.world_count, len(self.roles)),
-            inputs=[mask, g_x, g_s, h, self.shape_ids, self._box_role, self._box_center, self._box_half, self._world_frame],
+            inputs=[
+                mask,
+                g_x,
+                g_s,
+                h,
+                self.shape_ids,
+                self._box_role,
+                self._box_center,
+                self._box_half,
+                self._world_frame,
+            ],
             outputs=[
                 self.gap_start,
                 self.gap_size,
@@ -546,7 +588,10 @@ class CourseState:
         device = self.model.device
         if isinstance(value, wp.array):
             if value.shape != (n,) or value.dtype != dtype:
-                raise ValueError(f"{name} must have shape ({n},) and dtype {dtype.__name__}, got {value.shape} {value.dtype.__name__}")
+                raise ValueError(
+                    f"{name} must have shape ({n},) and dtype {dtype.__name__}, "
+                    f"got {value.shape} {value.dtype.__name__}"
+                )
             if value.device != device:
                 raise ValueError(f"{name} must be on device {device}, got {value.device}")
             return value

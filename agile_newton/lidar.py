@@ -23,10 +23,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import newton
 import numpy as np
 import warp as wp
 
-import newton
 from kernels.lidar import lidar_scan
 
 MOUNT_OFFSET = (0.15, 0.0, 0.06)
@@ -61,7 +61,9 @@ def ray_angles(
     return az.ravel(), el.ravel()
 
 
-def ray_directions(*, azimuth_count: int = AZIMUTH_COUNT, elevation_count: int = ELEVATION_COUNT) -> np.ndarray:
+def ray_directions(
+    *, azimuth_count: int = AZIMUTH_COUNT, elevation_count: int = ELEVATION_COUNT
+) -> np.ndarray:
     """Unit ray directions in the sensor frame, shape [ray_count, 3], in the module's ray layout."""
     az, el = ray_angles(azimuth_count=azimuth_count, elevation_count=elevation_count)
     return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
@@ -109,11 +111,15 @@ class Lidar:
                 f"got {course_shape_ids.dtype.__name__} {course_shape_ids.shape}"
             )
         if course_shape_ids.device != model.device:
-            raise ValueError(f"course_shape_ids must be on device {model.device}, got {course_shape_ids.device}")
+            raise ValueError(
+                f"course_shape_ids must be on device {model.device}, got {course_shape_ids.device}"
+            )
         starts = model.body_world_start.numpy()
         body_counts = starts[1 : world_count + 1] - starts[:world_count]
         if sensor_body < 0 or np.any(sensor_body >= body_counts):
-            raise ValueError(f"sensor_body must index a body of every world (counts {body_counts}), got {sensor_body}")
+            raise ValueError(
+                f"sensor_body must index a body of every world (counts {body_counts}), got {sensor_body}"
+            )
         if len(mount_offset) != 3 or not np.all(np.isfinite(mount_offset)):
             raise ValueError(f"mount_offset must be 3 finite values, got {mount_offset}")
         if not (np.isfinite(max_range) and max_range > 0.0):
@@ -137,7 +143,7 @@ class Lidar:
         )
         """Unit ray directions in the sensor frame, shape [ray_count]."""
         self.depth = wp.ones((world_count, self.ray_directions.shape[0]), dtype=wp.float32, device=device)
-        """Latest scans, normalised depth in [0, 1], shape [world_count, ray_count]; ``wp.to_torch`` views it."""
+        """Latest scans, normalised depth in [0, 1], shape [world_count, ray_count] (``wp.to_torch`` views it)."""
 
     @property
     def ray_count(self) -> int:

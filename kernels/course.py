@@ -39,7 +39,9 @@ def course_world_frames(
     """
     w = wp.tid()
     built = shape_transform[course_shape[w, 0]]
-    world_frame[w] = wp.transform_multiply(built, wp.transform_inverse(wp.transform(box_center[0], wp.quat_identity())))
+    world_frame[w] = wp.transform_multiply(
+        built, wp.transform_inverse(wp.transform(box_center[0], wp.quat_identity()))
+    )
 
 
 @wp.kernel

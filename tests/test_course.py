@@ -1,10 +1,10 @@
 """Per-world course layout: shape indexing, in-place moves, masking, validation, solver view."""
 
+import newton
 import numpy as np
 import pytest
 import warp as wp
 
-import newton
 from agile_newton.course import CourseState, add_course, make_course
 
 devices = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
@@ -39,7 +39,9 @@ def test_shape_ids_map_to_world_shapes(device):
     assert start[0] == 1  # the global ground plane comes first
     expected = start[:3, None] + np.asarray(ids)[None, :]
     np.testing.assert_array_equal(state.shape_ids.numpy(), expected)
-    np.testing.assert_array_equal(model.shape_world.numpy()[expected], np.repeat(np.arange(3)[:, None], 3, axis=1))
+    np.testing.assert_array_equal(
+        model.shape_world.numpy()[expected], np.repeat(np.arange(3)[:, None], 3, axis=1)
+    )
     for w in range(3):
         for k, role in enumerate(state.roles):
             assert model.shape_label[expected[w, k]].endswith(f"course/{role}")
@@ -63,7 +65,9 @@ def test_apply_moves_only_masked_worlds_in_place(device):
     centre, half = world_boxes(model, state)
     for w in (0, 2):
         moved = spec.with_gap(g_x[w], g_s[w], hurdle_height=h[w])
-        np.testing.assert_allclose(centre[w], np.array([b.center for b in moved.boxes]) + offset[w], atol=1e-5)
+        np.testing.assert_allclose(
+            centre[w], np.array([b.center for b in moved.boxes]) + offset[w], atol=1e-5
+        )
         np.testing.assert_allclose(half[w], [b.half_extents for b in moved.boxes], atol=1e-5)
     np.testing.assert_array_equal(centre[1], centre0[1])
     np.testing.assert_array_equal(half[1], half0[1])
@@ -79,7 +83,9 @@ def test_apply_moves_only_masked_worlds_in_place(device):
     centre, half = world_boxes(model, state)
     for w, kept_h in enumerate([0.25, 0.2, 0.15]):
         moved = spec.with_gap(2.0, 0.45, hurdle_height=kept_h)
-        np.testing.assert_allclose(centre[w], np.array([b.center for b in moved.boxes]) + offset[w], atol=1e-5)
+        np.testing.assert_allclose(
+            centre[w], np.array([b.center for b in moved.boxes]) + offset[w], atol=1e-5
+        )
         np.testing.assert_allclose(half[w], [b.half_extents for b in moved.boxes], atol=1e-5)
 
 

@@ -1,11 +1,11 @@
 """The checked-in course scenes: content, reading, building and regeneration."""
 
+import newton
 import numpy as np
 import pytest
 import warp as wp
 from pxr import Gf, Usd, UsdGeom
 
-import newton
 from agile_newton import course
 from agile_newton.course import CourseSpec, add_course, make_course, read_course, scene_path
 from scenes import make_scenes

@@ -106,6 +106,12 @@ def _member_view(x: torch.Tensor, ndim: int) -> torch.Tensor:
     return x.view(-1, *([1] * (ndim - 1)))
 
 
+def _gather_samples(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """Selects samples ``index`` (shape ``(P, B)``) from ``x`` (shape ``(P, N, ...)``) per member."""
+    index = index.view(*index.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
+    return x.gather(1, index)
+
+
 @torch.no_grad()
 def clip_grad_norm_per_member_(parameters: Iterable[torch.Tensor], max_norm: float) -> torch.Tensor:
     """Scales each member's gradient so that its own norm is at most ``max_norm``.
@@ -460,19 +466,21 @@ class PPO:
         """
         cfg = self.config
         s = self.storage
-        obs = self._by_member(s.observations)
-        actions = self._by_member(s.actions)
-        old_mean = self._by_member(s.action_mean)
-        old_std = self._by_member(s.action_std)
-        old_log_prob = self._by_member(s.log_probs)
-        old_values = self._by_member(s.values)
-        returns = self._by_member(s.returns)
-        advantages = self._by_member(s.advantages)
+        data = {
+            "obs": s.observations,
+            "actions": s.actions,
+            "old_mean": s.action_mean,
+            "old_std": s.action_std,
+            "old_log_prob": s.log_probs,
+            "old_values": s.values,
+            "returns": s.returns,
+            "advantages": s.advantages,
+        }
+        data = {key: self._by_member(value) for key, value in data.items()}
         if cfg.normalize_advantage:
-            advantages = (advantages - advantages.mean(dim=1, keepdim=True)) / (
-                advantages.std(dim=1, keepdim=True) + 1e-8
-            )
-        num_samples = obs.shape[1]
+            adv = data["advantages"]
+            data["advantages"] = (adv - adv.mean(dim=1, keepdim=True)) / (adv.std(dim=1, keepdim=True) + 1e-8)
+        num_samples = data["obs"].shape[1]
         totals: dict[str, torch.Tensor] = {}
         num_updates = 0
         for _ in range(cfg.num_learning_epochs):
@@ -480,59 +488,7 @@ class PPO:
                 (self.population, num_samples), generator=self.generator, device=self.device
             ).argsort(dim=1)
             for idx in order.tensor_split(cfg.num_mini_batches, dim=1):
-
-                def take(x: torch.Tensor, idx: torch.Tensor = idx) -> torch.Tensor:
-                    index = idx.view(*idx.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
-                    return x.gather(1, index)
-
-                batch_adv = take(advantages)
-                dist = self.actor_critic.distribution(take(obs))
-                log_prob = dist.log_prob(take(actions)).sum(-1)
-                entropy = dist.entropy().sum(-1).mean(dim=1)
-                values = self.actor_critic.value(take(obs))
-
-                with torch.no_grad():
-                    mb_old_mean, mb_old_std = take(old_mean), take(old_std)
-                    kl = (
-                        torch.log(dist.stddev / mb_old_std)
-                        + (mb_old_std.square() + (mb_old_mean - dist.mean).square()) / (2.0 * dist.variance)
-                        - 0.5
-                    ).sum(-1).mean(dim=1)
-                    if cfg.schedule == "adaptive":
-                        lr = self.optimizer.lr
-                        lr = torch.where(kl > 2.0 * cfg.desired_kl, lr / 1.5, lr)
-                        lr = torch.where(kl < 0.5 * cfg.desired_kl, lr * 1.5, lr)
-                        self.optimizer.lr = lr.clamp(cfg.min_learning_rate, cfg.max_learning_rate)
-
-                ratio = torch.exp(log_prob - take(old_log_prob))
-                surrogate = torch.maximum(
-                    -batch_adv * ratio,
-                    -batch_adv * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param),
-                ).mean(dim=1)
-                batch_returns = take(returns)
-                if cfg.use_clipped_value_loss:
-                    batch_old_values = take(old_values)
-                    clipped = batch_old_values + (values - batch_old_values).clamp(-cfg.clip_param, cfg.clip_param)
-                    value_loss = torch.maximum(
-                        (values - batch_returns).square(), (clipped - batch_returns).square()
-                    ).mean(dim=1)
-                else:
-                    value_loss = (values - batch_returns).square().mean(dim=1)
-                loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
-
-                self.optimizer.zero_grad()
-                loss.sum().backward()
-                grad_norm = clip_grad_norm_per_member_(self.optimizer.params, cfg.max_grad_norm)
-                self.optimizer.step()
-
-                metrics = {
-                    "surrogate_loss": surrogate.detach(),
-                    "value_loss": value_loss.detach(),
-                    "entropy": entropy.detach(),
-                    "kl": kl,
-                    "clip_fraction": ((ratio.detach() - 1.0).abs() > cfg.clip_param).float().mean(dim=1),
-                    "grad_norm": grad_norm,
-                }
+                metrics = self._learn_minibatch({key: _gather_samples(value, idx) for key, value in data.items()})
                 for key, value in metrics.items():
                     totals[key] = totals.get(key, 0.0) + value
                 num_updates += 1
@@ -542,6 +498,54 @@ class PPO:
         result["learning_rate"] = self.learning_rate
         result["action_std"] = self.actor_critic.action_std.detach().mean(dim=1)
         return result
+
+    def _learn_minibatch(self, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One gradient step on a minibatch of shape ``(P, B, ...)``; returns per-member metrics."""
+        cfg = self.config
+        dist = self.actor_critic.distribution(batch["obs"])
+        log_prob = dist.log_prob(batch["actions"]).sum(-1)
+        entropy = dist.entropy().sum(-1).mean(dim=1)
+        values = self.actor_critic.value(batch["obs"])
+
+        with torch.no_grad():
+            old_mean, old_std = batch["old_mean"], batch["old_std"]
+            kl = (
+                torch.log(dist.stddev / old_std)
+                + (old_std.square() + (old_mean - dist.mean).square()) / (2.0 * dist.variance)
+                - 0.5
+            ).sum(-1).mean(dim=1)
+            if cfg.schedule == "adaptive":
+                lr = self.optimizer.lr
+                lr = torch.where(kl > 2.0 * cfg.desired_kl, lr / 1.5, lr)
+                lr = torch.where(kl < 0.5 * cfg.desired_kl, lr * 1.5, lr)
+                self.optimizer.lr = lr.clamp(cfg.min_learning_rate, cfg.max_learning_rate)
+
+        advantages = batch["advantages"]
+        ratio = torch.exp(log_prob - batch["old_log_prob"])
+        surrogate = torch.maximum(
+            -advantages * ratio, -advantages * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
+        ).mean(dim=1)
+        returns = batch["returns"]
+        if cfg.use_clipped_value_loss:
+            old_values = batch["old_values"]
+            clipped = old_values + (values - old_values).clamp(-cfg.clip_param, cfg.clip_param)
+            value_loss = torch.maximum((values - returns).square(), (clipped - returns).square()).mean(dim=1)
+        else:
+            value_loss = (values - returns).square().mean(dim=1)
+        loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+
+        self.optimizer.zero_grad()
+        loss.sum().backward()
+        grad_norm = clip_grad_norm_per_member_(self.optimizer.params, cfg.max_grad_norm)
+        self.optimizer.step()
+        return {
+            "surrogate_loss": surrogate.detach(),
+            "value_loss": value_loss.detach(),
+            "entropy": entropy.detach(),
+            "kl": kl,
+            "clip_fraction": ((ratio.detach() - 1.0).abs() > cfg.clip_param).float().mean(dim=1),
+            "grad_norm": grad_norm,
+        }
 
     def rollout(self, env: VecEnv, obs: torch.Tensor) -> torch.Tensor:
         """Collects ``num_steps_per_env`` steps from ``env`` and computes returns.
