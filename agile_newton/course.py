@@ -413,6 +413,8 @@ class CourseState:
     ``model.shape_world_start[w]`` in the order they were added to the per-world
     builder, so the global index of a course box is
     ``model.shape_world_start[w] + shape_ids[k]``; :attr:`shape_ids` holds them.
+    Worlds may be placed apart (``replicate`` spacing or transforms): each world's course
+    frame is taken from where its boxes were built, and gap parameters are in that frame.
 
     :meth:`apply` writes ``model.shape_transform``, ``model.shape_scale`` and the
     derived ``model.shape_collision_radius`` and local collision AABBs of the changed
@@ -472,7 +474,7 @@ class CourseState:
         self.gap_size = wp.full(world_count, spec.gap_size, dtype=wp.float32, device=device)
         """Per-world gap size [m], shape [world_count]."""
         self.hurdle_height = wp.full(world_count, spec.hurdle_height, dtype=wp.float32, device=device)
-        """Per-world hurdle height [m], 0 without a hurdle, shape [world_count]; the hurdle is centred in the gap."""
+        """Per-world hurdle height [m], 0 without a hurdle, shape [world_count]."""
 
         self._box_role = wp.array([_ROLE_ID[r] for r in self.roles], dtype=wp.int32, device=device)
         self._box_center = wp.array([box.center for box in spec.boxes], dtype=wp.vec3, device=device)

@@ -127,6 +127,8 @@ class MentorEnv:
         self.generator.manual_seed(seed)
         self.pmtg = PMTG(num_envs, device=self.device, config=pmtg_config)
         self.progress = 0.0
+        self.total_env_steps = 0
+        """Env steps simulated since construction (``num_envs`` per :meth:`step`)."""
 
         # zero-copy views of the simulation
         self._q = wp.to_torch(self.sim.joint_q)
@@ -217,6 +219,7 @@ class MentorEnv:
         self.pmtg.step(action, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()
+        self.total_env_steps += self.num_envs
         self.episode_step += 1
 
         q, qd = self._q, self._qd

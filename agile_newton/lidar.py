@@ -143,7 +143,7 @@ class Lidar:
         )
         """Unit ray directions in the sensor frame, shape [ray_count]."""
         self.depth = wp.ones((world_count, self.ray_directions.shape[0]), dtype=wp.float32, device=device)
-        """Latest scans, normalised depth in [0, 1], shape [world_count, ray_count] (``wp.to_torch`` views it)."""
+        """Latest scans, normalised depth in [0, 1], shape [world_count, ray_count]; torch-viewable."""
 
     @property
     def ray_count(self) -> int:
@@ -158,7 +158,15 @@ class Lidar:
 
         Returns:
             :attr:`depth`, overwritten in place.
+
+        Raises:
+            ValueError: ``body_q`` does not hold one pose per model body.
         """
+        if body_q.shape != (self.model.body_count,) or body_q.dtype != wp.transform:
+            raise ValueError(
+                f"body_q must be a transform array of shape ({self.model.body_count},), "
+                f"got {body_q.dtype.__name__} {body_q.shape}"
+            )
         wp.launch(
             lidar_scan,
             dim=self.depth.shape,

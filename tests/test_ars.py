@@ -20,19 +20,20 @@ class BanditEnv:
     action_dim = 2
     obs_layout = {"lidar": (0, 3)}
 
-    def __init__(self, population: int, envs_per_member: int, targets: torch.Tensor, seed: int = 0):
+    def __init__(self, population: int, envs_per_member: int, targets: torch.Tensor, device: str = "cpu"):
         self.population = population
         self.num_envs = population * envs_per_member
-        self.device = torch.device("cpu")
-        self.obs = torch.randn(self.num_envs, self.obs_dim, generator=torch.Generator().manual_seed(seed))
-        self.targets = targets.repeat_interleave(envs_per_member, dim=0)
+        self.device = torch.device(device)
+        obs = torch.randn(self.num_envs, self.obs_dim, generator=torch.Generator().manual_seed(0))
+        self.obs = obs.to(self.device)
+        self.targets = targets.to(self.device).repeat_interleave(envs_per_member, dim=0)
 
     def reset(self, *, seed=None):
         return self.obs.clone()
 
     def step(self, actions):
         reward = -(actions - self.targets).square().sum(-1)
-        done = torch.ones(self.num_envs, dtype=torch.bool)
+        done = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         return self.obs.clone(), reward, done, ~done, {"final_obs": self.obs.clone()}
 
 
@@ -59,15 +60,21 @@ class CountingEnv:
         reward = torch.where(first, 1.0, 100.0)
         terminated = self.t == index + 1
         success = terminated & (index % 2 == 0)
-        return torch.zeros(self.num_envs, 1), reward, terminated, torch.zeros_like(terminated), {"success": success}
+        return (
+            torch.zeros(self.num_envs, 1),
+            reward,
+            terminated,
+            torch.zeros_like(terminated),
+            {"success": success},
+        )
 
 
-def test_learns_toy_task_to_near_optimum():
-    eval_env = PointMassEnv(256, seed=1)
+def test_learns_toy_task_to_near_optimum(device):
+    eval_env = PointMassEnv(256, seed=1, device=device)
     optimum = run_first_episodes(eval_env, eval_env.optimal_actions, horizon=50, seed=2).per_member(1)
     config = ARSConfig(num_directions=16, num_top_directions=16, step_size=0.03, noise_std=0.05, horizon=50)
-    ars = ARS(PointMassEnv.obs_dim, PointMassEnv.action_dim, 1, config=config, device="cpu", seed=0)
-    env = PointMassEnv(ars.num_envs, seed=0)
+    ars = ARS(PointMassEnv.obs_dim, PointMassEnv.action_dim, 1, config=config, device=device, seed=0)
+    env = PointMassEnv(ars.num_envs, seed=0, device=device)
     start = time.perf_counter()
     for _ in range(60):
         ars.train_iteration(env)
@@ -81,13 +88,16 @@ def test_learns_toy_task_to_near_optimum():
 
 def test_update_matches_reference_formula():
     population, n, b, alpha, nu = 2, 4, 2, 0.05, 0.1
-    config = ARSConfig(num_directions=n, num_top_directions=b, step_size=alpha, noise_std=nu, hidden_dims=(8,))
+    config = ARSConfig(
+        num_directions=n, num_top_directions=b, step_size=alpha, noise_std=nu, hidden_dims=(8,)
+    )
     ars = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, population, config=config, device="cpu", seed=0)
     ars.params.normal_(generator=torch.Generator().manual_seed(3))
     env = BanditEnv(population, 2 * n, torch.tensor([[0.5, -0.5], [1.0, 2.0]]))
     theta = ars.params.clone().numpy()
     deltas = torch.randn(
-        (population, n, ars.policy.num_params), generator=torch.Generator().set_state(ars.generator.get_state())
+        (population, n, ars.policy.num_params),
+        generator=torch.Generator().set_state(ars.generator.get_state()),
     )
 
     metrics = ars.train_iteration(env)
@@ -113,13 +123,13 @@ def test_update_matches_reference_formula():
     assert ars.normalizer.count.tolist() == [2 * n, 2 * n]
 
 
-def test_members_are_independent():
+def test_members_are_independent(device):
     """Changing member 0's task changes only member 0's parameters and statistics."""
     config = ARSConfig(num_directions=4, num_top_directions=2, hidden_dims=(8,))
     trained = []
     for target0 in ([0.5, -0.5], [-3.0, 1.0]):
-        ars = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 2, config=config, device="cpu", seed=0)
-        env = BanditEnv(2, 8, torch.tensor([target0, [1.0, 2.0]]))
+        ars = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 2, config=config, device=device, seed=0)
+        env = BanditEnv(2, 8, torch.tensor([target0, [1.0, 2.0]]), device=device)
         for _ in range(3):
             ars.train_iteration(env)
         trained.append(ars)
@@ -159,23 +169,23 @@ def test_evaluate_uses_unperturbed_policies():
     torch.testing.assert_close(single.act_deterministic(env.obs[3:]), actions[3:])
 
 
-def test_state_dict_round_trip_and_warm_start():
+def test_state_dict_round_trip_and_warm_start(device):
     config = ARSConfig(num_directions=4, num_top_directions=2, hidden_dims=(8,))
-    ars = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 2, config=config, device="cpu", seed=0)
-    env = BanditEnv(2, 8, torch.tensor([[0.5, -0.5], [1.0, 2.0]]))
+    ars = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 2, config=config, device=device, seed=0)
+    env = BanditEnv(2, 8, torch.tensor([[0.5, -0.5], [1.0, 2.0]]), device=device)
     for _ in range(2):
         ars.train_iteration(env)
     buffer = io.BytesIO()
     torch.save(ars.state_dict(), buffer)
     buffer.seek(0)
-    restored = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 2, config=config, device="cpu", seed=9)
+    restored = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 2, config=config, device=device, seed=9)
     restored.load_state_dict(torch.load(buffer))
     assert torch.equal(restored.act_deterministic(env.obs), ars.act_deterministic(env.obs))
     ars.train_iteration(env)
     restored.train_iteration(env)
     assert torch.equal(restored.params, ars.params)
 
-    warm = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 3, config=config, device="cpu", seed=4)
+    warm = ARS(BanditEnv.obs_dim, BanditEnv.action_dim, 3, config=config, device=device, seed=4)
     warm.load_member_state_dict(ars.member_state_dict(0))
     obs = env.obs[:8]
     expected = ars.act_deterministic(env.obs)[:8]

@@ -175,3 +175,5 @@ def test_rejects_bad_options():
         Lidar(model, state.shape_ids, max_range=0.0)
     with pytest.raises(ValueError, match="sensor_body"):
         Lidar(model, state.shape_ids, sensor_body=1)
+    with pytest.raises(ValueError, match="body_q"):
+        Lidar(model, state.shape_ids).compute(wp.zeros(3, dtype=wp.transform, device="cpu"))

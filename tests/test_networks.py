@@ -18,9 +18,9 @@ OBS_DIM = 27
 ACTION_DIM = 5
 
 
-def make_actor_critic(population: int, seed: int = 0) -> PopulationActorCritic:
+def make_actor_critic(population: int, seed: int = 0, device: str = "cpu") -> PopulationActorCritic:
     return PopulationActorCritic(
-        LAYOUT, OBS_DIM, ACTION_DIM, population, generator=torch.Generator().manual_seed(seed), device="cpu"
+        LAYOUT, OBS_DIM, ACTION_DIM, population, generator=torch.Generator().manual_seed(seed), device=device
     )
 
 
@@ -42,7 +42,11 @@ def test_paper_sizes_and_shapes():
         (16, 4),
     ]
     assert [layer.weight.shape[2] for layer in net.policy.layers if hasattr(layer, "weight")] == [256, 128, 5]
-    assert [layer.weight.shape[2] for layer in net.value_head.layers if hasattr(layer, "weight")] == [512, 256, 1]
+    assert [layer.weight.shape[2] for layer in net.value_head.layers if hasattr(layer, "weight")] == [
+        512,
+        256,
+        1,
+    ]
     assert net.actor_proprio.layers[0].weight.shape == (3, OBS_DIM - 20, 128)
     obs = torch.randn(3, 7, OBS_DIM)
     assert net.action_mean(obs).shape == (3, 7, ACTION_DIM)
@@ -50,22 +54,22 @@ def test_paper_sizes_and_shapes():
     assert net.action_std.shape == (3, ACTION_DIM)
 
 
-def test_batched_output_equals_member_alone():
+def test_batched_output_equals_member_alone(device):
     population = 3
-    net = make_actor_critic(population)
-    obs = torch.randn(population, 9, OBS_DIM)
+    net = make_actor_critic(population, device=device)
+    obs = torch.randn(population, 9, OBS_DIM, device=device)
     mean, value = net.action_mean(obs), net.value(obs)
     for p in range(population):
-        single = make_actor_critic(1, seed=99)
+        single = make_actor_critic(1, seed=99, device=device)
         load_member_state_dict(single, member_state_dict(net, p))
         torch.testing.assert_close(single.action_mean(obs[p : p + 1])[0], mean[p])
         torch.testing.assert_close(single.value(obs[p : p + 1])[0], value[p])
         torch.testing.assert_close(single.action_std[0], net.action_std[p])
 
 
-def test_members_do_not_share_gradients():
-    net = make_actor_critic(2)
-    obs = torch.randn(2, 5, OBS_DIM)
+def test_members_do_not_share_gradients(device):
+    net = make_actor_critic(2, device=device)
+    obs = torch.randn(2, 5, OBS_DIM, device=device)
     (net.action_mean(obs)[0].sum() + net.value(obs)[0].sum()).backward()
     for name, param in net.named_parameters():
         if name == "log_std":
@@ -94,7 +98,7 @@ def test_members_and_seeds_initialise_differently():
     weight = a.value_head.layers[0].weight
     assert not torch.equal(weight[0], weight[1])
     assert not torch.equal(weight, b.value_head.layers[0].weight)
-    for (name, x), (_, y) in zip(a.state_dict().items(), a_again.state_dict().items()):
+    for (name, x), (_, y) in zip(a.state_dict().items(), a_again.state_dict().items(), strict=True):
         assert torch.equal(x, y), name
 
 

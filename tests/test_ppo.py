@@ -26,9 +26,9 @@ def make_ppo(env: PointMassEnv, seed: int = 0, **overrides) -> PPO:
     return PPO.for_env(env, config=PPOConfig(**{**SMALL, **overrides}), seed=seed)
 
 
-def test_learns_toy_task_to_near_optimum():
-    env = PointMassEnv(64, seed=0)
-    eval_env = PointMassEnv(256, seed=1)
+def test_learns_toy_task_to_near_optimum(device):
+    env = PointMassEnv(64, seed=0, device=device)
+    eval_env = PointMassEnv(256, seed=1, device=device)
     optimum = run_first_episodes(eval_env, eval_env.optimal_actions, horizon=50, seed=2).per_member(1)
     ppo = make_ppo(
         env,
@@ -51,15 +51,17 @@ def test_learns_toy_task_to_near_optimum():
     assert elapsed < 20.0
 
 
-def test_members_learn_only_from_their_own_envs():
+def test_members_learn_only_from_their_own_envs(device):
     """Changing member 0's data changes member 0's update and leaves member 1's bit for bit."""
     trained = []
     for perturb in (False, True):
-        env = PointMassEnv(8, population=2, seed=0)
+        env = PointMassEnv(8, population=2, seed=0, device=device)
         ppo = make_ppo(env)
         obs = ppo.rollout(env, env.reset(seed=0))
         if perturb:
-            ppo.storage.rewards[:, :4] += 5.0 * torch.randn(8, 4, generator=torch.Generator().manual_seed(1))
+            ppo.storage.rewards[:, :4] += 5.0 * torch.randn(
+                8, 4, generator=torch.Generator().manual_seed(1)
+            ).to(device)
             ppo.storage.observations[:, :4] *= -1.0
             ppo.compute_returns(obs)
         ppo.update()
@@ -71,15 +73,15 @@ def test_members_learn_only_from_their_own_envs():
     assert a.learning_rate[1] == b.learning_rate[1]
 
 
-def test_adaptive_learning_rate_is_per_member():
-    env = PointMassEnv(8, population=2, seed=0)
+def test_adaptive_learning_rate_is_per_member(device):
+    env = PointMassEnv(8, population=2, seed=0, device=device)
     ppo = make_ppo(env, num_learning_epochs=1, num_mini_batches=1)
     ppo.rollout(env, env.reset(seed=0))
     ppo.storage.action_mean[:, :4] += 1.0  # member 0's behaviour policy looks far from its current one
     metrics = ppo.update()
     lr = ppo.config.learning_rate
     assert metrics["kl"][0] > 2 * ppo.config.desired_kl > metrics["kl"][1]
-    torch.testing.assert_close(ppo.learning_rate, torch.tensor([lr / 1.5, lr * 1.5]))
+    torch.testing.assert_close(ppo.learning_rate.cpu(), torch.tensor([lr / 1.5, lr * 1.5]))
 
 
 def test_gradient_clipping_is_per_member():
@@ -150,8 +152,8 @@ def test_gae_bootstraps_truncation_but_not_termination():
     torch.testing.assert_close(ppo.storage.advantages[1, 1], rewards[1, 1] - values[1, 1])
 
 
-def test_state_dict_round_trip_gives_identical_actions():
-    env = PointMassEnv(8, population=2, seed=0)
+def test_state_dict_round_trip_gives_identical_actions(device):
+    env = PointMassEnv(8, population=2, seed=0, device=device)
     ppo = make_ppo(env, seed=0)
     obs = env.reset(seed=0)
     for _ in range(2):
@@ -159,27 +161,27 @@ def test_state_dict_round_trip_gives_identical_actions():
     buffer = io.BytesIO()
     torch.save(ppo.state_dict(), buffer)
     buffer.seek(0)
-    restored = make_ppo(PointMassEnv(8, population=2, seed=5), seed=123)
+    restored = make_ppo(PointMassEnv(8, population=2, seed=5, device=device), seed=123)
     restored.load_state_dict(torch.load(buffer))
     assert torch.equal(restored.act_deterministic(obs), ppo.act_deterministic(obs))
     assert torch.equal(restored.act(obs), ppo.act(obs))
     assert torch.equal(restored.learning_rate, ppo.learning_rate)
 
 
-def test_warm_start_all_members_from_one():
-    env = PointMassEnv(8, population=2, seed=0)
+def test_warm_start_all_members_from_one(device):
+    env = PointMassEnv(8, population=2, seed=0, device=device)
     source = make_ppo(env, seed=0)
     obs = env.reset(seed=0)
     for _ in range(2):
         obs, _ = source.train_iteration(env, obs)
-    target_env = PointMassEnv(12, population=3, seed=0)
+    target_env = PointMassEnv(12, population=3, seed=0, device=device)
     target = make_ppo(target_env, seed=7)
     target.load_member_state_dict(source.member_state_dict(1))
     expected = source.act_deterministic(obs)[4:]
     actions = target.act_deterministic(obs[4:].repeat(3, 1)).view(3, 4, -1)
     for p in range(3):
         torch.testing.assert_close(actions[p], expected)
-    assert torch.equal(target.learning_rate, torch.full((3,), target.config.learning_rate))
+    assert torch.equal(target.learning_rate.cpu(), torch.full((3,), target.config.learning_rate))
 
 
 def test_seeds_repeat_and_differ():
@@ -197,8 +199,8 @@ def test_seeds_repeat_and_differ():
     assert not torch.allclose(first[0], first[1])
 
 
-def test_update_returns_per_member_metrics():
-    env = PointMassEnv(8, population=2, seed=0)
+def test_update_returns_per_member_metrics(device):
+    env = PointMassEnv(8, population=2, seed=0, device=device)
     ppo = make_ppo(env)
     _, metrics = ppo.train_iteration(env, env.reset(seed=0))
     expected = {

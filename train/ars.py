@@ -90,7 +90,9 @@ class ARS:
         self.params = self.policy.init_params(
             population, generator=torch.Generator().manual_seed(seed), device=self.device
         )
-        self.normalizer = RunningNormalizer(population, obs_dim, clip=config.observation_clip, device=self.device)
+        self.normalizer = RunningNormalizer(
+            population, obs_dim, clip=config.observation_clip, device=self.device
+        )
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
 
     @classmethod
@@ -149,9 +151,7 @@ class ARS:
                 f"env has {env.num_envs} in {env.population}"
             )
         p, n, b = self.population, cfg.num_directions, cfg.num_top_directions
-        deltas = torch.randn(
-            (p, n, self.policy.num_params), generator=self.generator, device=self.device
-        )
+        deltas = torch.randn((p, n, self.policy.num_params), generator=self.generator, device=self.device)
         signs = torch.tensor([1.0, -1.0], device=self.device).view(1, 1, 2, 1)
         perturbed = self.params.view(p, 1, 1, -1) + cfg.noise_std * signs * deltas.unsqueeze(2)
         perturbed = perturbed.reshape(p * n * 2, -1)
@@ -186,7 +186,9 @@ class ARS:
         metrics["update_norm"] = step.norm(dim=1)
         return metrics
 
-    def evaluate(self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None) -> dict[str, torch.Tensor]:
+    def evaluate(
+        self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None
+    ) -> dict[str, torch.Tensor]:
         """Runs the unperturbed policies for one episode per env (resets ``env``).
 
         Args:
@@ -198,7 +200,10 @@ class ARS:
             ``return_mean``, ``return_max``, ``length_mean``, ``success_rate``, each ``(P,)``.
         """
         outcome = run_first_episodes(
-            env, self.act_deterministic, horizon=self.config.horizon if horizon is None else horizon, seed=seed
+            env,
+            self.act_deterministic,
+            horizon=self.config.horizon if horizon is None else horizon,
+            seed=seed,
         )
         return outcome.per_member(self.population)
 

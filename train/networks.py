@@ -138,7 +138,7 @@ class PopulationMLP(nn.Module):
         if len(dims) < 2:
             raise ValueError(f"an MLP needs an input and an output width, got {tuple(dims)}")
         layers: list[nn.Module] = []
-        for i, (fan_in, fan_out) in enumerate(zip(dims[:-1], dims[1:])):
+        for i, (fan_in, fan_out) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
             last = i == len(dims) - 2
             gain = output_gain if last else math.sqrt(2.0)
             layers.append(
@@ -338,7 +338,7 @@ class ARSPolicy:
             hidden_dims: Hidden layer widths.
         """
         dims = (obs_dim, *hidden_dims, action_dim)
-        self.layer_shapes: tuple[tuple[int, int], ...] = tuple(zip(dims[:-1], dims[1:]))
+        self.layer_shapes: tuple[tuple[int, int], ...] = tuple(zip(dims[:-1], dims[1:], strict=True))
         self.num_params = sum(fan_in * fan_out + fan_out for fan_in, fan_out in self.layer_shapes)
 
     def init_params(
@@ -423,7 +423,9 @@ def load_member_state_dict(
     """
     own = module.state_dict()
     if own.keys() != state.keys():
-        raise KeyError(f"state keys differ: missing {own.keys() - state.keys()}, extra {state.keys() - own.keys()}")
+        raise KeyError(
+            f"state keys differ: missing {own.keys() - state.keys()}, extra {state.keys() - own.keys()}"
+        )
     for name, tensor in own.items():
         value = state[name].to(device=tensor.device, dtype=tensor.dtype)
         if members is None:

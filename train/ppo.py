@@ -178,7 +178,7 @@ class PopulationAdam:
         self.steps += 1.0
         step_size = self.lr / (1.0 - beta1**self.steps)
         bias_correction2_sqrt = (1.0 - beta2**self.steps).sqrt()
-        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq):
+        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
             if p.grad is None:
                 continue
             m.lerp_(p.grad, 1.0 - beta1)
@@ -213,7 +213,9 @@ class PopulationAdam:
         """Restores a state returned by :meth:`state_dict`."""
         self.lr.copy_(state["lr"])
         self.steps.copy_(state["steps"])
-        for own, saved in zip((*self.exp_avg, *self.exp_avg_sq), (*state["exp_avg"], *state["exp_avg_sq"])):
+        for own, saved in zip(
+            (*self.exp_avg, *self.exp_avg_sq), (*state["exp_avg"], *state["exp_avg_sq"]), strict=True
+        ):
             own.copy_(saved)
 
 
@@ -430,7 +432,8 @@ class PPO:
         bootstrap = truncated & ~terminated
         stored = rewards.float()
         if bool(bootstrap.any()):
-            final_values = self.actor_critic.value(self._normalize(info["final_obs"], update=False)).reshape(-1)
+            final_obs = self._normalize(info["final_obs"], update=False)
+            final_values = self.actor_critic.value(final_obs).reshape(-1)
             stored = stored + self.config.gamma * torch.where(bootstrap, final_values, 0.0)
         storage.rewards[t] = stored
         storage.dones[t] = done
@@ -488,7 +491,9 @@ class PPO:
                 (self.population, num_samples), generator=self.generator, device=self.device
             ).argsort(dim=1)
             for idx in order.tensor_split(cfg.num_mini_batches, dim=1):
-                metrics = self._learn_minibatch({key: _gather_samples(value, idx) for key, value in data.items()})
+                metrics = self._learn_minibatch(
+                    {key: _gather_samples(value, idx) for key, value in data.items()}
+                )
                 for key, value in metrics.items():
                     totals[key] = totals.get(key, 0.0) + value
                 num_updates += 1
@@ -510,10 +515,14 @@ class PPO:
         with torch.no_grad():
             old_mean, old_std = batch["old_mean"], batch["old_std"]
             kl = (
-                torch.log(dist.stddev / old_std)
-                + (old_std.square() + (old_mean - dist.mean).square()) / (2.0 * dist.variance)
-                - 0.5
-            ).sum(-1).mean(dim=1)
+                (
+                    torch.log(dist.stddev / old_std)
+                    + (old_std.square() + (old_mean - dist.mean).square()) / (2.0 * dist.variance)
+                    - 0.5
+                )
+                .sum(-1)
+                .mean(dim=1)
+            )
             if cfg.schedule == "adaptive":
                 lr = self.optimizer.lr
                 lr = torch.where(kl > 2.0 * cfg.desired_kl, lr / 1.5, lr)
@@ -599,7 +608,9 @@ class PPO:
         self._finished_length_sum = zeros.clone()
         self._finished_success = zeros.clone()
 
-    def _track_episodes(self, rewards: torch.Tensor, done: torch.Tensor, success: torch.Tensor | None) -> None:
+    def _track_episodes(
+        self, rewards: torch.Tensor, done: torch.Tensor, success: torch.Tensor | None
+    ) -> None:
         self._episode_return += rewards
         self._episode_length += 1.0
         finished = done.view(self.population, -1)

@@ -1,0 +1,276 @@
+"""Train one stage of the mentor pipeline (the paper's Algorithm 1) for a whole population at once.
+
+Example::
+
+    python -m train.stage --stage 1 --num-envs 64
+    python -m train.stage --stage 2 --num-envs 64 --run-dir runs/gap
+    python -m train.stage --stage 1 --resume --run-dir runs/gap
+
+Stage 1 draws one mentor per member and trains every member in one batched world. Stages 2
+and 3 start every member from the previous stage's best policy with the best mentor fixed.
+The baseline trains without a mentor on the final task. After training, every member is
+evaluated on the end state of the stage's curriculum; the best one becomes the stage result.
+
+Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``metrics.csv``
+(per member and iteration), ``last.pt`` (full trainer state, for ``--resume``), ``best.pt``
+(the best member's policy, normaliser, mentor and config) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import tyro
+from tqdm import tqdm
+
+from agile_newton.task import MentorRanges, Stage, TaskName, final_task, make_task
+from train import checkpoint
+from train.ars import ARS, ARSConfig
+from train.ppo import PPO, PPOConfig
+
+PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
+METRIC_FIELDS = ("iteration", "env_steps", "member", "train_return", "train_success", "eval_return",
+                 "eval_success", "progress")
+
+
+@dataclasses.dataclass(kw_only=True)
+class StageArgs:
+    """Options of one training stage."""
+
+    stage: Stage = "1"
+    """Stage: 1 (find the mentor), 2 (random gap start), 3 (mentor dropout) or baseline (no mentor)."""
+    task: TaskName = "gap"
+    """Course: gap (0.9 m) or hurdle (0.2 m hurdle in a 0.45 m gap)."""
+    algo: Literal["ppo", "ars"] = "ppo"
+    """Learning algorithm."""
+    num_envs: int = 64
+    """Parallel envs in the batched world (for ARS: population x 2 x directions)."""
+    population: int = 4
+    """Members trained at once; each gets num_envs / population envs (and in stage 1 its own mentor)."""
+    iterations: int = 4
+    """Training iterations (PPO: one rollout + update; ARS: one random-search step)."""
+    device: str = "cpu"
+    """Device for simulation and learning: cpu or cuda:N."""
+    seed: int = 0
+    """Seed of mentors, initialisation, exploration and course draws."""
+    run_dir: Path = Path("runs/default")
+    """Directory of this run; each stage writes to RUN_DIR/stage_<stage>/."""
+    resume: bool = False
+    """Continue an interrupted stage from RUN_DIR/stage_<stage>/last.pt."""
+    eval_envs_per_member: int = 4
+    """Evaluation episodes per member on the final task after training."""
+    eval_every: int = 0
+    """Also evaluate every N iterations for the learning curves (0: only at the end)."""
+    mentor_ranges: MentorRanges = MentorRanges()
+    """Stage-1 mentor sampling ranges."""
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(num_steps_per_env=24))
+    """PPO hyperparameters."""
+    ars: ARSConfig = dataclasses.field(default_factory=ARSConfig)
+    """ARS hyperparameters."""
+
+    @property
+    def stage_dir(self) -> Path:
+        return self.run_dir / f"stage_{self.stage}"
+
+
+def validate(args: StageArgs) -> None:
+    """Raise ``ValueError`` for options that cannot work."""
+    if args.num_envs <= 0:
+        raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
+    if args.population <= 0:
+        raise ValueError(f"--population must be positive, got {args.population}")
+    if args.num_envs % args.population:
+        raise ValueError(f"--population {args.population} does not divide --num-envs {args.num_envs}")
+    if args.iterations <= 0:
+        raise ValueError(f"--iterations must be positive, got {args.iterations}")
+    if args.eval_envs_per_member <= 0:
+        raise ValueError(f"--eval-envs-per-member must be positive, got {args.eval_envs_per_member}")
+    if args.algo == "ars" and args.num_envs != args.population * 2 * args.ars.num_directions:
+        raise ValueError(
+            f"ARS needs --num-envs = population x 2 x directions = "
+            f"{args.population * 2 * args.ars.num_directions}, got {args.num_envs}"
+        )
+    if args.stage == "baseline" and args.algo != "ppo":
+        raise ValueError("the baseline trains with PPO (--algo ppo)")
+
+
+def _make_trainer(args: StageArgs, env):
+    if args.algo == "ppo":
+        return PPO.for_env(env, config=args.ppo, seed=args.seed)
+    return ARS.for_env(env, config=args.ars, seed=args.seed)
+
+
+def _previous_result(args: StageArgs) -> dict | None:
+    previous = PREVIOUS_STAGE.get(args.stage)
+    if previous is None:
+        return None
+    path = args.run_dir / f"stage_{previous}" / "best.pt"
+    if not path.is_file():
+        raise checkpoint.CheckpointError(
+            f"--stage {args.stage} needs the stage-{previous} result {path}; run --stage {previous} first"
+        )
+    best = checkpoint.load(path, what=f"stage-{previous} result")
+    if best.get("algo") != args.algo:
+        raise checkpoint.CheckpointError(f"{path} was trained with {best.get('algo')}, not --algo {args.algo}")
+    return best
+
+
+def _initial_mentors(args: StageArgs, previous: dict | None) -> np.ndarray:
+    if previous is not None:
+        return np.asarray(previous["mentor"], np.float32)
+    return args.mentor_ranges.sample(args.population, np.random.default_rng(args.seed))
+
+
+def _evaluate(args: StageArgs, trainer, task, mentors: np.ndarray) -> dict[str, torch.Tensor]:
+    from agile_newton.env import MentorEnv  # noqa: PLC0415
+
+    env = MentorEnv(args.population * args.eval_envs_per_member, population=args.population,
+                    task=final_task(task), device=args.device, seed=args.seed + 1000, mentors=mentors)
+    return trainer.evaluate(env, horizon=env.max_episode_steps, seed=args.seed + 1000)
+
+
+def _write_metrics(path: Path, rows: list[dict]) -> None:
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerows(rows)
+
+
+def _truncate_metrics(path: Path, iterations_done: int) -> None:
+    """Drop metric rows past the checkpoint, so a resumed run does not log an iteration twice."""
+    if not path.exists():
+        return
+    with path.open(newline="") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < iterations_done]
+    path.unlink()
+    if rows:
+        _write_metrics(path, rows)
+
+
+def _float(x) -> float:
+    return float(x) if x is not None and math.isfinite(float(x)) else float("nan")
+
+
+def run_stage(args: StageArgs) -> dict:
+    """Train one stage and return its summary (also written to ``summary.json``)."""
+    from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps --help fast)
+
+    validate(args)
+    out = args.stage_dir
+    task = make_task(args.stage, args.task)
+    previous = _previous_result(args)
+    last_path = out / "last.pt"
+    resumed = None
+    if args.resume:
+        if not last_path.is_file():
+            raise checkpoint.CheckpointError(f"--resume: no checkpoint at {last_path}")
+        resumed = checkpoint.load(last_path)
+    elif last_path.exists() or (out / "best.pt").exists():
+        raise ValueError(f"{out} already holds a stage result; pass --resume or choose another --run-dir")
+
+    mentors = resumed["mentors"] if resumed is not None else _initial_mentors(args, previous)
+    env = MentorEnv(args.num_envs, population=args.population, task=task, device=args.device,
+                    seed=args.seed, mentors=mentors)
+    trainer = _make_trainer(args, env)
+    start_iteration, env_steps = 0, 0
+    if resumed is not None:
+        trainer.load_state_dict(resumed["trainer"])
+        start_iteration, env_steps = resumed["iteration"], resumed["env_steps"]
+        _truncate_metrics(out / "metrics.csv", start_iteration)
+    elif previous is not None:
+        trainer.load_member_state_dict(previous["policy"])
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint.save_json({"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
+                         out / "config.json")
+
+    obs = env.reset(seed=args.seed + start_iteration)
+    bar = tqdm(range(start_iteration, args.iterations), initial=start_iteration, total=args.iterations,
+               desc=f"stage {args.stage}", unit="it", file=sys.stderr, dynamic_ncols=True)
+    for iteration in bar:
+        env.set_progress(iteration / args.iterations)
+        t0 = time.perf_counter()
+        steps_before = env.total_env_steps
+        if args.algo == "ppo":
+            obs, _ = trainer.train_iteration(env, obs)
+            stats = trainer.episode_statistics()
+            train_return, train_success = stats["return_mean"], stats["success_rate"]
+        else:
+            stats = trainer.train_iteration(env, seed=args.seed + iteration)
+            train_return = stats["return_mean"]
+            train_success = stats.get("success_rate", torch.full((args.population,), float("nan")))
+        env_steps += env.total_env_steps - steps_before
+        steps_per_s = (env.total_env_steps - steps_before) / (time.perf_counter() - t0)
+        evaluation = None
+        if args.eval_every and (iteration + 1) % args.eval_every == 0 and iteration + 1 < args.iterations:
+            evaluation = _evaluate(args, trainer, task, env.mentors.cpu().numpy())
+        rows = [
+            {
+                "iteration": iteration, "env_steps": env_steps, "member": p,
+                "train_return": _float(train_return[p]), "train_success": _float(train_success[p]),
+                "eval_return": _float(evaluation["return_mean"][p]) if evaluation else float("nan"),
+                "eval_success": _float(evaluation["success_rate"][p]) if evaluation else float("nan"),
+                "progress": env.progress,
+            }
+            for p in range(args.population)
+        ]
+        _write_metrics(out / "metrics.csv", rows)
+        checkpoint.save({"trainer": trainer.state_dict(), "iteration": iteration + 1, "env_steps": env_steps,
+                         "mentors": env.mentors.cpu().numpy()}, last_path)
+        returns = np.array([r["train_return"] for r in rows])
+        finite = returns[np.isfinite(returns)]
+        bar.set_postfix(best=f"{finite.max():.2f}" if finite.size else "-",
+                        mean=f"{finite.mean():.2f}" if finite.size else "-", sps=f"{steps_per_s:.0f}")
+    bar.close()
+
+    mentors_np = env.mentors.cpu().numpy()
+    evaluation = _evaluate(args, trainer, task, mentors_np)
+    eval_return = evaluation["return_mean"].cpu()
+    best = int(torch.nan_to_num(eval_return, nan=-math.inf).argmax())
+    _write_metrics(out / "metrics.csv", [
+        {"iteration": args.iterations, "env_steps": env_steps, "member": p, "train_return": float("nan"),
+         "train_success": float("nan"), "eval_return": _float(eval_return[p]),
+         "eval_success": _float(evaluation["success_rate"][p]), "progress": 1.0}
+        for p in range(args.population)
+    ])
+    checkpoint.save({
+        "algo": args.algo, "stage": args.stage, "task": args.task, "member": best,
+        "policy": trainer.member_state_dict(best), "mentor": mentors_np[best],
+        "config": dataclasses.asdict(args.ppo if args.algo == "ppo" else args.ars),
+        "eval_return": float(eval_return[best]),
+    }, out / "best.pt")
+    summary = {
+        "stage": args.stage, "task": args.task, "algo": args.algo, "population": args.population,
+        "num_envs": args.num_envs, "iterations": args.iterations, "env_steps": env_steps, "best_member": best,
+        "best_mentor": [float(v) for v in mentors_np[best]],
+        "eval_return": [_float(v) for v in eval_return],
+        "eval_success_rate": [_float(v) for v in evaluation["success_rate"].cpu()],
+        "best_eval_return": _float(eval_return[best]),
+    }
+    checkpoint.save_json(summary, out / "summary.json")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = tyro.cli(StageArgs, args=argv, description=__doc__.split("\n\n")[0])
+    try:
+        summary = run_stage(args)
+    except (ValueError, checkpoint.CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(f"stage {summary['stage']}: best member {summary['best_member']} "
+          f"eval return {summary['best_eval_return']:.3f}, {summary['env_steps']} env steps, "
+          f"results in {args.stage_dir}")
+
+
+if __name__ == "__main__":
+    main()
