@@ -6,6 +6,11 @@ Prints one JSON object on stdout. Every figure is timed in this run:
   substeps, Newton step), timed through :meth:`agile_newton.sim.A1Sim.step`.
 * ``bare_physics_steps_per_s``: the same model stepped with the PD torque written straight
   into ``joint_f`` (no actuator model).
+* ``policy_steps_per_s``: env-steps per second of :meth:`agile_newton.env.MentorEnv.step`
+  with random actions (PMTG, 10 physics steps, reward, resets, observations with LiDAR).
+* ``lidar_rays_per_s`` and ``lidar_fraction``: LiDAR rays cast per second, and the LiDAR's
+  share of the policy step's wall time (the env scans twice per step: before and after
+  auto-resets).
 * ``pybullet_steps_per_s`` / ``mujoco_c_steps_per_s``: one A1 from the same URDF, same PD at
   1 ms, stepped from a Python loop (PyBullet 3, MuJoCo C through Newton's MuJoCo model of one
   world).
@@ -49,6 +54,8 @@ class Args:
     """Contact detection: MuJoCo Warp's own, Newton's CollisionPipeline, or time both."""
     skip_references: bool = False
     """Skip the PyBullet and MuJoCo C references."""
+    skip_env: bool = False
+    """Skip the environment and LiDAR measurement."""
 
 
 @wp.kernel
@@ -90,6 +97,31 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
     return {"physics_steps_per_s": env_steps / full_s, "bare_physics_steps_per_s": env_steps / bare_s}
 
 
+def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
+    """Time :meth:`MentorEnv.step` with random actions, and the LiDAR scan alone."""
+    import torch  # noqa: PLC0415
+
+    from agile_newton.env import MentorEnv  # noqa: PLC0415
+    from agile_newton.sim import SimConfig  # noqa: PLC0415
+
+    env = MentorEnv(args.num_envs, device=args.device, sim_config=SimConfig(use_mujoco_contacts=use_mujoco_contacts))
+    env.reset(seed=0)
+    generator = torch.Generator(device=env.device).manual_seed(0)
+
+    def env_step():
+        env.step(torch.rand(env.num_envs, env.action_dim, generator=generator, device=env.device) * 2.0 - 1.0)
+
+    step_s = _time(env_step, steps=args.policy_steps, warmup=args.warmup_steps)
+    scans = 10 * args.policy_steps
+    lidar_s = _time(lambda: env.lidar.compute(env.sim.state.body_q), steps=scans, warmup=1)
+    scans_per_policy_step = 2
+    return {
+        "policy_steps_per_s": args.num_envs * args.policy_steps / step_s,
+        "lidar_rays_per_s": args.num_envs * env.lidar.ray_count * scans / lidar_s,
+        "lidar_fraction": (lidar_s / scans) * scans_per_policy_step / (step_s / args.policy_steps),
+    }
+
+
 def _pd_torque(q: np.ndarray, qd: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
     return kp * (np.asarray(robot.STANDING_POSE) - q) - kd * qd
 
@@ -126,12 +158,7 @@ def measure_pybullet(steps: int) -> float:
             p.setJointMotorControlArray(a1, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client)
             p.stepSimulation(physicsClientId=client)
 
-        for _ in range(100):
-            step()
-        start = time.perf_counter()
-        for _ in range(steps):
-            step()
-        return steps / (time.perf_counter() - start)
+        return steps / _time(step, steps=steps, warmup=100)
     finally:
         p.disconnect(client)
 
@@ -162,12 +189,7 @@ def measure_mujoco_c(steps: int) -> float:
         data.qfrc_applied[motor_qd] = _pd_torque(data.qpos[motor_q], data.qvel[motor_qd], kp, kd)
         mujoco.mj_step(mj_model, data)
 
-    for _ in range(100):
-        step()
-    start = time.perf_counter()
-    for _ in range(steps):
-        step()
-    return steps / (time.perf_counter() - start)
+    return steps / _time(step, steps=steps, warmup=100)
 
 
 def run(args: Args) -> dict:
@@ -189,6 +211,8 @@ def run(args: Args) -> dict:
         best = max(("mujoco_contacts", "newton_contacts"), key=lambda k: result[k]["physics_steps_per_s"])
         result["contacts"] = best.removesuffix("_contacts")
         result.update(result[best])
+    if not args.skip_env:
+        result.update(measure_env(args, use_mujoco_contacts=result["contacts"] == "mujoco"))
     result["actuator_over_bare"] = result["physics_steps_per_s"] / result["bare_physics_steps_per_s"]
     if not args.skip_references:
         result["pybullet_steps_per_s"] = measure_pybullet(args.reference_steps)
