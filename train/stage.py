@@ -12,7 +12,8 @@ The baseline trains without a mentor on the final task. After training, every me
 evaluated on the end state of the stage's curriculum; the best one becomes the stage result.
 
 Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``metrics.csv``
-(per member and iteration), ``last.pt`` (full trainer state, for ``--resume``), ``best.pt``
+(per member and iteration, with the iteration's wall time and, for PPO, the update's share
+of it in seconds), ``last.pt`` (full trainer state, for ``--resume``), ``best.pt``
 (the best member's policy, normaliser, mentor and config) and ``summary.json``.
 """
 
@@ -38,7 +39,7 @@ from train.ppo import PPO, PPOConfig
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
 METRIC_FIELDS = ("iteration", "env_steps", "member", "train_return", "train_success", "eval_return",
-                 "eval_success", "progress")
+                 "eval_success", "progress", "iteration_s", "update_s")
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -201,15 +202,20 @@ def run_stage(args: StageArgs) -> dict:
         t0 = time.perf_counter()
         steps_before = env.total_env_steps
         if args.algo == "ppo":
-            obs, _ = trainer.train_iteration(env, obs)
+            obs = trainer.rollout(env, obs)
+            t_update = time.perf_counter()
+            trainer.update()
+            update_s = time.perf_counter() - t_update
             stats = trainer.episode_statistics()
             train_return, train_success = stats["return_mean"], stats["success_rate"]
         else:
             stats = trainer.train_iteration(env, seed=args.seed + iteration)
             train_return = stats["return_mean"]
             train_success = stats.get("success_rate", torch.full((args.population,), float("nan")))
+            update_s = float("nan")
         env_steps += env.total_env_steps - steps_before
-        steps_per_s = (env.total_env_steps - steps_before) / (time.perf_counter() - t0)
+        iteration_s = time.perf_counter() - t0
+        steps_per_s = (env.total_env_steps - steps_before) / iteration_s
         evaluation = None
         if args.eval_every and (iteration + 1) % args.eval_every == 0 and iteration + 1 < args.iterations:
             evaluation = _evaluate(args, trainer, task, env.mentors.cpu().numpy())
@@ -219,7 +225,7 @@ def run_stage(args: StageArgs) -> dict:
                 "train_return": _float(train_return[p]), "train_success": _float(train_success[p]),
                 "eval_return": _float(evaluation["return_mean"][p]) if evaluation else float("nan"),
                 "eval_success": _float(evaluation["success_rate"][p]) if evaluation else float("nan"),
-                "progress": env.progress,
+                "progress": env.progress, "iteration_s": iteration_s, "update_s": update_s,
             }
             for p in range(args.population)
         ]
@@ -239,7 +245,8 @@ def run_stage(args: StageArgs) -> dict:
     _write_metrics(out / "metrics.csv", [
         {"iteration": args.iterations, "env_steps": env_steps, "member": p, "train_return": float("nan"),
          "train_success": float("nan"), "eval_return": _float(eval_return[p]),
-         "eval_success": _float(evaluation["success_rate"][p]), "progress": 1.0}
+         "eval_success": _float(evaluation["success_rate"][p]), "progress": 1.0,
+         "iteration_s": float("nan"), "update_s": float("nan")}
         for p in range(args.population)
     ])
     checkpoint.save({
