@@ -30,8 +30,12 @@ class SimConfig:
     """Rigid-body, contact and PD step [s] (1 kHz)."""
     action_repeat: int = 10
     """Physics steps per policy step (10 gives a 100 Hz policy)."""
-    use_mujoco_contacts: bool = True
-    """Use MuJoCo Warp's own collision detection; ``False`` uses Newton's CollisionPipeline."""
+    use_mujoco_contacts: bool = False
+    """Use MuJoCo Warp's own collision detection instead of Newton's CollisionPipeline.
+
+    Newton's pipeline is the default: on the 2-core CPU it measured faster at 4 and at 1024
+    envs (``python -m benchmarks.throughput --contacts both``) and keeps the robot standing.
+    """
     base_height: float = 0.30
     """Initial trunk height above the course surface [m]."""
     njmax: int = 160

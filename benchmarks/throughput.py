@@ -50,7 +50,7 @@ class Args:
     """Untimed policy steps before each measurement (kernel loading, graph capture)."""
     reference_steps: int = 2000
     """Timed 1 ms steps of the single-robot PyBullet and MuJoCo C references."""
-    contacts: Literal["mujoco", "newton", "both"] = "mujoco"
+    contacts: Literal["mujoco", "newton", "both"] = "newton"
     """Contact detection: MuJoCo Warp's own, Newton's CollisionPipeline, or time both."""
     skip_references: bool = False
     """Skip the PyBullet and MuJoCo C references."""
