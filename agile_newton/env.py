@@ -263,7 +263,7 @@ class MentorEnv:
         }
         self._mask.copy_(done)
         self._reset_masked()
-        self._write_observations()
+        self._write_observations(scan_mask=self._mask_wp)
         return self.obs, reward, terminated, truncated, info
 
     def _reset_masked(self) -> None:
@@ -286,9 +286,9 @@ class MentorEnv:
         pos = self._q[:, :3]
         self.prev_distance = torch.where(mask, torch.linalg.vector_norm(self.target - pos, dim=1), self.prev_distance)
 
-    def _write_observations(self) -> None:
-        """Fill :attr:`obs` from the current state (LiDAR scan included)."""
-        self.lidar.compute(self.sim.state.body_q)
+    def _write_observations(self, *, scan_mask: wp.array | None = None) -> None:
+        """Fill :attr:`obs` from the current state; the LiDAR scans the ``scan_mask`` envs (default all)."""
+        self.lidar.compute(self.sim.state.body_q, env_mask=scan_mask)
         q, qd = self._q, self._qd
         pos, quat = q[:, :3], q[:, 3:7]
         roll, pitch, yaw = _quat_to_rpy(quat)

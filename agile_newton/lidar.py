@@ -144,17 +144,20 @@ class Lidar:
         """Unit ray directions in the sensor frame, shape [ray_count]."""
         self.depth = wp.ones((world_count, self.ray_directions.shape[0]), dtype=wp.float32, device=device)
         """Latest scans, normalised depth in [0, 1], shape [world_count, ray_count]; torch-viewable."""
+        self._all_envs = wp.full(world_count, True, dtype=wp.bool, device=device)
 
     @property
     def ray_count(self) -> int:
         """Rays per scan."""
         return self.ray_directions.shape[0]
 
-    def compute(self, body_q: wp.array) -> wp.array:
-        """Scan every env from the current body poses.
+    def compute(self, body_q: wp.array, *, env_mask: wp.array | None = None) -> wp.array:
+        """Scan every env (or the masked ones) from the current body poses.
 
         Args:
             body_q: Body poses in the world frame (``state.body_q``), shape [body_count].
+            env_mask: Boolean array of shape [world_count]: scan only these envs, the
+                others keep their last depths. ``None`` scans every env.
 
         Returns:
             :attr:`depth`, overwritten in place.
@@ -179,6 +182,7 @@ class Lidar:
                 self.model.shape_transform,
                 self.model.shape_scale,
                 self.max_range,
+                self._all_envs if env_mask is None else env_mask,
             ],
             outputs=[self.depth],
             device=self.model.device,

@@ -9,8 +9,8 @@ Prints one JSON object on stdout. Every figure is timed in this run:
 * ``policy_steps_per_s``: env-steps per second of :meth:`agile_newton.env.MentorEnv.step`
   with random actions (PMTG, 10 physics steps, reward, resets, observations with LiDAR).
 * ``lidar_rays_per_s`` and ``lidar_fraction``: LiDAR rays cast per second, and the LiDAR's
-  share of the policy step's wall time (the env scans twice per step: before and after
-  auto-resets).
+  share of the policy step's wall time (one full scan per step plus the masked rescan of the
+  envs that auto-reset, timed here as a launch with no env selected).
 * ``pybullet_steps_per_s`` / ``mujoco_c_steps_per_s``: one A1 from the same URDF, same PD at
   1 ms, stepped from a Python loop (PyBullet 3, MuJoCo C through Newton's MuJoCo model of one
   world).
@@ -114,11 +114,12 @@ def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
     step_s = _time(env_step, steps=args.policy_steps, warmup=args.warmup_steps)
     scans = 10 * args.policy_steps
     lidar_s = _time(lambda: env.lidar.compute(env.sim.state.body_q), steps=scans, warmup=1)
-    scans_per_policy_step = 2
+    none = wp.zeros(env.num_envs, dtype=bool, device=env.sim.device)
+    rescan_s = _time(lambda: env.lidar.compute(env.sim.state.body_q, env_mask=none), steps=scans, warmup=1)
     return {
         "policy_steps_per_s": args.num_envs * args.policy_steps / step_s,
         "lidar_rays_per_s": args.num_envs * env.lidar.ray_count * scans / lidar_s,
-        "lidar_fraction": (lidar_s / scans) * scans_per_policy_step / (step_s / args.policy_steps),
+        "lidar_fraction": ((lidar_s + rescan_s) / scans) / (step_s / args.policy_steps),
     }
 
 

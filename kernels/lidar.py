@@ -45,6 +45,7 @@ def lidar_scan(
     shape_transform: wp.array[wp.transform],
     shape_scale: wp.array[wp.vec3],
     max_range: float,
+    env_mask: wp.array[wp.bool],
     # outputs
     depth: wp.array2d[float],
 ):
@@ -63,10 +64,13 @@ def lidar_scan(
         shape_transform: Model shape transforms [m, unitless quaternion], shape [shape_count].
         shape_scale: Model shape scales (box half extents) [m], shape [shape_count].
         max_range: Range that reads 1 [m]; misses also read 1.
+        env_mask: Which envs to scan, shape [env_count]; the others keep their depths.
         depth: Output hit distance divided by ``max_range``, clipped to [0, 1], shape
             [env_count, ray_count].
     """
     e, r = wp.tid()
+    if not env_mask[e]:
+        return
     sensor = wp.transform_multiply(body_q[sensor_body[e]], mount)
     origin = wp.transform_get_translation(sensor)
     direction = wp.quat_rotate(wp.transform_get_rotation(sensor), ray_direction[r])

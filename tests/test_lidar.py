@@ -167,6 +167,17 @@ def test_worlds_are_isolated(device):
     np.testing.assert_array_equal(lidar.compute(body_state.body_q).numpy()[0], before)
 
 
+@pytest.mark.parametrize("device", devices)
+def test_masked_scan_updates_only_masked_envs(device):
+    _, _, _, lidar, body_state = build("gap", 2, device)
+    first = scan(lidar, body_state, *level([[0.0, 0.0, 0.3], [0.0, 0.0, 0.3]]))
+    body_state.body_q.assign(np.array([[0.0, 0.0, 0.5, 0, 0, 0, 1]] * 2, np.float32))
+    mask = wp.array([False, True], dtype=wp.bool, device=device)
+    d = lidar.compute(body_state.body_q, env_mask=mask).numpy()
+    np.testing.assert_array_equal(d[0], first[0])
+    assert d[1, DOWN] == pytest.approx((0.5 + MOUNT[2]) / MAX_RANGE, abs=1e-4)
+
+
 def test_rejects_bad_options():
     _, model, state, _, _ = build("gap", 2, "cpu")
     with pytest.raises(ValueError, match="course_shape_ids"):

@@ -1,0 +1,415 @@
+"""Trained policies from stage results, the evaluation tasks, and recorded first episodes.
+
+Shared by the evaluation, analysis and export tools:
+
+* :func:`load_checkpoint` reads a stage result (``RUN_DIR/stage_<s>/best.pt``, written by
+  ``python -m train.stage``) and :meth:`PolicyCheckpoint.trainer` rebuilds its policy as a
+  one-member PPO or ARS trainer on a device;
+* :func:`evaluation_task` is the paper's per-stage evaluation task, optionally with the gap
+  fixed at one start and size;
+* :func:`run_episodes` runs the deterministic policy for the first episode of every env and
+  classifies how each ended; with an :class:`EpisodeRecorder` it also keeps the body poses,
+  motor records and checkpoint state of every policy step (:class:`EpisodeRecord`).
+
+Time base of a record: policy step ``k`` (``k = 1 .. L`` for an episode of ``L`` steps) ends at
+``t = k dt``, ``dt`` = 10 ms. Body poses are sampled at the start of every step, ``t = (k - 1) dt``
+(the pose after the last step is lost to the env's automatic reset); motor records and forward
+velocity are those of the step's last physics step, at ``t = k dt``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+import warp as wp
+from tqdm import tqdm
+
+from agile_newton.task import Stage, TaskConfig, TaskName, UniformCurriculum, final_task, fixed, make_task
+from train import checkpoint as ckpt
+from train.ars import ARS, ARSConfig
+from train.ppo import PPO, PPOConfig
+
+STAGES: tuple[Stage, ...] = ("1", "2", "3", "baseline")
+RUN_DIR_PREFERENCE: tuple[Stage, ...] = ("3", "2", "1", "baseline")
+"""Stage results a run directory is searched for, in this order, when no stage is named."""
+OUTCOMES: tuple[str, ...] = ("success", "fell_into_gap", "fell_over", "nonfinite", "timeout")
+"""How a first episode can end; :attr:`EpisodeResults.outcome` indexes this tuple."""
+_REQUIRED_KEYS = ("algo", "stage", "task", "policy", "mentor", "config")
+_CONFIGS = {"ppo": PPOConfig, "ars": ARSConfig}
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PolicyCheckpoint:
+    """A stage result: the best member's policy with its mentor and hyperparameters.
+
+    Attributes:
+        path: The ``best.pt`` file.
+        algo: ``"ppo"`` or ``"ars"``.
+        stage: Stage that produced it.
+        task: Course it was trained on (``"gap"`` or ``"hurdle"``).
+        member: Index of the member in its stage population.
+        mentor: Mentor parameters ``M1..M5``, shape ``(5,)``.
+        config: Hyperparameters of the trainer.
+        policy: The member's state (:meth:`PPO.member_state_dict` or :meth:`ARS.member_state_dict`).
+        eval_return: Mean evaluation return the stage measured.
+    """
+
+    path: Path
+    algo: str
+    stage: Stage
+    task: TaskName
+    member: int
+    mentor: np.ndarray
+    config: PPOConfig | ARSConfig
+    policy: dict
+    eval_return: float
+
+    def trainer(self, device: torch.device | str) -> PPO | ARS:
+        """The policy as a one-member trainer on ``device``; act with ``act_deterministic``.
+
+        Raises:
+            CheckpointError: The stored policy does not fit the network its config describes.
+        """
+        from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps CLI --help fast)
+
+        if self.algo == "ppo":
+            trainer = PPO(MentorEnv.obs_layout, MentorEnv.obs_dim, MentorEnv.action_dim, 1, 1,
+                          config=self.config, device=device, seed=0)
+        else:
+            trainer = ARS(MentorEnv.obs_dim, MentorEnv.action_dim, 1, config=self.config, device=device, seed=0)
+        try:
+            trainer.load_member_state_dict(self.policy)
+        except (KeyError, RuntimeError) as exc:
+            raise ckpt.CheckpointError(f"{self.path}: policy does not match its config ({exc})") from exc
+        return trainer
+
+
+def resolve_checkpoint(source: Path, *, stage: Stage | None = None) -> Path:
+    """The ``best.pt`` a path names: the file itself, or a run directory's stage result.
+
+    Args:
+        source: A ``best.pt`` file or a run directory holding ``stage_<s>/best.pt``.
+        stage: Stage whose result to take from a run directory; ``None`` takes the first of
+            :data:`RUN_DIR_PREFERENCE` present. Ignored for a file.
+
+    Raises:
+        CheckpointError: Nothing suitable exists at ``source``.
+    """
+    source = Path(source)
+    if not source.is_dir():
+        if not source.is_file():
+            raise ckpt.CheckpointError(f"checkpoint not found: {source}")
+        return source
+    candidates = [stage] if stage is not None else list(RUN_DIR_PREFERENCE)
+    for s in candidates:
+        path = source / f"stage_{s}" / "best.pt"
+        if path.is_file():
+            return path
+    looked = ", ".join(f"stage_{s}/best.pt" for s in candidates)
+    raise ckpt.CheckpointError(f"no stage result in {source} (looked for {looked})")
+
+
+def _config(algo: str, values: dict, path: Path) -> PPOConfig | ARSConfig:
+    cls = _CONFIGS[algo]
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ckpt.CheckpointError(f"{path}: unknown {algo} config fields {unknown}")
+    # dataclasses.asdict keeps tuples, but a round trip through JSON-like storage may give lists
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> PolicyCheckpoint:
+    """Read a stage result.
+
+    Args:
+        source: A ``best.pt`` file or a run directory (see :func:`resolve_checkpoint`).
+        stage: Stage to take from a run directory.
+
+    Raises:
+        CheckpointError: The file is missing, unreadable or not a stage result.
+    """
+    path = resolve_checkpoint(Path(source), stage=stage)
+    data = ckpt.load(path)
+    if not isinstance(data, dict):
+        raise ckpt.CheckpointError(f"{path} is not a stage result (holds a {type(data).__name__})")
+    if "trainer" in data and "policy" not in data:
+        raise ckpt.CheckpointError(f"{path} is a training state (last.pt); pass the stage result best.pt")
+    missing = [k for k in _REQUIRED_KEYS if k not in data]
+    if missing:
+        raise ckpt.CheckpointError(f"{path} is not a stage result (missing {missing})")
+    if data["algo"] not in _CONFIGS:
+        raise ckpt.CheckpointError(f"{path}: unknown algo {data['algo']!r}")
+    if str(data["stage"]) not in STAGES or data["task"] not in ("gap", "hurdle"):
+        raise ckpt.CheckpointError(f"{path}: unknown stage {data['stage']!r} or task {data['task']!r}")
+    mentor = np.asarray(data["mentor"], dtype=np.float32)
+    if mentor.shape != (5,):
+        raise ckpt.CheckpointError(f"{path}: mentor must have 5 values, got shape {mentor.shape}")
+    return PolicyCheckpoint(
+        path=path, algo=data["algo"], stage=str(data["stage"]), task=data["task"],
+        member=int(data.get("member", 0)), mentor=mentor, config=_config(data["algo"], dict(data["config"]), path),
+        policy=data["policy"], eval_return=float(data.get("eval_return", float("nan"))),
+    )
+
+
+def evaluation_task(
+    stage: Stage,
+    course: TaskName,
+    *,
+    gap_start: float | None = None,
+    gap_size: float | None = None,
+    episode_seconds: float | None = None,
+) -> TaskConfig:
+    """The paper's evaluation task of a stage, ``final_task(make_task(stage, course))``.
+
+    Stage 1: gap start 2 m, checkpoint observed; stage 2: gap start ~ U(2, 3) m, checkpoint
+    observed; stage 3 and baseline: gap start ~ U(2, 3) m without checkpoint observations.
+
+    Args:
+        stage: Evaluation protocol.
+        course: ``"gap"`` or ``"hurdle"``.
+        gap_start: Fix the gap start at this value [m]; ``None`` keeps the protocol's draw.
+        gap_size: Fix the gap size at this value [m]; ``None`` keeps the task's final size.
+        episode_seconds: Time limit [s]; ``None`` keeps the task's.
+    """
+    task = final_task(make_task(stage, course))
+    if gap_start is not None:
+        task = dataclasses.replace(task, gap_start=UniformCurriculum(low=gap_start, high=fixed(gap_start)))
+    if gap_size is not None:
+        task = dataclasses.replace(task, gap_size=UniformCurriculum(low=gap_size, high=fixed(gap_size)))
+    if episode_seconds is not None:
+        if not episode_seconds > 0.0:
+            raise ValueError(f"episode_seconds must be positive, got {episode_seconds}")
+        task = dataclasses.replace(task, episode_seconds=float(episode_seconds))
+    return task
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeResults:
+    """First-episode results of every env, NumPy arrays of shape ``(E,)``.
+
+    Attributes:
+        outcome: Index into :data:`OUTCOMES`.
+        episode_return: Undiscounted return.
+        length: Policy steps.
+        mean_forward_speed: Mean trunk velocity along the course over the episode [m/s].
+        gap_start: Gap start of the episode [m].
+        gap_size: Gap size of the episode [m].
+    """
+
+    outcome: np.ndarray
+    episode_return: np.ndarray
+    length: np.ndarray
+    mean_forward_speed: np.ndarray
+    gap_start: np.ndarray
+    gap_size: np.ndarray
+
+    @staticmethod
+    def concatenate(parts: list[EpisodeResults]) -> EpisodeResults:
+        """Join the results of several batches."""
+        return EpisodeResults(*(np.concatenate([getattr(p, f.name) for p in parts])
+                                for f in dataclasses.fields(EpisodeResults)))
+
+    def take(self, count: int) -> EpisodeResults:
+        """The first ``count`` episodes."""
+        return EpisodeResults(*(getattr(self, f.name)[:count] for f in dataclasses.fields(EpisodeResults)))
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeRecord:
+    """One recorded first episode of ``L`` policy steps (time base in the module docstring).
+
+    Attributes:
+        dt: Policy step [s].
+        course: ``"gap"`` or ``"hurdle"``.
+        gap_start: Gap start [m].
+        gap_size: Gap size [m].
+        hurdle_height: Hurdle height [m], 0 without a hurdle.
+        use_mentor: Whether the episode had a checkpoint to collect.
+        checkpoint: Checkpoint position [m], shape ``(3,)``.
+        outcome: One of :data:`OUTCOMES`.
+        episode_return: Undiscounted return.
+        body_q: Body poses (position, quaternion xyzw) at the start of each step, ``(L, B, 7)``.
+        collected: Whether the checkpoint was collected, at the same times, ``(L,)``.
+        forward_velocity: Trunk velocity along x at the end of each step [m/s], ``(L,)``.
+        motor_torque: Output torque per motor [N m], ``(L, 12)``.
+        motor_speed: Joint speed per motor [rad/s], ``(L, 12)``.
+        mechanical_power: Mechanical output power per motor [W], ``(L, 12)``.
+        electrical_power: Electrical input power per motor [W], ``(L, 12)``.
+    """
+
+    dt: float
+    course: str
+    gap_start: float
+    gap_size: float
+    hurdle_height: float
+    use_mentor: bool
+    checkpoint: np.ndarray
+    outcome: str
+    episode_return: float
+    body_q: np.ndarray
+    collected: np.ndarray
+    forward_velocity: np.ndarray
+    motor_torque: np.ndarray
+    motor_speed: np.ndarray
+    mechanical_power: np.ndarray
+    electrical_power: np.ndarray
+
+    @property
+    def length(self) -> int:
+        """Policy steps ``L``."""
+        return int(self.body_q.shape[0])
+
+    @property
+    def pose_time(self) -> np.ndarray:
+        """Times of :attr:`body_q` and :attr:`collected`, ``k dt`` for ``k = 0 .. L-1`` [s]."""
+        return np.arange(self.length) * self.dt
+
+    @property
+    def step_time(self) -> np.ndarray:
+        """Times of the motor records and :attr:`forward_velocity`, ``k dt`` for ``k = 1 .. L`` [s]."""
+        return (np.arange(self.length) + 1) * self.dt
+
+
+class EpisodeRecorder:
+    """Keeps the per-step state of every env of a :class:`~agile_newton.env.MentorEnv` run.
+
+    Pass it to :func:`run_episodes`; afterwards :meth:`records` cuts each env's first episode.
+    Everything stays on the env's device until :meth:`records`.
+    """
+
+    _MOTOR_FIELDS = (("motor_torque", "torque"), ("motor_speed", "speed"),
+                     ("mechanical_power", "mechanical_power"), ("electrical_power", "electrical_power"))
+
+    def __init__(self):
+        self._env = None
+        self._frames: dict[str, list[torch.Tensor]] = {}
+
+    def begin(self, env) -> None:
+        """Start recording after ``env.reset()``: the layout, checkpoint and first poses."""
+        self._env = env
+        self._body_q = wp.to_torch(env.sim.body_q)
+        self._motor = {name: wp.to_torch(getattr(env.sim.drive, attr)) for name, attr in self._MOTOR_FIELDS}
+        self._layout = {
+            "gap_start": wp.to_torch(env.course.gap_start).clone(),
+            "gap_size": wp.to_torch(env.course.gap_size).clone(),
+            "hurdle_height": wp.to_torch(env.course.hurdle_height).clone(),
+            "checkpoint": env.checkpoint().clone(),
+        }
+        self._frames = {name: [] for name in ("body_q", "collected", "forward_velocity", *self._motor)}
+        self._pose()
+
+    def _pose(self) -> None:
+        self._frames["body_q"].append(self._body_q.clone())
+        self._frames["collected"].append(self._env.collected.clone())
+
+    def step(self, info: dict[str, torch.Tensor]) -> None:
+        """Record the step just taken (``info`` as :meth:`MentorEnv.step` returns it)."""
+        self._frames["forward_velocity"].append(info["forward_velocity"].clone())
+        for name, view in self._motor.items():
+            self._frames[name].append(view.clone())
+        self._pose()
+
+    def records(self, results: EpisodeResults) -> list[EpisodeRecord]:
+        """Each env's first episode, cut to its length."""
+        env = self._env
+        frames = {name: torch.stack(values).cpu().numpy() for name, values in self._frames.items()}
+        layout = {name: value.cpu().numpy() for name, value in self._layout.items()}
+        out = []
+        for i in range(env.num_envs):
+            n = int(results.length[i])
+            out.append(EpisodeRecord(
+                dt=env.dt, course=env.task.course, gap_start=float(layout["gap_start"][i]),
+                gap_size=float(layout["gap_size"][i]), hurdle_height=float(layout["hurdle_height"][i]),
+                use_mentor=env.task.use_mentor, checkpoint=layout["checkpoint"][i],
+                outcome=OUTCOMES[int(results.outcome[i])], episode_return=float(results.episode_return[i]),
+                body_q=frames["body_q"][:n, i], collected=frames["collected"][:n, i],
+                **{name: frames[name][:n, i] for name in ("forward_velocity", *self._motor)},
+            ))
+        return out
+
+
+@torch.no_grad()
+def run_episodes(
+    env,
+    act: Callable[[torch.Tensor], torch.Tensor],
+    *,
+    seed: int,
+    recorder: EpisodeRecorder | None = None,
+    desc: str | None = None,
+) -> EpisodeResults:
+    """Reset ``env`` and run ``act`` until the first episode of every env has ended.
+
+    Episodes end by the env's own rules (success, a fall, or the time limit), so the loop takes
+    at most ``env.max_episode_steps`` steps. What an env does after its first episode is ignored.
+
+    Args:
+        env: A :class:`~agile_newton.env.MentorEnv`.
+        act: Maps observations ``(E, obs_dim)`` to actions ``(E, action_dim)``.
+        seed: Passed to ``env.reset`` (draws the course layouts).
+        recorder: Records every step when given.
+        desc: Label of a progress bar (stderr, in policy steps); ``None`` shows none.
+    """
+    e, dev = env.num_envs, env.device
+    obs = env.reset(seed=seed)
+    gap_start = wp.to_torch(env.course.gap_start).clone()
+    gap_size = wp.to_torch(env.course.gap_size).clone()
+    if recorder is not None:
+        recorder.begin(env)
+    alive = torch.ones(e, dtype=torch.bool, device=dev)
+    outcome = torch.full((e,), OUTCOMES.index("timeout"), dtype=torch.long, device=dev)
+    returns = torch.zeros(e, device=dev)
+    lengths = torch.zeros(e, dtype=torch.long, device=dev)
+    speed_sum = torch.zeros(e, device=dev)
+    bar = tqdm(total=env.max_episode_steps, desc=desc, unit="step", file=sys.stderr, leave=False,
+               dynamic_ncols=True, disable=desc is None)
+    for _ in range(env.max_episode_steps):
+        obs, reward, terminated, truncated, info = env.step(act(obs))
+        if recorder is not None:
+            recorder.step(info)
+        returns += torch.where(alive, reward, 0.0)
+        speed_sum += torch.where(alive, info["forward_velocity"], 0.0)
+        lengths += alive
+        ended = alive & (terminated | truncated)
+        for name in OUTCOMES[:-1]:  # a timeout is the default
+            outcome = torch.where(ended & info[name], OUTCOMES.index(name), outcome)
+        alive &= ~ended
+        bar.update()
+        if not bool(alive.any()):
+            break
+    bar.close()
+    return EpisodeResults(
+        outcome=outcome.cpu().numpy(), episode_return=returns.cpu().numpy(), length=lengths.cpu().numpy(),
+        mean_forward_speed=(speed_sum / lengths.clamp(min=1)).cpu().numpy(),
+        gap_start=gap_start.cpu().numpy(), gap_size=gap_size.cpu().numpy(),
+    )
+
+
+def record_episode(
+    policy: PolicyCheckpoint, task: TaskConfig, *, device: str = "cpu", seed: int = 0, desc: str | None = None
+):
+    """Run and record one first episode of ``policy`` on ``task`` in a one-env world.
+
+    Args:
+        policy: The stage result to run (its mentor places the checkpoint).
+        task: The episode's task (e.g. from :func:`evaluation_task` with a fixed gap).
+        device: Warp device name.
+        seed: Seed of the env.
+        desc: Progress-bar label; ``None`` shows none.
+
+    Returns:
+        ``(record, env)``: the :class:`EpisodeRecord` and the env (its ``sim.model`` describes
+        the bodies and shapes the poses refer to).
+    """
+    from agile_newton.env import MentorEnv  # noqa: PLC0415
+
+    env = MentorEnv(1, task=task, device=device, seed=seed, mentors=policy.mentor)
+    trainer = policy.trainer(env.device)
+    recorder = EpisodeRecorder()
+    results = run_episodes(env, trainer.act_deterministic, seed=seed, recorder=recorder, desc=desc)
+    return recorder.records(results)[0], env
