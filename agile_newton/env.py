@@ -28,11 +28,10 @@ from __future__ import annotations
 
 import math
 
+import newton
 import numpy as np
 import torch
 import warp as wp
-
-import newton
 
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .lidar import Lidar
@@ -43,8 +42,14 @@ from .task import CHECKPOINT_WALKING_HEIGHT, DEFAULT_MENTOR, TaskConfig
 
 OBS_LAYOUT: dict[str, tuple[int, int]] = {}
 _start = 0
-for _name, _size in (("goal", 3), ("imu", 5), ("joints", MOTOR_COUNT), ("lidar", 400),
-                     ("prev_action", ACTION_DIM), ("tg", TG_STATE_DIM)):
+for _name, _size in (
+    ("goal", 3),
+    ("imu", 5),
+    ("joints", MOTOR_COUNT),
+    ("lidar", 400),
+    ("prev_action", ACTION_DIM),
+    ("tg", TG_STATE_DIM),
+):
     OBS_LAYOUT[_name] = (_start, _start + _size)
     _start += _size
 OBS_DIM = _start
@@ -120,7 +125,9 @@ class MentorEnv:
         self.lidar = Lidar(self.sim.model, self.course.shape_ids, sensor_body=TRUNK_BODY)
         self.device = wp.device_to_torch(self.sim.device)
         if self.sim.device.is_cuda:
-            wp.set_stream(wp.stream_from_torch(torch.cuda.current_stream(self.device)), device=self.sim.device)
+            wp.set_stream(
+                wp.stream_from_torch(torch.cuda.current_stream(self.device)), device=self.sim.device
+            )
         self.dt = self.sim.policy_dt
         self.max_episode_steps = max(1, round(task.episode_seconds / self.dt))
         self.generator = torch.Generator(device=self.device)
@@ -168,7 +175,9 @@ class MentorEnv:
         if m.shape == (5,):
             m = m.expand(self.population, 5)
         if m.shape != (self.population, 5) or not torch.isfinite(m).all():
-            raise ValueError(f"mentors must be finite with shape ({self.population}, 5) or (5,), got {tuple(m.shape)}")
+            raise ValueError(
+                f"mentors must be finite with shape ({self.population}, 5) or (5,), got {tuple(m.shape)}"
+            )
         if (m[:, 4] <= 0).any():
             raise ValueError("mentor radius M5 must be positive")
         self.mentors = m.clone()
@@ -214,7 +223,9 @@ class MentorEnv:
             ``forward_velocity`` [m/s].
         """
         if actions.shape != (self.num_envs, ACTION_DIM):
-            raise ValueError(f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {tuple(actions.shape)}")
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {tuple(actions.shape)}"
+            )
         action = torch.nan_to_num(actions.to(self.device, torch.float32), nan=0.0).clamp_(-1.0, 1.0)
         self.pmtg.step(action, self.dt, self._target_q)
         self.prev_action.copy_(action)
@@ -234,14 +245,18 @@ class MentorEnv:
         reward = reward + self.task.checkpoint_bonus * reached
         self.collected |= reached
         self.target = torch.where(self.collected[:, None], self._track_end, self.target)
-        self.prev_distance = torch.where(reached, torch.linalg.vector_norm(self.target - pos, dim=1), distance)
+        self.prev_distance = torch.where(
+            reached, torch.linalg.vector_norm(self.target - pos, dim=1), distance
+        )
 
         x, z = pos[:, 0], pos[:, 2]
         up_z = 1.0 - 2.0 * (quat[:, 0] ** 2 + quat[:, 1] ** 2)
         tilt = torch.acos(up_z.clamp(-1.0, 1.0))
         over_gap = (x >= self._gap_start) & (x <= self._gap_start + self._gap_size)
         fell_into_gap = finite & (z < self.task.fall_height)
-        fell_over = finite & ~fell_into_gap & ((tilt > self.task.max_tilt) | ((z < self.task.min_height) & ~over_gap))
+        fell_over = (
+            finite & ~fell_into_gap & ((tilt > self.task.max_tilt) | ((z < self.task.min_height) & ~over_gap))
+        )
         success = finite & ~fell_into_gap & ~fell_over & (x >= COURSE_LENGTH)
         terminated = fell_into_gap | fell_over | success | ~finite
         truncated = ~terminated & (self.episode_step >= self.max_episode_steps)
@@ -272,9 +287,13 @@ class MentorEnv:
         self.sim.reset_envs(self._mask_wp)
         cur = self.curriculum
         u = torch.rand(2, self.num_envs, generator=self.generator, device=self.device)
-        self._new_gap_start.copy_(cur["gap_start_low"] + u[0] * (cur["gap_start_high"] - cur["gap_start_low"]))
+        self._new_gap_start.copy_(
+            cur["gap_start_low"] + u[0] * (cur["gap_start_high"] - cur["gap_start_low"])
+        )
         self._new_gap_size.copy_(cur["gap_size_low"] + u[1] * (cur["gap_size_high"] - cur["gap_size_low"]))
-        self.course.apply(self._new_gap_start_wp, self._new_gap_size_wp, env_mask=self._mask_wp, validate=False)
+        self.course.apply(
+            self._new_gap_start_wp, self._new_gap_size_wp, env_mask=self._mask_wp, validate=False
+        )
         self.sim.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
         self.pmtg.reset(mask)
         self.episode_step.masked_fill_(mask, 0)
@@ -284,7 +303,9 @@ class MentorEnv:
         start_target = self.checkpoint() if self.task.use_mentor else self._track_end.expand(self.num_envs, 3)
         self.target = torch.where(mask[:, None], start_target, self.target)
         pos = self._q[:, :3]
-        self.prev_distance = torch.where(mask, torch.linalg.vector_norm(self.target - pos, dim=1), self.prev_distance)
+        self.prev_distance = torch.where(
+            mask, torch.linalg.vector_norm(self.target - pos, dim=1), self.prev_distance
+        )
 
     def _write_observations(self, *, scan_mask: wp.array | None = None) -> None:
         """Fill :attr:`obs` from the current state; the LiDAR scans the ``scan_mask`` envs (default all)."""
@@ -303,10 +324,11 @@ class MentorEnv:
 
         obs, lay = self.obs, OBS_LAYOUT
         obs[:, slice(*lay["goal"])] = goal
-        obs[:, slice(*lay["imu"])] = torch.stack((roll, pitch, omega_body[:, 0], omega_body[:, 1], omega_body[:, 2]), 1)
+        obs[:, slice(*lay["imu"])] = torch.stack(
+            (roll, pitch, omega_body[:, 0], omega_body[:, 1], omega_body[:, 2]), 1
+        )
         obs[:, slice(*lay["joints"])] = q[:, BASE_COORD_COUNT:]
         obs[:, slice(*lay["lidar"])] = self._depth
         obs[:, slice(*lay["prev_action"])] = self.prev_action
         obs[:, slice(*lay["tg"])] = self.pmtg.observation()
         torch.nan_to_num_(obs, nan=0.0, posinf=0.0, neginf=0.0)
-

@@ -91,7 +91,11 @@ class PMTG:
     def tg_parameters(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(f [Hz], I, h)`` per env from the first three action values in [-1, 1]."""
         c = self.config
-        return _affine(action[:, 0], c.frequency), _affine(action[:, 1], c.amplitude), _affine(action[:, 2], c.height)
+        return (
+            _affine(action[:, 0], c.frequency),
+            _affine(action[:, 1], c.amplitude),
+            _affine(action[:, 2], c.height),
+        )
 
     def step(self, action: torch.Tensor, dt: float, out: torch.Tensor) -> None:
         """Advance the phase by ``dt`` [s] and write the joint targets into ``out`` (envs x 12).

@@ -6,10 +6,9 @@ import functools
 import os
 import xml.etree.ElementTree as ET
 
+import newton
 import numpy as np
 import warp as wp
-
-import newton
 
 JOINT_NAMES: tuple[str, ...] = tuple(
     f"{leg}_{part}_joint" for leg in ("FR", "FL", "RR", "RL") for part in ("hip", "upper", "lower")

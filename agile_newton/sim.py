@@ -9,17 +9,13 @@ it is captured once into a CUDA graph and replayed; on the CPU it runs the launc
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING
-
-import warp as wp
 
 import newton
+import warp as wp
 
 from .actuator import AK80_6Config, MotorDrive, PDGains
-from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, MOTOR_COUNT, add_a1
-
-if TYPE_CHECKING:
-    from .course import CourseSpec
+from .course import CourseSpec, add_course
+from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, add_a1
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -118,19 +114,25 @@ class A1Sim:
         self.env_count = env_count
         self.config = config
         self.drive = MotorDrive(
-            env_count, device=self.device, gains=config.pd, actuator=config.actuator, physics_dt=config.physics_dt
+            env_count,
+            device=self.device,
+            gains=config.pd,
+            actuator=config.actuator,
+            physics_dt=config.physics_dt,
         )
 
         world = newton.ModelBuilder()
         add_a1(world, base_height=config.base_height)
         self.course_shape_ids: list[int] = []
         if course is not None:
-            from .course import add_course  # noqa: PLC0415  (course needs pxr only when used)
-
             self.course_shape_ids = add_course(world, course)
         else:
             world.add_shape_box(
-                body=-1, xform=wp.transform(wp.vec3(0.0, 0.0, -0.5), wp.quat_identity()), hx=10.0, hy=2.0, hz=0.5
+                body=-1,
+                xform=wp.transform(wp.vec3(0.0, 0.0, -0.5), wp.quat_identity()),
+                hx=10.0,
+                hy=2.0,
+                hz=0.5,
             )
         self.bodies_per_env = world.body_count
         self.shapes_per_env = world.shape_count
@@ -172,7 +174,9 @@ class A1Sim:
 
     def physics_step(self) -> None:
         """Advance every env by one physics step: PD, actuator substeps, Newton step."""
-        self.drive.compute_pd(self.joint_q, self.joint_qd, q_offset=BASE_COORD_COUNT, qd_offset=BASE_DOF_COUNT)
+        self.drive.compute_pd(
+            self.joint_q, self.joint_qd, q_offset=BASE_COORD_COUNT, qd_offset=BASE_DOF_COUNT
+        )
         self.drive.apply_actuators(self.joint_qd, self.joint_f, qd_offset=BASE_DOF_COUNT)
         self.newton_step()
 
@@ -214,11 +218,16 @@ class A1Sim:
         wp.launch(
             _reset_envs_kernel,
             dim=self.env_count,
-            inputs=[mask, self.initial_q, self.joint_q, self.joint_qd, self.joint_f, self.drive.current,
-                    self.drive.target_q, BASE_COORD_COUNT],
+            inputs=[
+                mask,
+                self.initial_q,
+                self.joint_q,
+                self.joint_qd,
+                self.joint_f,
+                self.drive.current,
+                self.drive.target_q,
+                BASE_COORD_COUNT,
+            ],
             device=self.device,
         )
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=mask)
-
-
-__all__ = ["A1Sim", "SimConfig", "MOTOR_COUNT"]

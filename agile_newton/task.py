@@ -139,14 +139,23 @@ def make_task(stage: Stage, course: TaskName = "gap") -> TaskConfig:
     final = UniformCurriculum(low=final_size, high=fixed(final_size))
     random_start = UniformCurriculum(low=2.0, high=fixed(3.0))
     if stage == "1":
-        return TaskConfig(course=course, gap_start=UniformCurriculum(low=2.0, high=fixed(2.0)), gap_size=size_stage1)
+        return TaskConfig(
+            course=course, gap_start=UniformCurriculum(low=2.0, high=fixed(2.0)), gap_size=size_stage1
+        )
     if stage == "2":
-        return TaskConfig(course=course, gap_start=UniformCurriculum(low=2.0, high=Schedule(start=2.0, end=3.0)),
-                          gap_size=final)
+        return TaskConfig(
+            course=course,
+            gap_start=UniformCurriculum(low=2.0, high=Schedule(start=2.0, end=3.0)),
+            gap_size=final,
+        )
     if stage == "3":
-        return TaskConfig(course=course, gap_start=random_start, gap_size=final, dropout=Schedule(start=0.0, end=1.0))
+        return TaskConfig(
+            course=course, gap_start=random_start, gap_size=final, dropout=Schedule(start=0.0, end=1.0)
+        )
     if stage == "baseline":
-        return TaskConfig(course=course, gap_start=random_start, gap_size=final, dropout=fixed(1.0), use_mentor=False)
+        return TaskConfig(
+            course=course, gap_start=random_start, gap_size=final, dropout=fixed(1.0), use_mentor=False
+        )
     raise ValueError(f"stage must be one of 1, 2, 3, baseline; got {stage!r}")
 
 

@@ -85,10 +85,15 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
 
     def bare_policy_step():
         for _ in range(repeat):
-            sim.drive.compute_pd(sim.joint_q, sim.joint_qd, q_offset=robot.BASE_COORD_COUNT,
-                                 qd_offset=robot.BASE_DOF_COUNT)
-            wp.launch(_pd_into_joint_f, dim=(sim.env_count, robot.MOTOR_COUNT),
-                      inputs=[sim.drive.tau_demand, sim.joint_f, robot.BASE_DOF_COUNT], device=sim.device)
+            sim.drive.compute_pd(
+                sim.joint_q, sim.joint_qd, q_offset=robot.BASE_COORD_COUNT, qd_offset=robot.BASE_DOF_COUNT
+            )
+            wp.launch(
+                _pd_into_joint_f,
+                dim=(sim.env_count, robot.MOTOR_COUNT),
+                inputs=[sim.drive.tau_demand, sim.joint_f, robot.BASE_DOF_COUNT],
+                device=sim.device,
+            )
             sim.newton_step()
 
     sim.reset_envs(wp.full(sim.env_count, True, dtype=bool, device=sim.device))
@@ -104,7 +109,9 @@ def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
     from agile_newton.env import MentorEnv  # noqa: PLC0415
     from agile_newton.sim import SimConfig  # noqa: PLC0415
 
-    env = MentorEnv(args.num_envs, device=args.device, sim_config=SimConfig(use_mujoco_contacts=use_mujoco_contacts))
+    env = MentorEnv(
+        args.num_envs, device=args.device, sim_config=SimConfig(use_mujoco_contacts=use_mujoco_contacts)
+    )
     env.reset(seed=0)
     generator = torch.Generator(device=env.device).manual_seed(0)
 
@@ -147,7 +154,7 @@ def measure_pybullet(steps: int) -> float:
             for j in range(p.getNumJoints(a1, physicsClientId=client))
         }
         joints = [name_to_index[n] for n in robot.JOINT_NAMES]
-        for j, q in zip(joints, robot.STANDING_POSE):
+        for j, q in zip(joints, robot.STANDING_POSE, strict=True):
             p.resetJointState(a1, j, q, physicsClientId=client)
         p.setJointMotorControlArray(a1, joints, p.VELOCITY_CONTROL, forces=[0.0] * 12, physicsClientId=client)
 
@@ -156,7 +163,9 @@ def measure_pybullet(steps: int) -> float:
             q = np.array([s[0] for s in states])
             qd = np.array([s[1] for s in states])
             tau = _pd_torque(q, qd, kp, kd)
-            p.setJointMotorControlArray(a1, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client)
+            p.setJointMotorControlArray(
+                a1, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client
+            )
             p.stepSimulation(physicsClientId=client)
 
         return steps / _time(step, steps=steps, warmup=100)
@@ -167,7 +176,6 @@ def measure_pybullet(steps: int) -> float:
 def measure_mujoco_c(steps: int) -> float:
     """One A1 in MuJoCo C (the model Newton hands to MuJoCo), PD torques from Python [steps/s]."""
     import mujoco  # noqa: PLC0415
-
     import newton  # noqa: PLC0415
 
     from agile_newton.actuator import PDGains  # noqa: PLC0415
@@ -175,8 +183,9 @@ def measure_mujoco_c(steps: int) -> float:
     kp, kd = PDGains().per_motor()
     builder = newton.ModelBuilder()
     robot.add_a1(builder)
-    builder.add_shape_box(body=-1, xform=wp.transform(wp.vec3(0.0, 0.0, -0.5), wp.quat_identity()),
-                          hx=10.0, hy=2.0, hz=0.5)
+    builder.add_shape_box(
+        body=-1, xform=wp.transform(wp.vec3(0.0, 0.0, -0.5), wp.quat_identity()), hx=10.0, hy=2.0, hz=0.5
+    )
     model = builder.finalize(device="cpu")
     solver = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True)
     mj_model = solver.mj_model
@@ -197,8 +206,11 @@ def run(args: Args) -> dict:
     """Run the benchmark and return the result dictionary."""
     if args.num_envs <= 0:
         raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
-    result: dict = {"device": str(wp.get_device(args.device)), "num_envs": args.num_envs,
-                    "policy_steps": args.policy_steps}
+    result: dict = {
+        "device": str(wp.get_device(args.device)),
+        "num_envs": args.num_envs,
+        "policy_steps": args.policy_steps,
+    }
     variants = {"mujoco": [True], "newton": [False], "both": [True, False]}[args.contacts]
     for use_mujoco_contacts in variants:
         measured = measure_newton(args, use_mujoco_contacts=use_mujoco_contacts)

@@ -27,8 +27,11 @@ def reference_actuator(tau_demand, speed, current, cfg=CFG, dt=1e-3):
     torque = np.zeros_like(i)
     p_el = np.zeros_like(i)
     for _ in range(cfg.substep_count):
-        v = np.clip(cfg.resistance * i_cmd + e + cfg.current_loop_gain * (i_cmd - i), -cfg.supply_voltage,
-                    cfg.supply_voltage)
+        v = np.clip(
+            cfg.resistance * i_cmd + e + cfg.current_loop_gain * (i_cmd - i),
+            -cfg.supply_voltage,
+            cfg.supply_voltage,
+        )
         i_ss = (v - e) / cfg.resistance
         i = i_ss + (i - i_ss) * decay
         torque += kt * i
@@ -156,8 +159,12 @@ def test_pd_kernel_matches_formula(device):
     target = rng.uniform(-2.0, 2.0, size=(env_count, MOTOR_COUNT)).astype(np.float32)
     drive = MotorDrive(env_count, device=device, gains=gains)
     drive.target_q.assign(target)
-    drive.compute_pd(wp.array(q, dtype=float, device=device), wp.array(qd, dtype=float, device=device),
-                     q_offset=7, qd_offset=6)
+    drive.compute_pd(
+        wp.array(q, dtype=float, device=device),
+        wp.array(qd, dtype=float, device=device),
+        q_offset=7,
+        qd_offset=6,
+    )
     expected = kp * (target - q[:, 7:]) - kd * qd[:, 6:]
     np.testing.assert_allclose(drive.tau_demand.numpy(), expected, rtol=1e-5, atol=1e-4)
     assert kp.tolist() == [100.0] * 12

@@ -10,7 +10,7 @@ import torch
 from agile_newton.env import GOAL_DUMMY, OBS_DIM, OBS_LAYOUT, MentorEnv
 from agile_newton.pmtg import PMTG, PMTGConfig
 from agile_newton.robot import STANDING_POSE, joint_limits
-from agile_newton.task import Schedule, fixed, final_task, make_task
+from agile_newton.task import Schedule, final_task, fixed, make_task
 
 MENTORS = np.array([[0.5, 0.0, 0.1, 0.0, 0.3], [0.2, 0.1, 0.3, 0.05, 0.2]], np.float32)
 
@@ -204,7 +204,9 @@ def test_pmtg_phase_and_standing_pose():
     lower, upper = joint_limits()
     for _ in range(30):
         pmtg.step(extreme, 0.01, out)
-        assert torch.all(out >= torch.as_tensor(lower) - 1e-6) and torch.all(out <= torch.as_tensor(upper) + 1e-6)
+        assert torch.all(out >= torch.as_tensor(lower) - 1e-6) and torch.all(
+            out <= torch.as_tensor(upper) + 1e-6
+        )
 
 
 def test_pmtg_swing_moves_feet_in_opposite_phase():

@@ -1,5 +1,6 @@
 """The A1 model, the batched simulation, standing, world isolation and input checks."""
 
+import newton
 import numpy as np
 import pytest
 import warp as wp
@@ -7,8 +8,6 @@ import warp as wp
 from agile_newton import robot
 from agile_newton.actuator import MotorDrive
 from agile_newton.sim import A1Sim, SimConfig
-
-import newton
 
 
 def test_a1_model_matches_urdf():

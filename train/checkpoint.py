@@ -52,4 +52,6 @@ def load(path: str | Path, *, what: str = "checkpoint") -> Any:
     try:
         return torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch raises many types for a damaged file
-        raise CheckpointError(f"{what} {path} is corrupt or unreadable ({type(exc).__name__}: {exc})") from exc
+        raise CheckpointError(
+            f"{what} {path} is corrupt or unreadable ({type(exc).__name__}: {exc})"
+        ) from exc

@@ -148,7 +148,7 @@ def _write_metrics(path: Path, rows: list[dict]) -> None:
 
 
 def _truncate_metrics(path: Path, iterations_done: int) -> None:
-    """Drop metric rows past the checkpoint, so a resumed run does not log an iteration twice."""
+    """Drop metric rows past the checkpoint (all rows on a fresh start), so no iteration is logged twice."""
     if not path.exists():
         return
     with path.open(newline="") as f:
@@ -187,9 +187,9 @@ def run_stage(args: StageArgs) -> dict:
     if resumed is not None:
         trainer.load_state_dict(resumed["trainer"])
         start_iteration, env_steps = resumed["iteration"], resumed["env_steps"]
-        _truncate_metrics(out / "metrics.csv", start_iteration)
     elif previous is not None:
         trainer.load_member_state_dict(previous["policy"])
+    _truncate_metrics(out / "metrics.csv", start_iteration)
     out.mkdir(parents=True, exist_ok=True)
     checkpoint.save_json({"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
                          out / "config.json")

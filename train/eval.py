@@ -1,0 +1,148 @@
+"""Evaluate a trained policy with the paper's per-stage protocol.
+
+Example::
+
+    python -m train.eval --checkpoint runs/gap                # the run's stage-3 result
+    python -m train.eval --checkpoint runs/gap/stage_1/best.pt --episodes 200 --json eval.json
+    python -m train.eval --checkpoint runs/gap --stage 2 --task hurdle
+
+Protocol (the end state of the stage's curriculum, :func:`~train.episode.evaluation_task`):
+stage 1 has the gap at 2 m with checkpoint observations, stage 2 a gap start ~ U(2, 3) m with
+checkpoint observations, stage 3 and the baseline a gap start ~ U(2, 3) m without them. Every
+episode is the first episode of its own env; episodes run as parallel envs of one batched world,
+in batches of at most ``--num-envs``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+from agile_newton.task import Stage, TaskName
+from train import checkpoint as ckpt
+from train.episode import OUTCOMES, EpisodeResults, evaluation_task, load_checkpoint, run_episodes
+
+
+@dataclasses.dataclass(kw_only=True)
+class EvalArgs:
+    """Options of an evaluation."""
+
+    checkpoint: Path
+    """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
+    stage: Stage | None = None
+    """Evaluation protocol, and the stage taken from a run directory; default: the checkpoint's stage."""
+    task: TaskName | None = None
+    """Course: gap or hurdle; default: the course the checkpoint was trained on."""
+    episodes: int = 100
+    """Number of episodes (each the first episode of its own env)."""
+    num_envs: int = 100
+    """Most envs simulated at once; more episodes run in several batches."""
+    episode_seconds: float | None = None
+    """Episode time limit [s]; default: the task's (4 s)."""
+    device: str = "cpu"
+    """Device for simulation and policy: cpu or cuda:N."""
+    seed: int = 0
+    """Seed of the course draws (batch b uses seed + b)."""
+    json: Path | None = None
+    """Also write the results as JSON to this file."""
+
+
+def summarize(results: EpisodeResults) -> dict[str, float | int]:
+    """Rates of each outcome and the mean return and forward speed of a set of episodes.
+
+    Returns:
+        ``episodes``, ``success_rate``, ``fell_into_gap_rate``, ``fell_over_rate``,
+        ``nonfinite_rate``, ``timeout_rate`` (fractions that sum to 1), ``mean_return``,
+        ``std_return``, ``mean_forward_speed`` [m/s] and ``mean_length`` [policy steps].
+    """
+    n = len(results.outcome)
+    summary: dict[str, float | int] = {"episodes": n}
+    for i, name in enumerate(OUTCOMES):
+        summary[f"{name}_rate"] = float(np.mean(results.outcome == i))
+    summary["mean_return"] = float(np.mean(results.episode_return))
+    summary["std_return"] = float(np.std(results.episode_return))
+    summary["mean_forward_speed"] = float(np.mean(results.mean_forward_speed))
+    summary["mean_length"] = float(np.mean(results.length))
+    return summary
+
+
+def evaluate(args: EvalArgs) -> dict:
+    """Run the evaluation ``args`` describe.
+
+    Returns:
+        The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
+        ``trained_stage``, ``stage`` (protocol), ``task``, ``gap_start_range``, ``gap_size``,
+        ``checkpoint_observed``, ``episode_seconds`` and ``seed``.
+
+    Raises:
+        ValueError: Bad options.
+        CheckpointError: Missing or unreadable checkpoint.
+    """
+    from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps --help fast)
+
+    if args.episodes <= 0:
+        raise ValueError(f"--episodes must be positive, got {args.episodes}")
+    if args.num_envs <= 0:
+        raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
+    policy = load_checkpoint(args.checkpoint, stage=args.stage)
+    stage = args.stage or policy.stage
+    course = args.task or policy.task
+    task = evaluation_task(stage, course, episode_seconds=args.episode_seconds)
+    batch = min(args.episodes, args.num_envs)
+    batches = math.ceil(args.episodes / batch)
+    env = MentorEnv(batch, task=task, device=args.device, seed=args.seed, mentors=policy.mentor)
+    trainer = policy.trainer(env.device)
+    parts = [
+        run_episodes(env, trainer.act_deterministic, seed=args.seed + b,
+                     desc=f"eval batch {b + 1}/{batches} ({batch} envs)")
+        for b in range(batches)
+    ]
+    results = EpisodeResults.concatenate(parts).take(args.episodes)
+    return {
+        "checkpoint": str(policy.path), "algo": policy.algo, "trained_stage": policy.stage, "stage": stage,
+        "task": course, "gap_start_range": [task.gap_start.low, task.gap_start.high.end],
+        "gap_size": task.gap_size.low, "checkpoint_observed": task.dropout.end < 0.5 and task.use_mentor,
+        "episode_seconds": task.episode_seconds, "seed": args.seed, **summarize(results),
+    }
+
+
+def format_table(result: dict) -> str:
+    """The evaluation result as a printable table."""
+    lo, hi = result["gap_start_range"]
+    rows = [
+        ("checkpoint", f"{result['checkpoint']} ({result['algo']}, stage {result['trained_stage']})"),
+        ("protocol", f"stage {result['stage']}, {result['task']} course: gap {result['gap_size']:.2f} m "
+                     f"starting at {lo:.2f}-{hi:.2f} m, checkpoint "
+                     f"{'observed' if result['checkpoint_observed'] else 'not observed'}"),
+        ("episodes", f"{result['episodes']} of at most {result['episode_seconds']:g} s"),
+        ("success", f"{100 * result['success_rate']:5.1f} %"),
+        ("fell into gap", f"{100 * result['fell_into_gap_rate']:5.1f} %"),
+        ("fell over", f"{100 * result['fell_over_rate']:5.1f} %"),
+        ("non-finite", f"{100 * result['nonfinite_rate']:5.1f} %"),
+        ("timeout", f"{100 * result['timeout_rate']:5.1f} %"),
+        ("mean return", f"{result['mean_return']:.3f} (std {result['std_return']:.3f})"),
+        ("mean fwd speed", f"{result['mean_forward_speed']:.3f} m/s"),
+    ]
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = tyro.cli(EvalArgs, args=argv, description=__doc__.split("\n\n")[0])
+    try:
+        result = evaluate(args)
+        if args.json is not None:
+            ckpt.save_json(result, args.json)
+    except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(format_table(result))
+
+
+if __name__ == "__main__":
+    main()
