@@ -130,8 +130,8 @@ def ak80_6_actuator_kernel(
     decay = wp.exp(-resistance * substep_dt / inductance)
 
     i = current[env, m]
-    torque_sum = 0.0
-    electrical_sum = 0.0
+    torque_sum = float(0.0)  # noqa: UP018  (a dynamic Warp variable)
+    electrical_sum = float(0.0)  # noqa: UP018
     for _s in range(substep_count):
         voltage = resistance * i_cmd + back_emf + current_loop_gain * (i_cmd - i)
         voltage = wp.clamp(voltage, -supply_voltage, supply_voltage)

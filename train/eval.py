@@ -133,7 +133,10 @@ def format_table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
+    import warp as wp  # noqa: PLC0415
+
     args = tyro.cli(EvalArgs, args=argv, description=__doc__.split("\n\n")[0])
+    wp.config.log_level = wp.LOG_WARNING
     try:
         result = evaluate(args)
         if args.json is not None:

@@ -1,0 +1,222 @@
+"""Train the whole mentor pipeline (the paper's Algorithm 1): stages 1, 2 and 3 in one run directory.
+
+Example::
+
+    python -m train.pipeline cpu --run-dir runs/gap --baseline
+    python -m train.pipeline cpu --run-dir runs/gap --baseline --resume
+    python -m train.pipeline gpu --device cuda:0 --run-dir runs/paper --baseline
+
+Each stage is one :func:`train.stage.run_stage` call writing ``RUN_DIR/stage_<s>/``, the same as
+``python -m train.stage --stage <s>`` with the stage's population and iterations: stage 1 trains
+a population with random mentors, stages 2 and 3 warm-start every member from the previous
+stage's best policy and mentor. ``--baseline`` then trains the single-stage baseline (PPO, no
+mentor) in ``RUN_DIR/stage_baseline/`` for at least as many env steps per member as one member's
+way through the three stages took (the x axis of the paper's learning curves).
+
+``--resume`` keeps the stages that finished (they hold a ``summary.json``), continues an
+interrupted one from its ``last.pt`` and runs the rest. ``RUN_DIR/summary.json`` collects the
+stage summaries.
+
+Presets (the first argument; every option can be overridden after it): ``cpu`` finishes in
+minutes on a CPU; ``gpu`` has the paper's population sizes 90 / 30 / 30 and a longer budget.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from agile_newton.task import MentorRanges, Stage, TaskName
+from train import checkpoint
+from train.ars import ARSConfig
+from train.ppo import PPOConfig
+from train.stage import StageArgs, run_stage, validate
+
+STAGES: tuple[Stage, Stage, Stage] = ("1", "2", "3")
+"""The stages of the pipeline, in order."""
+
+
+@dataclasses.dataclass(kw_only=True)
+class PipelineArgs:
+    """Options of the three-stage pipeline and its baseline."""
+
+    task: TaskName = "gap"
+    """Course: gap (0.9 m) or hurdle (0.2 m hurdle in a 0.45 m gap)."""
+    algo: Literal["ppo", "ars"] = "ppo"
+    """Learning algorithm of stages 1 to 3 (the baseline always trains with PPO)."""
+    population: tuple[int, int, int] = (4, 2, 2)
+    """Members of stages 1, 2 and 3 (paper: 90, 30, 30)."""
+    iterations: tuple[int, int, int] = (4, 4, 4)
+    """Training iterations of stages 1, 2 and 3."""
+    envs_per_member: int = 8
+    """Parallel envs of every member in every stage (ARS: 2 x ars.num-directions)."""
+    baseline: bool = False
+    """Also train the baseline without a mentor, with the stages' env steps per member."""
+    baseline_population: int = 2
+    """Members of the baseline."""
+    device: str = "cpu"
+    """Device for simulation and learning: cpu or cuda:N."""
+    seed: int = 0
+    """Seed of every stage (mentors, initialisation, exploration, course draws)."""
+    run_dir: Path = Path("runs/pipeline")
+    """Directory of this run; stage s writes RUN_DIR/stage_<s>/."""
+    resume: bool = False
+    """Keep finished stages, continue an interrupted one from its last.pt, run the rest."""
+    eval_envs_per_member: int = 4
+    """Evaluation episodes per member on the end state of each stage's curriculum."""
+    eval_every: int = 0
+    """Also evaluate every N iterations for the learning curves (0: only at the end of a stage)."""
+    mentor_ranges: MentorRanges = MentorRanges()
+    """Stage-1 mentor sampling ranges."""
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(num_steps_per_env=24))
+    """PPO hyperparameters (stages and baseline)."""
+    ars: ARSConfig = dataclasses.field(default_factory=ARSConfig)
+    """ARS hyperparameters."""
+
+
+PRESETS: dict[str, tuple[str, PipelineArgs]] = {
+    "cpu": (
+        "A few minutes on a CPU: populations 4 / 2 / 2 of 8 envs, 4 iterations per stage.",
+        PipelineArgs(),
+    ),
+    "gpu": (
+        "The paper's populations 90 / 30 / 30 of 32 envs, 300 iterations per stage, curves every 10.",
+        PipelineArgs(
+            population=(90, 30, 30),
+            iterations=(300, 300, 300),
+            envs_per_member=32,
+            baseline=True,
+            baseline_population=30,
+            device="cuda:0",
+            eval_envs_per_member=16,
+            eval_every=10,
+        ),
+    ),
+}
+"""Named defaults of the command line; the first argument picks one."""
+
+
+def _stage_args(args: PipelineArgs, stage: Stage, *, algo: Literal["ppo", "ars"], population: int,
+                iterations: int) -> StageArgs:
+    return StageArgs(
+        stage=stage,
+        task=args.task,
+        algo=algo,
+        num_envs=population * args.envs_per_member,
+        population=population,
+        iterations=iterations,
+        device=args.device,
+        seed=args.seed,
+        run_dir=args.run_dir,
+        eval_envs_per_member=args.eval_envs_per_member,
+        eval_every=args.eval_every,
+        mentor_ranges=args.mentor_ranges,
+        ppo=args.ppo,
+        ars=args.ars,
+    )
+
+
+def stage_args(args: PipelineArgs, stage: Stage) -> StageArgs:
+    """The options of stage ``"1"``, ``"2"`` or ``"3"`` of the pipeline (with ``resume`` off)."""
+    index = STAGES.index(stage)
+    return _stage_args(args, stage, algo=args.algo, population=args.population[index],
+                       iterations=args.iterations[index])
+
+
+def baseline_args(args: PipelineArgs, *, iterations: int) -> StageArgs:
+    """The options of the baseline (PPO, with ``resume`` off); see :func:`baseline_iterations`."""
+    return _stage_args(args, "baseline", algo="ppo", population=args.baseline_population, iterations=iterations)
+
+
+def baseline_iterations(summaries: list[dict], *, steps_per_iteration: int) -> int:
+    """PPO iterations that give each baseline member at least the stages' env steps per member.
+
+    Args:
+        summaries: Summaries of the stages (``env_steps`` over the population, ``population``).
+        steps_per_iteration: Env steps of one baseline member per iteration
+            (``num_steps_per_env * envs_per_member``).
+
+    Returns:
+        The number of baseline iterations (at least 1).
+    """
+    per_member = sum(s["env_steps"] / s["population"] for s in summaries)
+    return max(1, math.ceil(per_member / steps_per_iteration))
+
+
+def validate_pipeline(args: PipelineArgs) -> None:
+    """Raise ``ValueError`` for options that cannot work, before anything is trained."""
+    if args.envs_per_member <= 0:
+        raise ValueError(f"--envs-per-member must be positive, got {args.envs_per_member}")
+    if args.algo == "ars" and args.envs_per_member != 2 * args.ars.num_directions:
+        raise ValueError(
+            f"ARS needs --envs-per-member = 2 x directions = {2 * args.ars.num_directions}, "
+            f"got {args.envs_per_member}"
+        )
+    for stage in STAGES:
+        validate(stage_args(args, stage))
+    if args.baseline:
+        validate(baseline_args(args, iterations=1))
+
+
+def _load_summary(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise checkpoint.CheckpointError(f"stage summary {path} is unreadable ({exc})") from exc
+
+
+def _run_or_keep(stage: StageArgs, *, resume: bool) -> dict:
+    """Run one stage, or with ``resume`` keep a finished one and continue an interrupted one."""
+    summary_path = stage.stage_dir / "summary.json"
+    if resume and summary_path.is_file():
+        return _load_summary(summary_path)
+    return run_stage(dataclasses.replace(stage, resume=resume and (stage.stage_dir / "last.pt").is_file()))
+
+
+def run_pipeline(args: PipelineArgs) -> dict[str, dict]:
+    """Train stages 1, 2 and 3 (and the baseline) in ``args.run_dir``.
+
+    Args:
+        args: Pipeline options.
+
+    Returns:
+        The summary of every stage by name (``"1"``, ``"2"``, ``"3"``, ``"baseline"``), also
+        written to ``RUN_DIR/summary.json``.
+
+    Raises:
+        ValueError: Unusable options, or a run directory with results and no ``resume``.
+        checkpoint.CheckpointError: A stage result or checkpoint is missing or unreadable.
+    """
+    validate_pipeline(args)
+    summaries = {stage: _run_or_keep(stage_args(args, stage), resume=args.resume) for stage in STAGES}
+    if args.baseline:
+        iterations = baseline_iterations(
+            list(summaries.values()), steps_per_iteration=args.ppo.num_steps_per_env * args.envs_per_member
+        )
+        summaries["baseline"] = _run_or_keep(baseline_args(args, iterations=iterations), resume=args.resume)
+    checkpoint.save_json(summaries, args.run_dir / "summary.json")
+    return summaries
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = tyro.extras.overridable_config_cli(PRESETS, args=argv, description=__doc__.split("\n\n")[0])
+    try:
+        summaries = run_pipeline(args)
+    except (ValueError, checkpoint.CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    for stage, summary in summaries.items():
+        print(f"stage {stage}: best member {summary['best_member']} eval return "
+              f"{summary['best_eval_return']:.3f}, {summary['env_steps']} env steps "
+              f"({summary['population']} members x {summary['iterations']} iterations)")
+    print(f"results in {args.run_dir}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,228 @@
+"""Learning curves of a run directory, drawn like the paper's figures.
+
+Example::
+
+    python -m train.plot runs/gap
+    python -m train.plot runs/gap --out figures/gap
+
+Reads ``RUN_DIR/stage_<s>/metrics.csv`` of stages 1, 2, 3 and the baseline, whichever exist, and
+writes into ``RUN_DIR/plots/`` (or ``--out``):
+
+* ``returns.png``: the training return (top) and the evaluation return on the end state of each
+  stage's curriculum (bottom);
+* ``success.png``: the same for the success rate.
+
+The x axis is env steps per member, the stages one after another; each stage shows the mean over
+its population with a band from the worst to the best member. The baseline starts at zero on the
+same axis.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import tyro
+from matplotlib.figure import Figure
+
+STAGE_ORDER = ("1", "2", "3")
+"""Stages placed one after another on the x axis."""
+STYLE = {"1": ("stage 1", "tab:blue"), "2": ("stage 2", "tab:orange"), "3": ("stage 3", "tab:green"),
+         "baseline": ("baseline", "tab:gray")}
+"""Legend label and colour of every stage."""
+COLUMNS = ("iteration", "env_steps", "member", "train_return", "train_success", "eval_return", "eval_success")
+"""Columns of ``metrics.csv`` that the plots read."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Curve:
+    """A population metric against env steps per member: mean and range over the members.
+
+    Attributes:
+        steps: Env steps per member at each point, increasing.
+        mean: Mean over the members that measured the metric there.
+        low: Smallest member value.
+        high: Largest member value.
+    """
+
+    steps: np.ndarray
+    mean: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class StageMetrics:
+    """One stage's ``metrics.csv`` as float columns.
+
+    Attributes:
+        columns: Column name to values, one per row.
+        population: Number of members.
+    """
+
+    columns: dict[str, np.ndarray]
+    population: int
+
+    @property
+    def env_steps_per_member(self) -> float:
+        """Env steps per member of the whole stage."""
+        return float(self.columns["env_steps"].max()) / self.population
+
+    def curve(self, metric: str, *, offset: float = 0.0) -> Curve:
+        """The population curve of one column, at the iterations where any member measured it.
+
+        Args:
+            metric: Column name, e.g. ``"train_return"`` or ``"eval_return"``.
+            offset: Env steps per member added to the x values (the stages before this one).
+
+        Returns:
+            The curve; empty arrays when no member measured the metric.
+        """
+        c = self.columns
+        points = []
+        for iteration in np.unique(c["iteration"]):
+            rows = c["iteration"] == iteration
+            values = c[metric][rows]
+            values = values[np.isfinite(values)]
+            if values.size:
+                steps = offset + c["env_steps"][rows].max() / self.population
+                points.append((steps, values.mean(), values.min(), values.max()))
+        steps, mean, low, high = (np.array(v, dtype=float) for v in zip(*points)) if points else [np.empty(0)] * 4
+        return Curve(steps=steps, mean=mean, low=low, high=high)
+
+
+def read_metrics(path: Path) -> StageMetrics:
+    """Read one stage's ``metrics.csv``.
+
+    Raises:
+        ValueError: The file lacks a needed column, holds no rows or a non-numeric value.
+    """
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [name for name in COLUMNS if name not in (reader.fieldnames or ())]
+        if missing:
+            raise ValueError(f"{path} lacks the columns {', '.join(missing)}")
+        rows = list(reader)
+    if not rows:
+        raise ValueError(f"{path} holds no rows")
+    try:
+        columns = {name: np.array([float(row[name]) for row in rows]) for name in COLUMNS}
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    return StageMetrics(columns=columns, population=len(np.unique(columns["member"])))
+
+
+def read_run(run_dir: Path) -> dict[str, StageMetrics]:
+    """Read the metrics of every stage in a run directory (stages 1, 2, 3, then the baseline).
+
+    Raises:
+        ValueError: The directory holds no stage metrics, or one is unreadable.
+    """
+    stages = {}
+    for stage in (*STAGE_ORDER, "baseline"):
+        path = run_dir / f"stage_{stage}" / "metrics.csv"
+        if path.is_file():
+            stages[stage] = read_metrics(path)
+    if not stages:
+        raise ValueError(f"{run_dir} holds no stage results (no stage_<s>/metrics.csv)")
+    return stages
+
+
+def _draw(ax, curve: Curve, color: str, label: str, *, dashed: bool) -> None:
+    if not curve.steps.size:
+        return
+    if curve.steps.size == 1:
+        ax.errorbar(curve.steps, curve.mean, yerr=[curve.mean - curve.low, curve.high - curve.mean],
+                    fmt="o", color=color, capsize=3, label=label)
+        return
+    ax.plot(curve.steps, curve.mean, "--" if dashed else "-o", color=color, label=label, markersize=3)
+    ax.fill_between(curve.steps, curve.low, curve.high, color=color, alpha=0.2, linewidth=0)
+
+
+def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, path: Path) -> Path:
+    """Write one figure: training (top) and evaluation (bottom) values of ``metric`` per stage.
+
+    Args:
+        stages: Metrics by stage name, from :func:`read_run`.
+        metric: ``"return"`` or ``"success"`` (columns ``train_<metric>`` and ``eval_<metric>``).
+        ylabel: Label of the y axes.
+        path: PNG file to write.
+
+    Returns:
+        ``path``.
+    """
+    fig = Figure(figsize=(8.0, 6.5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    offset = 0.0
+    offsets = {}
+    for stage in STAGE_ORDER:
+        if stage in stages:
+            offsets[stage] = offset
+            offset += stages[stage].env_steps_per_member
+    offsets["baseline"] = 0.0
+    for ax, split, title in zip(axes, ("train", "eval"), ("Train", "Eval"), strict=True):
+        for stage, metrics in stages.items():
+            label, color = STYLE[stage]
+            curve = metrics.curve(f"{split}_{metric}", offset=offsets[stage])
+            _draw(ax, curve, color, label, dashed=split == "train")
+        for stage in STAGE_ORDER[1:]:
+            if stage in offsets:
+                ax.axvline(offsets[stage], color="black", linestyle=":", linewidth=0.8)
+        ax.set_title(title)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize="small")
+    axes[-1].set_xlabel("env steps per member")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
+    """Write ``returns.png`` and ``success.png`` of a run directory.
+
+    Args:
+        run_dir: Directory with ``stage_<s>/metrics.csv`` files.
+        out: Output directory (default ``run_dir / "plots"``).
+
+    Returns:
+        The PNG files written.
+
+    Raises:
+        ValueError: No stage results in ``run_dir``, or unreadable metrics.
+    """
+    stages = read_run(run_dir)
+    out = run_dir / "plots" if out is None else out
+    return [
+        plot_metric(stages, "return", ylabel="return", path=out / "returns.png"),
+        plot_metric(stages, "success", ylabel="success rate", path=out / "success.png"),
+    ]
+
+
+@dataclasses.dataclass(kw_only=True)
+class PlotArgs:
+    """Options of the learning-curve plots."""
+
+    run_dir: tyro.conf.Positional[Path]
+    """Run directory with stage_<s>/metrics.csv files."""
+    out: Path | None = None
+    """Output directory (default: RUN_DIR/plots)."""
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = tyro.cli(PlotArgs, args=argv, description=__doc__.split("\n\n")[0])
+    try:
+        paths = plot_run(args.run_dir, args.out)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    for path in paths:
+        print(path)
+
+
+if __name__ == "__main__":
+    main()
