@@ -34,10 +34,11 @@ class SimConfig:
     """
     base_height: float = 0.30
     """Initial trunk height above the course surface [m]."""
-    njmax: int = 160
-    """Constraint rows per world reserved in MuJoCo Warp."""
-    nconmax: int = 64
-    """Contacts per world reserved in MuJoCo Warp."""
+    njmax: int = 512
+    """Constraint rows per world reserved in MuJoCo Warp (4 per frictional contact, plus limits)."""
+    nconmax: int = 128
+    """Contacts per world reserved in MuJoCo Warp; a running A1 with its trunk or knees on the
+    ground makes about 70."""
     pd: PDGains = PDGains()
     """Joint PD gains."""
     actuator: AK80_6Config = AK80_6Config()

@@ -319,7 +319,8 @@ class EpisodeRecorder:
         """Each env's first episode, cut to its length."""
         env = self._env
         frames = {name: torch.stack(values).cpu().numpy() for name, values in self._frames.items()}
-        layout = {name: value.cpu().numpy() for name, value in self._layout.items()}
+        # to the micrometre: float32 0.9 reads 0.9, not 0.8999999761581421
+        layout = {name: np.round(value.cpu().numpy().astype(np.float64), 6) for name, value in self._layout.items()}
         out = []
         for i in range(env.num_envs):
             n = int(results.length[i])
