@@ -23,6 +23,7 @@ import dataclasses
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -34,7 +35,11 @@ from train import checkpoint as ckpt
 from train.ars import ARS, ARSConfig
 from train.ppo import PPO, PPOConfig
 
+if TYPE_CHECKING:
+    from agile_newton.env import MentorEnv
+
 STAGES: tuple[Stage, ...] = ("1", "2", "3", "baseline")
+"""Stages a stage result can come from."""
 RUN_DIR_PREFERENCE: tuple[Stage, ...] = ("3", "2", "1", "baseline")
 """Stage results a run directory is searched for, in this order, when no stage is named."""
 OUTCOMES: tuple[str, ...] = ("success", "fell_into_gap", "fell_over", "nonfinite", "timeout")
@@ -81,7 +86,8 @@ class PolicyCheckpoint:
             trainer = PPO(MentorEnv.obs_layout, MentorEnv.obs_dim, MentorEnv.action_dim, 1, 1,
                           config=self.config, device=device, seed=0)
         else:
-            trainer = ARS(MentorEnv.obs_dim, MentorEnv.action_dim, 1, config=self.config, device=device, seed=0)
+            trainer = ARS(MentorEnv.obs_dim, MentorEnv.action_dim, 1, config=self.config, device=device,
+                          seed=0)
         try:
             trainer.load_member_state_dict(self.policy)
         except (KeyError, RuntimeError) as exc:
@@ -152,7 +158,8 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
         raise ckpt.CheckpointError(f"{path}: mentor must have 5 values, got shape {mentor.shape}")
     return PolicyCheckpoint(
         path=path, algo=data["algo"], stage=str(data["stage"]), task=data["task"],
-        member=int(data.get("member", 0)), mentor=mentor, config=_config(data["algo"], dict(data["config"]), path),
+        member=int(data.get("member", 0)), mentor=mentor,
+        config=_config(data["algo"], dict(data["config"]), path),
         policy=data["policy"], eval_return=float(data.get("eval_return", float("nan"))),
     )
 
@@ -290,7 +297,7 @@ class EpisodeRecorder:
         self._env = None
         self._frames: dict[str, list[torch.Tensor]] = {}
 
-    def begin(self, env) -> None:
+    def begin(self, env: MentorEnv) -> None:
         """Start recording after ``env.reset()``: the layout, checkpoint and first poses."""
         self._env = env
         self._body_q = wp.to_torch(env.sim.body_q)
@@ -320,7 +327,8 @@ class EpisodeRecorder:
         env = self._env
         frames = {name: torch.stack(values).cpu().numpy() for name, values in self._frames.items()}
         # to the micrometre: float32 0.9 reads 0.9, not 0.8999999761581421
-        layout = {name: np.round(value.cpu().numpy().astype(np.float64), 6) for name, value in self._layout.items()}
+        layout = {name: np.round(value.cpu().numpy().astype(np.float64), 6)
+                  for name, value in self._layout.items()}
         out = []
         for i in range(env.num_envs):
             n = int(results.length[i])
@@ -337,7 +345,7 @@ class EpisodeRecorder:
 
 @torch.no_grad()
 def run_episodes(
-    env,
+    env: MentorEnv,
     act: Callable[[torch.Tensor], torch.Tensor],
     *,
     seed: int,
@@ -393,7 +401,7 @@ def run_episodes(
 
 def record_episode(
     policy: PolicyCheckpoint, task: TaskConfig, *, device: str = "cpu", seed: int = 0, desc: str | None = None
-):
+) -> tuple[EpisodeRecord, MentorEnv]:
     """Run and record one first episode of ``policy`` on ``task`` in a one-env world.
 
     Args:

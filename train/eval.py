@@ -77,7 +77,8 @@ def evaluate(args: EvalArgs) -> dict:
     Returns:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
         ``trained_stage``, ``stage`` (protocol), ``task``, ``gap_start_range``, ``gap_size``,
-        ``checkpoint_observed``, ``episode_seconds`` and ``seed``.
+        ``checkpoint_observed``, ``episode_seconds`` and ``seed``; and ``per_episode``, a list of
+        ``gap_start`` [m], ``outcome``, ``return`` and ``length`` [policy steps] per episode.
 
     Raises:
         ValueError: Bad options.
@@ -108,6 +109,11 @@ def evaluate(args: EvalArgs) -> dict:
         "task": course, "gap_start_range": [task.gap_start.low, task.gap_start.high.end],
         "gap_size": task.gap_size.low, "checkpoint_observed": task.dropout.end < 0.5 and task.use_mentor,
         "episode_seconds": task.episode_seconds, "seed": args.seed, **summarize(results),
+        "per_episode": [
+            {"gap_start": round(float(g), 6), "outcome": OUTCOMES[o], "return": float(r), "length": int(n)}
+            for g, o, r, n in zip(results.gap_start, results.outcome, results.episode_return, results.length,
+                                  strict=True)
+        ],
     }
 
 

@@ -25,13 +25,20 @@ import dataclasses
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import newton
 import numpy as np
 import tyro
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from agile_newton.course import GAP_SIZE, GAP_START, check_gap
 from agile_newton.task import Stage, TaskName
+from scenes.make_scenes import write_scene
 from train.episode import EpisodeRecord, PolicyCheckpoint, evaluation_task, load_checkpoint, record_episode
+
+if TYPE_CHECKING:
+    from agile_newton.env import MentorEnv
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
 CHECKPOINT_MARKER_RADIUS = 0.03
@@ -66,30 +73,25 @@ class ExportArgs:
 
 
 def _name(label: str) -> str:
-    from pxr import Tf  # noqa: PLC0415
-
     return Tf.MakeValidIdentifier(label.rsplit("/", 1)[-1])
 
 
-def _set_pose(xformable, position, quat_xyzw, time=None) -> None:
-    """Author translate + orient ops (creating them on first use) at ``time`` (``None``: default)."""
-    from pxr import Gf, Usd, UsdGeom  # noqa: PLC0415
+def _pose_ops(xformable):
+    """Add a translate and an orient op (float precision) to a prim."""
+    return (xformable.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat),
+            xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat))
 
-    ops = xformable.GetOrderedXformOps()
-    if not ops:
-        ops = [xformable.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat),
-               xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)]
+
+def _set_pose(ops, pose: np.ndarray, time=None) -> None:
+    """Set a pose (position, quaternion xyzw) on ``(translate, orient)`` ops (``time=None``: the default)."""
     t = Usd.TimeCode.Default() if time is None else Usd.TimeCode(time)
-    ops[0].Set(Gf.Vec3f(*(float(v) for v in position)), t)
-    x, y, z, w = (float(v) for v in quat_xyzw)
+    px, py, pz, x, y, z, w = (float(v) for v in pose)
+    ops[0].Set(Gf.Vec3f(px, py, pz), t)
     ops[1].Set(Gf.Quatf(w, x, y, z), t)
 
 
 def _add_shape(stage, path: str, shape_type: int, scale: np.ndarray, transform: np.ndarray, color) -> None:
     """Add one collision primitive of a body as a static child prim."""
-    import newton  # noqa: PLC0415
-    from pxr import Gf, UsdGeom  # noqa: PLC0415
-
     if shape_type == int(newton.GeoType.BOX):
         prim = UsdGeom.Cube.Define(stage, path)
         prim.CreateSizeAttr(2.0)
@@ -108,7 +110,7 @@ def _add_shape(stage, path: str, shape_type: int, scale: np.ndarray, transform: 
         prim.CreateExtentAttr([Gf.Vec3f(-r, -r, -h), Gf.Vec3f(r, r, h)])
     else:
         raise ValueError(f"{path}: unsupported collision shape type {newton.GeoType(shape_type).name}")
-    _set_pose(prim, transform[:3], transform[3:])
+    _set_pose(_pose_ops(prim), transform)
     if shape_type == int(newton.GeoType.BOX):
         prim.AddScaleOp(UsdGeom.XformOp.PrecisionFloat).Set(Gf.Vec3f(*(float(v) for v in scale)))
     prim.CreateDisplayColorAttr([Gf.Vec3f(*color)])
@@ -116,10 +118,6 @@ def _add_shape(stage, path: str, shape_type: int, scale: np.ndarray, transform: 
 
 def _copy_course(stage, record: EpisodeRecord, spec, path: str) -> None:
     """Write the episode's course as ``scenes.make_scenes`` does and copy it to ``path``."""
-    from pxr import Sdf  # noqa: PLC0415
-
-    from scenes.make_scenes import write_scene  # noqa: PLC0415
-
     laid_out = spec.with_gap(record.gap_start, record.gap_size,
                              hurdle_height=record.hurdle_height if spec.has_hurdle else None)
     with tempfile.TemporaryDirectory() as tmp:
@@ -130,7 +128,9 @@ def _copy_course(stage, record: EpisodeRecord, spec, path: str) -> None:
             raise OSError(f"could not copy the course into {path}")
 
 
-def write_episode_usd(record: EpisodeRecord, env, path: str | Path, *, policy: PolicyCheckpoint | None = None) -> None:
+def write_episode_usd(
+    record: EpisodeRecord, env: MentorEnv, path: str | Path, *, policy: PolicyCheckpoint | None = None
+) -> None:
     """Write a recorded episode as a time-sampled USD stage (layout in the module docstring).
 
     Args:
@@ -144,8 +144,6 @@ def write_episode_usd(record: EpisodeRecord, env, path: str | Path, *, policy: P
         ValueError: Unsupported file suffix or collision shape type.
         OSError: The file cannot be written.
     """
-    from pxr import Gf, Sdf, Usd, UsdGeom, Vt  # noqa: PLC0415
-
     path = Path(path)
     if path.suffix not in USD_SUFFIXES:
         raise ValueError(f"output must end in one of {USD_SUFFIXES}, got {path.name!r}")
@@ -164,7 +162,8 @@ def write_episode_usd(record: EpisodeRecord, env, path: str | Path, *, policy: P
     stage.SetEndTimeCode(frames - 1)
     layer.documentation = (
         f"A1 episode on the {record.course} course (gap {record.gap_size:g} m at {record.gap_start:g} m), "
-        f"{frames} policy steps at {rate:g} Hz, outcome {record.outcome}. Written by python -m train.export_usd."
+        f"{frames} policy steps at {rate:g} Hz, outcome {record.outcome}. "
+        "Written by python -m train.export_usd."
     )
     data = {"outcome": record.outcome, "episode_return": record.episode_return, "policy_rate_hz": rate}
     if policy is not None:
@@ -185,8 +184,9 @@ def write_episode_usd(record: EpisodeRecord, env, path: str | Path, *, policy: P
     for b, label in enumerate(labels):
         name = _name(label)
         body = UsdGeom.Xform.Define(stage, f"/Episode/A1/{name}")
+        ops = _pose_ops(body)
         for k in range(frames):
-            _set_pose(body, record.body_q[k, b, :3], record.body_q[k, b, 3:], time=k)
+            _set_pose(ops, record.body_q[k, b], time=k)
         color = next((c for part, c in _BODY_COLORS.items() if name.endswith(part)), _BODY_COLORS["trunk"])
         for j, s in enumerate(np.flatnonzero(shape_body == b)):
             _add_shape(stage, f"{body.GetPath()}/collision_{j}", int(shape_type[s]), shape_scale[s],
@@ -196,12 +196,14 @@ def write_episode_usd(record: EpisodeRecord, env, path: str | Path, *, policy: P
         marker = UsdGeom.Sphere.Define(stage, "/Episode/Checkpoint")
         marker.CreateRadiusAttr(CHECKPOINT_MARKER_RADIUS)
         marker.CreateExtentAttr([Gf.Vec3f(-CHECKPOINT_MARKER_RADIUS), Gf.Vec3f(CHECKPOINT_MARKER_RADIUS)])
-        marker.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat).Set(Gf.Vec3f(*(float(v) for v in record.checkpoint)))
+        position = Gf.Vec3f(*(float(v) for v in record.checkpoint))
+        marker.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat).Set(position)
         marker.CreateDisplayColorAttr([Gf.Vec3f(*_CHECKPOINT_COLOR)])
         visibility = marker.CreateVisibilityAttr()
         changes = np.flatnonzero(np.diff(record.collected.astype(np.int8), prepend=-1))
         for k in changes:
-            visibility.Set(UsdGeom.Tokens.invisible if record.collected[k] else UsdGeom.Tokens.inherited, int(k))
+            token = UsdGeom.Tokens.invisible if record.collected[k] else UsdGeom.Tokens.inherited
+            visibility.Set(token, int(k))
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if not layer.Export(str(path)):
@@ -238,7 +240,8 @@ def main(argv: list[str] | None = None) -> None:
     except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    print(f"wrote {out}: {record.length} frames at {1.0 / record.dt:g} Hz ({record.length * record.dt:.2f} s), "
+    seconds = record.length * record.dt
+    print(f"wrote {out}: {record.length} frames at {1.0 / record.dt:g} Hz ({seconds:.2f} s), "
           f"outcome {record.outcome}, return {record.episode_return:.3f}, {out.stat().st_size / 1e6:.2f} MB")
 
 

@@ -1,0 +1,125 @@
+"""Evaluation: checkpoint loading, the per-stage protocol, first-episode outcomes, CLI and JSON."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
+from train import checkpoint
+from train.episode import OUTCOMES, evaluation_task, load_checkpoint, resolve_checkpoint
+from train.eval import EvalArgs, evaluate, main
+from train.ppo import PPO, PPOConfig
+
+SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
+
+
+def write_checkpoint(path, *, stage="1", task="gap", config=SMALL, lists=False):
+    """An untrained PPO policy saved as ``python -m train.stage`` saves its best member."""
+    ppo = PPO(OBS_LAYOUT, OBS_DIM, ACTION_DIM, 1, 1, config=config, device="cpu", seed=0)
+    values = dataclasses.asdict(config)
+    if lists:
+        values = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+    checkpoint.save({"algo": "ppo", "stage": stage, "task": task, "member": 0,
+                     "policy": ppo.member_state_dict(0),
+                     "mentor": np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32), "config": values,
+                     "eval_return": 0.0}, path)
+    return path
+
+
+def test_run_dir_resolution(tmp_path):
+    run = tmp_path / "run"
+    write_checkpoint(run / "stage_1" / "best.pt", stage="1")
+    assert resolve_checkpoint(run) == run / "stage_1" / "best.pt"
+    write_checkpoint(run / "stage_2" / "best.pt", stage="2", lists=True)
+    assert resolve_checkpoint(run) == run / "stage_2" / "best.pt"
+    assert resolve_checkpoint(run, stage="1") == run / "stage_1" / "best.pt"
+    loaded = load_checkpoint(run)
+    assert loaded.stage == "2" and loaded.algo == "ppo" and loaded.config == SMALL  # lists became tuples
+    obs = torch.zeros(3, OBS_DIM)
+    assert loaded.trainer("cpu").act_deterministic(obs).shape == (3, ACTION_DIM)
+    with pytest.raises(checkpoint.CheckpointError, match="stage_3/best.pt"):
+        resolve_checkpoint(run, stage="3")
+
+
+@pytest.mark.parametrize("content, match", [
+    (None, "not found"),
+    (b"not a torch file", "corrupt"),
+    ({"trainer": {}, "iteration": 1}, "last.pt"),
+    ({"algo": "ppo", "stage": "1"}, "missing"),
+])
+def test_bad_checkpoints_raise(tmp_path, content, match):
+    path = tmp_path / "best.pt"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content is not None:
+        checkpoint.save(content, path)
+    with pytest.raises(checkpoint.CheckpointError, match=match):
+        load_checkpoint(path)
+
+
+def test_policy_that_does_not_fit_its_config_raises(tmp_path):
+    path = write_checkpoint(tmp_path / "best.pt")
+    data = checkpoint.load(path)
+    data["config"]["policy_hidden_dims"] = (64,)
+    checkpoint.save(data, path)
+    with pytest.raises(checkpoint.CheckpointError, match="does not match"):
+        load_checkpoint(path).trainer("cpu")
+
+
+def test_evaluation_protocol():
+    s1, s2, s3, base = (evaluation_task(s, "gap") for s in ("1", "2", "3", "baseline"))
+    assert (s1.gap_start.low, s1.gap_start.high.end) == (2.0, 2.0)
+    for task in (s2, s3, base):
+        assert (task.gap_start.low, task.gap_start.high.end) == (2.0, 3.0)
+    for task in (s1, s2, s3, base):
+        assert task.gap_size.low == task.gap_size.high.end == 0.9
+    assert s1.dropout.end == s2.dropout.end == 0.0 and s3.dropout.end == base.dropout.end == 1.0
+    assert s3.use_mentor and not base.use_mentor
+    hurdle = evaluation_task("3", "hurdle", gap_start=2.4, episode_seconds=0.5)
+    assert hurdle.course == "hurdle" and hurdle.gap_size.low == 0.45
+    assert hurdle.gap_start.low == hurdle.gap_start.high.end == 2.4 and hurdle.episode_seconds == 0.5
+
+
+def test_untrained_policy_fails_the_final_task_and_writes_json(tmp_path, device, capsys):
+    path = write_checkpoint(tmp_path / "best.pt", stage="3")
+    out = tmp_path / "eval.json"
+    main(["--checkpoint", str(path), "--episodes", "3", "--num-envs", "2", "--episode-seconds", "0.3",
+          "--device", device, "--json", str(out)])
+    printed = capsys.readouterr().out
+    assert "success" in printed and "stage 3" in printed
+    result = json.loads(out.read_text())
+    assert result["episodes"] == 3  # two batches of 2 envs, the fourth episode dropped
+    assert result["success_rate"] == 0.0
+    assert sum(result[f"{name}_rate"] for name in OUTCOMES) == pytest.approx(1.0)
+    assert np.isfinite(result["mean_return"]) and result["mean_length"] <= 30
+    assert result["checkpoint_observed"] is False and result["gap_start_range"] == [2.0, 3.0]
+    episodes = result["per_episode"]
+    assert len(episodes) == 3
+    assert all(2.0 <= e["gap_start"] <= 3.0 and e["outcome"] in OUTCOMES for e in episodes)
+    assert len({e["gap_start"] for e in episodes}) == 3  # drawn per env and per batch
+
+
+def test_evaluate_overrides_stage_and_course(tmp_path, device):
+    path = write_checkpoint(tmp_path / "best.pt", stage="3")
+    result = evaluate(EvalArgs(checkpoint=path, stage="1", task="hurdle", episodes=1, num_envs=1,
+                               episode_seconds=0.05, device=device))
+    assert result["stage"] == "1" and result["trained_stage"] == "3" and result["task"] == "hurdle"
+    assert result["checkpoint_observed"] is True and result["gap_size"] == 0.45
+    assert result["episodes"] == 1 and result["mean_length"] == 5
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--checkpoint", "/nonexistent/best.pt"], "checkpoint not found"),
+    (["--episodes", "0"], "--episodes must be positive"),
+])
+def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys, argv, match):
+    if "--checkpoint" not in argv:
+        argv = ["--checkpoint", str(write_checkpoint(tmp_path / "best.pt")), *argv]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and match in err and "\n" not in err

@@ -1,0 +1,157 @@
+"""Export a trained policy to ONNX: raw observation in, action out, normaliser folded in.
+
+Example::
+
+    python -m train.export_onnx --checkpoint runs/gap                  # writes runs/gap/stage_3/policy.onnx
+    python -m train.export_onnx --checkpoint runs/gap/stage_1/best.pt --out stage1.onnx
+
+The graph maps ``obs`` (``batch x 437`` float32, the env's raw observation; layout in
+:mod:`agile_newton.env`) to ``action`` (``batch x 15`` float32): the deterministic action (the
+Gaussian mean for PPO, the unperturbed policy for ARS), clipped to [-1, 1] as the env applies
+it. After writing, the file is run with onnxruntime on random observations and compared with
+the torch policy; the export fails if they differ by more than ``--tolerance``. The model's
+metadata holds the algorithm, stage, task, mentor and observation layout (JSON).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import tyro
+
+from agile_newton.task import Stage
+from train.ars import ARS
+from train.episode import PolicyCheckpoint, load_checkpoint
+from train.ppo import PPO
+
+CHECK_SAMPLES = 256
+"""Random observations the onnxruntime check runs."""
+
+
+class DeterministicPolicy(torch.nn.Module):
+    """A one-member trainer's deterministic policy as a module: raw ``(B, obs_dim)`` -> ``(B, action_dim)``.
+
+    Normalisation (when the trainer uses it), the network and the env's action clip to [-1, 1]
+    are in one graph.
+
+    Args:
+        trainer: A :class:`~train.ppo.PPO` or :class:`~train.ars.ARS` with population 1.
+    """
+
+    def __init__(self, trainer: PPO | ARS):
+        super().__init__()
+        if trainer.population != 1:
+            raise ValueError(f"export needs a one-member trainer, got population {trainer.population}")
+        self.normalizer = trainer.normalizer
+        ppo = isinstance(trainer, PPO)
+        self.normalize = trainer.config.normalize_observations if ppo else True  # ARS always normalises
+        self.actor_critic = trainer.actor_critic if ppo else None
+        self.ars_policy = None if ppo else trainer.policy
+        self.register_buffer("ars_params", None if ppo else trainer.params.clone())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Actions for raw observations ``obs`` of shape ``(B, obs_dim)``."""
+        x = obs.unsqueeze(0)
+        if self.normalize:
+            x = self.normalizer(x)
+        if self.actor_critic is not None:
+            mean = self.actor_critic.action_mean(x)
+        else:
+            mean = self.ars_policy(self.ars_params, x)
+        return mean.squeeze(0).clamp(-1.0, 1.0)
+
+
+@dataclasses.dataclass(kw_only=True)
+class OnnxArgs:
+    """Options of an ONNX export."""
+
+    checkpoint: Path
+    """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
+    out: Path | None = None
+    """Output file; default: policy.onnx next to the checkpoint."""
+    stage: Stage | None = None
+    """Stage whose result to take from a run directory."""
+    tolerance: float = 1e-5
+    """Largest accepted difference between onnxruntime and torch actions."""
+    seed: int = 0
+    """Seed of the check's random observations."""
+
+
+def check_observations(trainer: PPO | ARS, count: int, *, seed: int) -> torch.Tensor:
+    """Random raw observations around the policy's normaliser statistics (mean +- 3 std)."""
+    g = torch.Generator().manual_seed(seed)
+    mean = trainer.normalizer.mean[0].cpu()
+    std = trainer.normalizer.std[0].cpu()
+    return mean + std * (6.0 * torch.rand(count, mean.shape[0], generator=g) - 3.0)
+
+
+def export_onnx(
+    policy: PolicyCheckpoint, path: str | Path, *, tolerance: float = 1e-5, seed: int = 0
+) -> float:
+    """Write ``policy`` as ONNX and check it against torch with onnxruntime.
+
+    Args:
+        policy: The stage result.
+        path: Output ``.onnx`` file.
+        tolerance: Largest accepted absolute action difference.
+        seed: Seed of the check's observations.
+
+    Returns:
+        The largest absolute difference between onnxruntime and torch actions.
+
+    Raises:
+        ValueError: The outputs differ by more than ``tolerance``.
+    """
+    import onnx  # noqa: PLC0415
+    import onnxruntime  # noqa: PLC0415
+
+    from agile_newton.env import OBS_LAYOUT  # noqa: PLC0415
+
+    path = Path(path)
+    trainer = policy.trainer("cpu")
+    module = DeterministicPolicy(trainer).eval()
+    obs = check_observations(trainer, CHECK_SAMPLES, seed=seed)
+    program = torch.onnx.export(module, (obs[:2],), dynamo=True, input_names=["obs"], output_names=["action"],
+                                dynamic_shapes=({0: torch.export.Dim("batch")},), external_data=False,
+                                verbose=False)
+    model = program.model_proto
+    onnx.helper.set_model_props(model, {
+        "algo": policy.algo, "stage": policy.stage, "task": policy.task, "source": str(policy.path),
+        "mentor": json.dumps([float(v) for v in policy.mentor]), "obs_layout": json.dumps(OBS_LAYOUT),
+        "action": "PMTG parameters and joint residuals in [-1, 1] (agile_newton.pmtg)",
+    })
+    path.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(path))
+
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (actions,) = session.run(["action"], {"obs": obs.numpy()})
+    expected = trainer.act_deterministic(obs).clamp(-1.0, 1.0).numpy()
+    error = float(np.abs(actions - expected).max())
+    if not error <= tolerance:
+        raise ValueError(f"{path}: onnxruntime and torch actions differ by {error:.3g} > {tolerance:g}")
+    return error
+
+
+def main(argv: list[str] | None = None) -> None:
+    import warp as wp  # noqa: PLC0415
+
+    args = tyro.cli(OnnxArgs, args=argv, description=__doc__.split("\n\n")[0])
+    wp.config.log_level = wp.LOG_WARNING
+    try:
+        policy = load_checkpoint(args.checkpoint, stage=args.stage)
+        out = args.out or policy.path.with_name("policy.onnx")
+        error = export_onnx(policy, out, tolerance=args.tolerance, seed=args.seed)
+    except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(f"wrote {out} ({policy.algo}, stage {policy.stage}, {policy.task}); onnxruntime vs torch: "
+          f"max |difference| {error:.2e} over {CHECK_SAMPLES} observations (tolerance {args.tolerance:g})")
+
+
+if __name__ == "__main__":
+    main()
