@@ -131,7 +131,8 @@ def stage_args(args: PipelineArgs, stage: Stage) -> StageArgs:
 
 def baseline_args(args: PipelineArgs, *, iterations: int) -> StageArgs:
     """The options of the baseline (PPO, with ``resume`` off); see :func:`baseline_iterations`."""
-    return _stage_args(args, "baseline", algo="ppo", population=args.baseline_population, iterations=iterations)
+    return _stage_args(args, "baseline", algo="ppo", population=args.baseline_population,
+                       iterations=iterations)
 
 
 def baseline_iterations(summaries: list[dict], *, steps_per_iteration: int) -> int:
@@ -151,8 +152,13 @@ def baseline_iterations(summaries: list[dict], *, steps_per_iteration: int) -> i
 
 def validate_pipeline(args: PipelineArgs) -> None:
     """Raise ``ValueError`` for options that cannot work, before anything is trained."""
-    if args.envs_per_member <= 0:
-        raise ValueError(f"--envs-per-member must be positive, got {args.envs_per_member}")
+    for name, values in (("population", args.population), ("iterations", args.iterations)):
+        if min(values) <= 0:
+            raise ValueError(f"--{name} must be positive for every stage, got {' '.join(map(str, values))}")
+    for name, value in (("envs-per-member", args.envs_per_member),
+                        ("baseline-population", args.baseline_population)):
+        if value <= 0:
+            raise ValueError(f"--{name} must be positive, got {value}")
     if args.algo == "ars" and args.envs_per_member != 2 * args.ars.num_directions:
         raise ValueError(
             f"ARS needs --envs-per-member = 2 x directions = {2 * args.ars.num_directions}, "

@@ -90,7 +90,7 @@ class StageMetrics:
             if values.size:
                 steps = offset + c["env_steps"][rows].max() / self.population
                 points.append((steps, values.mean(), values.min(), values.max()))
-        steps, mean, low, high = (np.array(v, dtype=float) for v in zip(*points)) if points else [np.empty(0)] * 4
+        steps, mean, low, high = np.array(points, dtype=float).reshape(-1, 4).T
         return Curve(steps=steps, mean=mean, low=low, high=high)
 
 
@@ -142,7 +142,8 @@ def _draw(ax, curve: Curve, color: str, label: str, *, dashed: bool) -> None:
     ax.fill_between(curve.steps, curve.low, curve.high, color=color, alpha=0.2, linewidth=0)
 
 
-def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, path: Path) -> Path:
+def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, path: Path,
+                ylim: tuple[float, float] | None = None) -> Path:
     """Write one figure: training (top) and evaluation (bottom) values of ``metric`` per stage.
 
     Args:
@@ -150,6 +151,7 @@ def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, pa
         metric: ``"return"`` or ``"success"`` (columns ``train_<metric>`` and ``eval_<metric>``).
         ylabel: Label of the y axes.
         path: PNG file to write.
+        ylim: Limits of the y axes (default: fitted to the data).
 
     Returns:
         ``path``.
@@ -173,10 +175,19 @@ def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, pa
                 ax.axvline(offsets[stage], color="black", linestyle=":", linewidth=0.8)
         ax.set_title(title)
         ax.set_ylabel(ylabel)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="best", fontsize="small")
+        handles, labels = ax.get_legend_handles_labels()
+        if handles:
+            rank = [label for label, _ in STYLE.values()]
+            order = sorted(range(len(labels)), key=lambda i: rank.index(labels[i]))
+            ax.legend([handles[i] for i in order], [labels[i] for i in order], loc="best", fontsize="small")
+        else:
+            ax.text(0.5, 0.5, "nothing measured", transform=ax.transAxes, ha="center", va="center",
+                    color="gray")
     axes[-1].set_xlabel("env steps per member")
+    axes[-1].set_xlim(left=0.0)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
@@ -199,7 +210,7 @@ def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
     out = run_dir / "plots" if out is None else out
     return [
         plot_metric(stages, "return", ylabel="return", path=out / "returns.png"),
-        plot_metric(stages, "success", ylabel="success rate", path=out / "success.png"),
+        plot_metric(stages, "success", ylabel="success rate", path=out / "success.png", ylim=(-0.05, 1.05)),
     ]
 
 

@@ -1,0 +1,227 @@
+"""Stage and pipeline CLIs: stages 1 -> 2 -> 3 -> baseline, warm starts, resume, bad input.
+
+Episodes are shortened to 5 policy steps (the stages' ``make_task`` is patched) so that the
+evaluations after each stage stay cheap; everything else runs as on the command line.
+"""
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from agile_newton.task import make_task
+from train import pipeline, stage
+from train.plot import read_metrics
+from train.ppo import PPO
+
+EPISODE_S = 0.05
+TINY_PPO = ["--ppo.num-steps-per-env", "4", "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1",
+            "--eval-envs-per-member", "1"]
+PIPELINE = ["cpu", "--envs-per-member", "2", "--population", "2", "2", "2", "--iterations", "1", "1", "2",
+            "--baseline", "--baseline-population", "2", *TINY_PPO]
+STAGE_FILES = ("config.json", "metrics.csv", "last.pt", "best.pt", "summary.json")
+
+
+def _short_task(s, course="gap"):
+    return dataclasses.replace(make_task(s, course), episode_seconds=EPISODE_S)
+
+
+def _clone(state):
+    if isinstance(state, torch.Tensor):
+        return state.clone()
+    if isinstance(state, dict):
+        return {key: _clone(value) for key, value in state.items()}
+    if isinstance(state, (list, tuple)):
+        return type(state)(_clone(value) for value in state)
+    return state
+
+
+class RolloutSpy:
+    """Wraps ``PPO.rollout``: keeps each trainer's state at its first rollout, can interrupt one."""
+
+    def __init__(self, monkeypatch, *, interrupt_at: int | None = None):
+        self.calls = 0
+        self.trainers: list[PPO] = []
+        self.first_states: list[dict] = []
+        self.interrupt_at = interrupt_at
+        original = PPO.rollout
+
+        def rollout(trainer, env, obs):
+            self.calls += 1
+            if self.calls == self.interrupt_at:
+                raise KeyboardInterrupt
+            if not any(t is trainer for t in self.trainers):
+                self.trainers.append(trainer)
+                self.first_states.append(_clone(trainer.state_dict()))
+            return original(trainer, env, obs)
+
+        monkeypatch.setattr(PPO, "rollout", rollout)
+
+
+def _assert_equal_states(a, b):
+    assert a.keys() == b.keys()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
+
+
+def _member(state: dict, p: int) -> dict:
+    return {key: value[p] for key, value in state.items()}
+
+
+def _leftovers(run_dir: Path) -> list[Path]:
+    return sorted(run_dir.rglob("*.tmp"))
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A pipeline run interrupted in stage 3's second iteration, then resumed to the end."""
+    run_dir = tmp_path_factory.mktemp("pipeline")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(stage, "make_task", _short_task)
+        interrupted = RolloutSpy(mp, interrupt_at=4)  # rollouts: stage 1, stage 2, stage 3 (twice)
+        with pytest.raises(KeyboardInterrupt):
+            pipeline.main([*PIPELINE, "--run-dir", str(run_dir)])
+        checkpoint_at_interrupt = torch.load(run_dir / "stage_3" / "last.pt", weights_only=False)
+        stage_files_at_interrupt = sorted(p.name for p in (run_dir / "stage_3").iterdir())
+        kept_mtimes = {s: (run_dir / f"stage_{s}" / "summary.json").stat().st_mtime_ns for s in ("1", "2")}
+        resumed = RolloutSpy(mp)
+        pipeline.main([*PIPELINE, "--run-dir", str(run_dir), "--resume"])
+    return {"dir": run_dir, "interrupted": interrupted, "resumed": resumed, "kept_mtimes": kept_mtimes,
+            "checkpoint_at_interrupt": checkpoint_at_interrupt,
+            "stage_files_at_interrupt": stage_files_at_interrupt}
+
+
+def test_pipeline_writes_every_stage(run):
+    run_dir = run["dir"]
+    summaries = json.loads((run_dir / "summary.json").read_text())
+    assert list(summaries) == ["1", "2", "3", "baseline"]
+    for name, iterations in (("1", 1), ("2", 1), ("3", 2)):
+        out = run_dir / f"stage_{name}"
+        assert all((out / f).is_file() for f in STAGE_FILES), name
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary == summaries[name]
+        assert summary["population"] == 2 and summary["num_envs"] == 4 and summary["iterations"] == iterations
+        assert summary["env_steps"] == iterations * 4 * 4
+    # stages 2 and 3 keep the best mentor of the stage before
+    assert summaries["2"]["best_mentor"] == summaries["1"]["best_mentor"]
+    assert summaries["3"]["best_mentor"] == summaries["2"]["best_mentor"]
+    assert not _leftovers(run_dir)
+
+
+def test_baseline_gets_the_stages_env_steps_per_member(run):
+    summaries = json.loads((run["dir"] / "summary.json").read_text())
+    per_member = sum(summaries[s]["env_steps"] / summaries[s]["population"] for s in ("1", "2", "3"))
+    baseline = summaries["baseline"]
+    assert per_member == 32  # 4 iterations of 4 steps x 2 envs
+    assert baseline["iterations"] == 4
+    assert baseline["env_steps"] / baseline["population"] == per_member
+    stages = [summaries[s] for s in ("1", "2", "3")]
+    assert pipeline.baseline_iterations(stages, steps_per_iteration=10) == 4  # rounded up
+
+
+def test_every_member_starts_from_the_previous_best(run):
+    run_dir = run["dir"]
+    first = run["interrupted"].first_states  # trainers of stages 1, 2, 3 in creation order
+    for previous, state in (("1", first[1]), ("2", first[2])):
+        best = torch.load(run_dir / f"stage_{previous}" / "best.pt", weights_only=False)
+        for p in range(2):
+            _assert_equal_states(_member(state["actor_critic"], p), best["policy"]["actor_critic"])
+            _assert_equal_states(_member(state["normalizer"], p), best["policy"]["normalizer"])
+    # stage 1 starts from scratch: its members are initialised independently
+    stage1 = first[0]["actor_critic"]
+    assert any(not torch.equal(v[0], v[1]) for v in stage1.values() if v.dim() > 1)
+
+
+def test_resume_keeps_finished_stages_and_continues_the_interrupted_one(run):
+    run_dir = run["dir"]
+    assert "last.pt" in run["stage_files_at_interrupt"] and "best.pt" not in run["stage_files_at_interrupt"]
+    assert run["checkpoint_at_interrupt"]["iteration"] == 1
+    for s, mtime in run["kept_mtimes"].items():
+        assert (run_dir / f"stage_{s}" / "summary.json").stat().st_mtime_ns == mtime
+    resumed = run["resumed"]
+    # stage 3 continues (one iteration left), then the baseline trains its 4: nothing else runs
+    assert resumed.calls == 1 + 4 and len(resumed.trainers) == 2
+    _assert_equal_states(resumed.first_states[0]["actor_critic"],
+                         run["checkpoint_at_interrupt"]["trainer"]["actor_critic"])
+    c = read_metrics(run_dir / "stage_3" / "metrics.csv").columns
+    for member in (0, 1):
+        rows = c["member"] == member
+        assert c["iteration"][rows].tolist() == [0, 1, 2]
+        assert c["env_steps"][rows].tolist() == [16, 32, 32]
+
+
+def test_stage_resume_after_interruption(tmp_path, monkeypatch):
+    monkeypatch.setattr(stage, "make_task", _short_task)
+    argv = ["--stage", "1", "--num-envs", "4", "--population", "2", "--iterations", "2", *TINY_PPO,
+            "--run-dir", str(tmp_path)]
+    RolloutSpy(monkeypatch, interrupt_at=2)
+    with pytest.raises(KeyboardInterrupt):
+        stage.main(argv)
+    saved = torch.load(tmp_path / "stage_1" / "last.pt", weights_only=False)
+    assert saved["iteration"] == 1 and saved["env_steps"] == 16
+    spy = RolloutSpy(monkeypatch)
+    stage.main([*argv, "--resume"])
+    assert spy.calls == 1
+    _assert_equal_states(spy.first_states[0]["actor_critic"], saved["trainer"]["actor_critic"])
+    assert torch.equal(spy.first_states[0]["optimizer"]["lr"], saved["trainer"]["optimizer"]["lr"])
+    c = read_metrics(tmp_path / "stage_1" / "metrics.csv").columns
+    assert sorted(c["iteration"].tolist()) == [0, 0, 1, 1, 2, 2]
+    assert c["env_steps"][c["iteration"] == 1].tolist() == [32, 32]
+    assert not _leftovers(tmp_path)
+
+
+def _checkpoints(run_dir: Path) -> dict[Path, bytes]:
+    return {p: p.read_bytes() for p in sorted(run_dir.rglob("*.pt"))}
+
+
+@pytest.mark.parametrize(
+    "argv, garbage_checkpoint",
+    [
+        (["--num-envs", "0"], False),
+        (["--num-envs", "5", "--population", "2"], False),
+        (["--stage", "2"], False),
+        (["--resume"], True),
+    ],
+    ids=["zero-envs", "population-does-not-divide", "stage-2-without-stage-1", "corrupt-checkpoint"],
+)
+def test_stage_bad_input_is_one_error_line(tmp_path, capsys, argv, garbage_checkpoint):
+    if garbage_checkpoint:
+        (tmp_path / "stage_1").mkdir()
+        (tmp_path / "stage_1" / "last.pt").write_bytes(b"not a checkpoint")
+    before = _checkpoints(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        stage.main([*argv, "--run-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")
+    assert _checkpoints(tmp_path) == before
+    assert not _leftovers(tmp_path)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [["--envs-per-member", "0"], ["--population", "2", "0", "2"], ["--algo", "ars"]],
+    ids=["zero-envs", "zero-population", "ars-envs"],
+)
+def test_pipeline_bad_input_is_one_error_line(tmp_path, capsys, options):
+    with pytest.raises(SystemExit) as exc:
+        pipeline.main(["cpu", *options, "--run-dir", str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")
+    assert not any(tmp_path.iterdir())
+
+
+def test_pipeline_refuses_a_used_run_dir_without_resume(run, tmp_path, capsys):
+    run_dir = tmp_path / "copy"
+    shutil.copytree(run["dir"], run_dir)
+    before = _checkpoints(run_dir)
+    with pytest.raises(SystemExit) as exc:
+        pipeline.main([*PIPELINE, "--run-dir", str(run_dir)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--resume" in err[0]
+    assert _checkpoints(run_dir) == before
