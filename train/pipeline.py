@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Literal
 
 import tyro
+import warp as wp
 
 from agile_newton.task import MentorRanges, Stage, TaskName
 from train import checkpoint
@@ -212,6 +213,7 @@ def run_pipeline(args: PipelineArgs) -> dict[str, dict]:
 
 def main(argv: list[str] | None = None) -> None:
     args = tyro.extras.overridable_config_cli(PRESETS, args=argv, description=__doc__.split("\n\n")[0])
+    wp.config.log_level = wp.LOG_WARNING
     try:
         summaries = run_pipeline(args)
     except (ValueError, checkpoint.CheckpointError) as exc:

@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 import torch
 import tyro
+import warp as wp
 from tqdm import tqdm
 
 from agile_newton.task import MentorRanges, Stage, TaskName, final_task, make_task
@@ -38,8 +39,18 @@ from train.ars import ARS, ARSConfig
 from train.ppo import PPO, PPOConfig
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
-METRIC_FIELDS = ("iteration", "env_steps", "member", "train_return", "train_success", "eval_return",
-                 "eval_success", "progress", "iteration_s", "update_s")
+METRIC_FIELDS = (
+    "iteration",
+    "env_steps",
+    "member",
+    "train_return",
+    "train_success",
+    "eval_return",
+    "eval_success",
+    "progress",
+    "iteration_s",
+    "update_s",
+)
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -120,7 +131,9 @@ def _previous_result(args: StageArgs) -> dict | None:
         )
     best = checkpoint.load(path, what=f"stage-{previous} result")
     if best.get("algo") != args.algo:
-        raise checkpoint.CheckpointError(f"{path} was trained with {best.get('algo')}, not --algo {args.algo}")
+        raise checkpoint.CheckpointError(
+            f"{path} was trained with {best.get('algo')}, not --algo {args.algo}"
+        )
     return best
 
 
@@ -133,8 +146,14 @@ def _initial_mentors(args: StageArgs, previous: dict | None) -> np.ndarray:
 def _evaluate(args: StageArgs, trainer, task, mentors: np.ndarray) -> dict[str, torch.Tensor]:
     from agile_newton.env import MentorEnv  # noqa: PLC0415
 
-    env = MentorEnv(args.population * args.eval_envs_per_member, population=args.population,
-                    task=final_task(task), device=args.device, seed=args.seed + 1000, mentors=mentors)
+    env = MentorEnv(
+        args.population * args.eval_envs_per_member,
+        population=args.population,
+        task=final_task(task),
+        device=args.device,
+        seed=args.seed + 1000,
+        mentors=mentors,
+    )
     return trainer.evaluate(env, horizon=env.max_episode_steps, seed=args.seed + 1000)
 
 
@@ -180,23 +199,43 @@ def run_stage(args: StageArgs) -> dict:
         raise ValueError(f"{out} already holds a stage result; pass --resume or choose another --run-dir")
 
     mentors = resumed["mentors"] if resumed is not None else _initial_mentors(args, previous)
-    env = MentorEnv(args.num_envs, population=args.population, task=task, device=args.device,
-                    seed=args.seed, mentors=mentors)
+    env = MentorEnv(
+        args.num_envs,
+        population=args.population,
+        task=task,
+        device=args.device,
+        seed=args.seed,
+        mentors=mentors,
+    )
     trainer = _make_trainer(args, env)
     start_iteration, env_steps = 0, 0
     if resumed is not None:
-        trainer.load_state_dict(resumed["trainer"])
+        try:
+            trainer.load_state_dict(resumed["trainer"])
+        except (KeyError, RuntimeError) as exc:
+            raise checkpoint.CheckpointError(
+                f"{last_path} does not match these options (population, network sizes, algorithm): {exc}"
+            ) from exc
         start_iteration, env_steps = resumed["iteration"], resumed["env_steps"]
     elif previous is not None:
         trainer.load_member_state_dict(previous["policy"])
     _truncate_metrics(out / "metrics.csv", start_iteration)
     out.mkdir(parents=True, exist_ok=True)
-    checkpoint.save_json({"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
-                         out / "config.json")
+    checkpoint.save_json(
+        {"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
+        out / "config.json",
+    )
 
     obs = env.reset(seed=args.seed + start_iteration)
-    bar = tqdm(range(start_iteration, args.iterations), initial=start_iteration, total=args.iterations,
-               desc=f"stage {args.stage}", unit="it", file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        range(start_iteration, args.iterations),
+        initial=start_iteration,
+        total=args.iterations,
+        desc=f"stage {args.stage}",
+        unit="it",
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
     for iteration in bar:
         env.set_progress(iteration / args.iterations)
         t0 = time.perf_counter()
@@ -221,43 +260,82 @@ def run_stage(args: StageArgs) -> dict:
             evaluation = _evaluate(args, trainer, task, env.mentors.cpu().numpy())
         rows = [
             {
-                "iteration": iteration, "env_steps": env_steps, "member": p,
-                "train_return": _float(train_return[p]), "train_success": _float(train_success[p]),
+                "iteration": iteration,
+                "env_steps": env_steps,
+                "member": p,
+                "train_return": _float(train_return[p]),
+                "train_success": _float(train_success[p]),
                 "eval_return": _float(evaluation["return_mean"][p]) if evaluation else float("nan"),
                 "eval_success": _float(evaluation["success_rate"][p]) if evaluation else float("nan"),
-                "progress": env.progress, "iteration_s": iteration_s, "update_s": update_s,
+                "progress": env.progress,
+                "iteration_s": iteration_s,
+                "update_s": update_s,
             }
             for p in range(args.population)
         ]
         _write_metrics(out / "metrics.csv", rows)
-        checkpoint.save({"trainer": trainer.state_dict(), "iteration": iteration + 1, "env_steps": env_steps,
-                         "mentors": env.mentors.cpu().numpy()}, last_path)
+        checkpoint.save(
+            {
+                "trainer": trainer.state_dict(),
+                "iteration": iteration + 1,
+                "env_steps": env_steps,
+                "mentors": env.mentors.cpu().numpy(),
+            },
+            last_path,
+        )
         returns = np.array([r["train_return"] for r in rows])
         finite = returns[np.isfinite(returns)]
-        bar.set_postfix(best=f"{finite.max():.2f}" if finite.size else "-",
-                        mean=f"{finite.mean():.2f}" if finite.size else "-", sps=f"{steps_per_s:.0f}")
+        bar.set_postfix(
+            best=f"{finite.max():.2f}" if finite.size else "-",
+            mean=f"{finite.mean():.2f}" if finite.size else "-",
+            sps=f"{steps_per_s:.0f}",
+        )
     bar.close()
 
     mentors_np = env.mentors.cpu().numpy()
     evaluation = _evaluate(args, trainer, task, mentors_np)
     eval_return = evaluation["return_mean"].cpu()
     best = int(torch.nan_to_num(eval_return, nan=-math.inf).argmax())
-    _write_metrics(out / "metrics.csv", [
-        {"iteration": args.iterations, "env_steps": env_steps, "member": p, "train_return": float("nan"),
-         "train_success": float("nan"), "eval_return": _float(eval_return[p]),
-         "eval_success": _float(evaluation["success_rate"][p]), "progress": 1.0,
-         "iteration_s": float("nan"), "update_s": float("nan")}
-        for p in range(args.population)
-    ])
-    checkpoint.save({
-        "algo": args.algo, "stage": args.stage, "task": args.task, "member": best,
-        "policy": trainer.member_state_dict(best), "mentor": mentors_np[best],
-        "config": dataclasses.asdict(args.ppo if args.algo == "ppo" else args.ars),
-        "eval_return": float(eval_return[best]),
-    }, out / "best.pt")
+    _write_metrics(
+        out / "metrics.csv",
+        [
+            {
+                "iteration": args.iterations,
+                "env_steps": env_steps,
+                "member": p,
+                "train_return": float("nan"),
+                "train_success": float("nan"),
+                "eval_return": _float(eval_return[p]),
+                "eval_success": _float(evaluation["success_rate"][p]),
+                "progress": 1.0,
+                "iteration_s": float("nan"),
+                "update_s": float("nan"),
+            }
+            for p in range(args.population)
+        ],
+    )
+    checkpoint.save(
+        {
+            "algo": args.algo,
+            "stage": args.stage,
+            "task": args.task,
+            "member": best,
+            "policy": trainer.member_state_dict(best),
+            "mentor": mentors_np[best],
+            "config": dataclasses.asdict(args.ppo if args.algo == "ppo" else args.ars),
+            "eval_return": float(eval_return[best]),
+        },
+        out / "best.pt",
+    )
     summary = {
-        "stage": args.stage, "task": args.task, "algo": args.algo, "population": args.population,
-        "num_envs": args.num_envs, "iterations": args.iterations, "env_steps": env_steps, "best_member": best,
+        "stage": args.stage,
+        "task": args.task,
+        "algo": args.algo,
+        "population": args.population,
+        "num_envs": args.num_envs,
+        "iterations": args.iterations,
+        "env_steps": env_steps,
+        "best_member": best,
         "best_mentor": [float(v) for v in mentors_np[best]],
         "eval_return": [_float(v) for v in eval_return],
         "eval_success_rate": [_float(v) for v in evaluation["success_rate"].cpu()],
@@ -269,14 +347,17 @@ def run_stage(args: StageArgs) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     args = tyro.cli(StageArgs, args=argv, description=__doc__.split("\n\n")[0])
+    wp.config.log_level = wp.LOG_WARNING
     try:
         summary = run_stage(args)
     except (ValueError, checkpoint.CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    print(f"stage {summary['stage']}: best member {summary['best_member']} "
-          f"eval return {summary['best_eval_return']:.3f}, {summary['env_steps']} env steps, "
-          f"results in {args.stage_dir}")
+    print(
+        f"stage {summary['stage']}: best member {summary['best_member']} "
+        f"eval return {summary['best_eval_return']:.3f}, {summary['env_steps']} env steps, "
+        f"results in {args.stage_dir}"
+    )
 
 
 if __name__ == "__main__":
