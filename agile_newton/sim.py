@@ -34,8 +34,10 @@ class SimConfig:
     """
     base_height: float = 0.30
     """Initial trunk height above the course surface [m]."""
-    njmax: int = 512
-    """Constraint rows per world reserved in MuJoCo Warp (4 per frictional contact, plus limits)."""
+    njmax: int = 256
+    """Constraint rows per world reserved in MuJoCo Warp (4 per frictional contact, plus joint
+    limits). It sets the size of MuJoCo Warp's per-world solver arrays and so its cost: at 1024
+    envs on the CPU, 160 / 256 / 512 rows measured 14.0k / 13.6k / 12.5k env-steps/s."""
     nconmax: int = 128
     """Contacts per world reserved in MuJoCo Warp; a running A1 with its trunk or knees on the
     ground makes about 70."""
