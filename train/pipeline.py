@@ -33,22 +33,20 @@ from typing import Literal
 import tyro
 import warp as wp
 
-from agile_newton.task import MentorRanges, Stage, TaskName
+from agile_newton.task import Stage
 from train import checkpoint
-from train.ars import ARSConfig
-from train.ppo import PPOConfig
-from train.stage import StageArgs, run_stage, validate
+from train.stage import RunOptions, StageArgs, run_stage, validate
 
 STAGES: tuple[Stage, Stage, Stage] = ("1", "2", "3")
 """The stages of the pipeline, in order."""
 
 
 @dataclasses.dataclass(kw_only=True)
-class PipelineArgs:
+class PipelineArgs(RunOptions):
     """Options of the three-stage pipeline and its baseline."""
 
-    task: TaskName = "gap"
-    """Course: gap (0.9 m) or hurdle (0.2 m hurdle in a 0.45 m gap)."""
+    run_dir: Path = Path("runs/pipeline")
+    """Directory of this run; stage s writes RUN_DIR/stage_<s>/."""
     algo: Literal["ppo", "ars"] = "ppo"
     """Learning algorithm of stages 1 to 3 (the baseline always trains with PPO)."""
     population: tuple[int, int, int] = (4, 2, 2)
@@ -61,24 +59,6 @@ class PipelineArgs:
     """Also train the baseline without a mentor, with the stages' env steps per member."""
     baseline_population: int = 2
     """Members of the baseline."""
-    device: str = "cpu"
-    """Device for simulation and learning: cpu or cuda:N."""
-    seed: int = 0
-    """Seed of every stage (mentors, initialisation, exploration, course draws)."""
-    run_dir: Path = Path("runs/pipeline")
-    """Directory of this run; stage s writes RUN_DIR/stage_<s>/."""
-    resume: bool = False
-    """Keep finished stages, continue an interrupted one from its last.pt, run the rest."""
-    eval_envs_per_member: int = 4
-    """Evaluation episodes per member on the end state of each stage's curriculum."""
-    eval_every: int = 0
-    """Also evaluate every N iterations for the learning curves (0: only at the end of a stage)."""
-    mentor_ranges: MentorRanges = MentorRanges()
-    """Stage-1 mentor sampling ranges."""
-    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(num_steps_per_env=24))
-    """PPO hyperparameters (stages and baseline)."""
-    ars: ARSConfig = dataclasses.field(default_factory=ARSConfig)
-    """ARS hyperparameters."""
 
 
 PRESETS: dict[str, tuple[str, PipelineArgs]] = {
@@ -103,37 +83,34 @@ PRESETS: dict[str, tuple[str, PipelineArgs]] = {
 """Named defaults of the command line; the first argument picks one."""
 
 
-def _stage_args(args: PipelineArgs, stage: Stage, *, algo: Literal["ppo", "ars"], population: int,
-                iterations: int) -> StageArgs:
+def _stage_args(
+    args: PipelineArgs, stage: Stage, *, algo: Literal["ppo", "ars"], population: int, iterations: int
+) -> StageArgs:
+    shared = {f.name: getattr(args, f.name) for f in dataclasses.fields(RunOptions)}
+    shared["resume"] = False
     return StageArgs(
+        **shared,
         stage=stage,
-        task=args.task,
         algo=algo,
         num_envs=population * args.envs_per_member,
         population=population,
         iterations=iterations,
-        device=args.device,
-        seed=args.seed,
-        run_dir=args.run_dir,
-        eval_envs_per_member=args.eval_envs_per_member,
-        eval_every=args.eval_every,
-        mentor_ranges=args.mentor_ranges,
-        ppo=args.ppo,
-        ars=args.ars,
     )
 
 
 def stage_args(args: PipelineArgs, stage: Stage) -> StageArgs:
     """The options of stage ``"1"``, ``"2"`` or ``"3"`` of the pipeline (with ``resume`` off)."""
     index = STAGES.index(stage)
-    return _stage_args(args, stage, algo=args.algo, population=args.population[index],
-                       iterations=args.iterations[index])
+    return _stage_args(
+        args, stage, algo=args.algo, population=args.population[index], iterations=args.iterations[index]
+    )
 
 
 def baseline_args(args: PipelineArgs, *, iterations: int) -> StageArgs:
     """The options of the baseline (PPO, with ``resume`` off); see :func:`baseline_iterations`."""
-    return _stage_args(args, "baseline", algo="ppo", population=args.baseline_population,
-                       iterations=iterations)
+    return _stage_args(
+        args, "baseline", algo="ppo", population=args.baseline_population, iterations=iterations
+    )
 
 
 def baseline_iterations(summaries: list[dict], *, steps_per_iteration: int) -> int:
@@ -156,8 +133,10 @@ def validate_pipeline(args: PipelineArgs) -> None:
     for name, values in (("population", args.population), ("iterations", args.iterations)):
         if min(values) <= 0:
             raise ValueError(f"--{name} must be positive for every stage, got {' '.join(map(str, values))}")
-    for name, value in (("envs-per-member", args.envs_per_member),
-                        ("baseline-population", args.baseline_population)):
+    for name, value in (
+        ("envs-per-member", args.envs_per_member),
+        ("baseline-population", args.baseline_population),
+    ):
         if value <= 0:
             raise ValueError(f"--{name} must be positive, got {value}")
     if args.algo == "ars" and args.envs_per_member != 2 * args.ars.num_directions:
@@ -220,9 +199,11 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     for stage, summary in summaries.items():
-        print(f"stage {stage}: best member {summary['best_member']} eval return "
-              f"{summary['best_eval_return']:.3f}, {summary['env_steps']} env steps "
-              f"({summary['population']} members x {summary['iterations']} iterations)")
+        print(
+            f"stage {stage}: best member {summary['best_member']} eval return "
+            f"{summary['best_eval_return']:.3f}, {summary['env_steps']} env steps "
+            f"({summary['population']} members x {summary['iterations']} iterations)"
+        )
     print(f"results in {args.run_dir}")
 
 

@@ -54,13 +54,37 @@ METRIC_FIELDS = (
 
 
 @dataclasses.dataclass(kw_only=True)
-class StageArgs:
+class RunOptions:
+    """Options shared by a single stage and the whole pipeline."""
+
+    task: TaskName = "gap"
+    """Course: gap (0.9 m) or hurdle (0.2 m hurdle in a 0.45 m gap)."""
+    device: str = "cpu"
+    """Device for simulation and learning: cpu or cuda:N."""
+    seed: int = 0
+    """Seed of mentors, initialisation, exploration and course draws."""
+    run_dir: Path = Path("runs/default")
+    """Directory of this run; stage s writes RUN_DIR/stage_<s>/."""
+    resume: bool = False
+    """Continue an interrupted run from RUN_DIR/stage_<s>/last.pt (finished stages are kept)."""
+    eval_envs_per_member: int = 4
+    """Evaluation episodes per member on the end state of the stage's curriculum."""
+    eval_every: int = 0
+    """Also evaluate every N iterations for the learning curves (0: only at the end of a stage)."""
+    mentor_ranges: MentorRanges = MentorRanges()
+    """Stage-1 mentor sampling ranges."""
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(num_steps_per_env=24))
+    """PPO hyperparameters."""
+    ars: ARSConfig = dataclasses.field(default_factory=ARSConfig)
+    """ARS hyperparameters."""
+
+
+@dataclasses.dataclass(kw_only=True)
+class StageArgs(RunOptions):
     """Options of one training stage."""
 
     stage: Stage = "1"
     """Stage: 1 (find the mentor), 2 (random gap start), 3 (mentor dropout) or baseline (no mentor)."""
-    task: TaskName = "gap"
-    """Course: gap (0.9 m) or hurdle (0.2 m hurdle in a 0.45 m gap)."""
     algo: Literal["ppo", "ars"] = "ppo"
     """Learning algorithm."""
     num_envs: int = 64
@@ -69,24 +93,6 @@ class StageArgs:
     """Members trained at once; each gets num_envs / population envs (and in stage 1 its own mentor)."""
     iterations: int = 4
     """Training iterations (PPO: one rollout + update; ARS: one random-search step)."""
-    device: str = "cpu"
-    """Device for simulation and learning: cpu or cuda:N."""
-    seed: int = 0
-    """Seed of mentors, initialisation, exploration and course draws."""
-    run_dir: Path = Path("runs/default")
-    """Directory of this run; each stage writes to RUN_DIR/stage_<stage>/."""
-    resume: bool = False
-    """Continue an interrupted stage from RUN_DIR/stage_<stage>/last.pt."""
-    eval_envs_per_member: int = 4
-    """Evaluation episodes per member on the final task after training."""
-    eval_every: int = 0
-    """Also evaluate every N iterations for the learning curves (0: only at the end)."""
-    mentor_ranges: MentorRanges = MentorRanges()
-    """Stage-1 mentor sampling ranges."""
-    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(num_steps_per_env=24))
-    """PPO hyperparameters."""
-    ars: ARSConfig = dataclasses.field(default_factory=ARSConfig)
-    """ARS hyperparameters."""
 
     @property
     def stage_dir(self) -> Path:
