@@ -38,9 +38,16 @@ import numpy as np
 import tyro
 
 from agile_newton.course import GAP_SIZE, HURDLE_THICKNESS, check_gap
-from agile_newton.task import Stage, TaskName
+from agile_newton.task import TaskName
 from train import checkpoint as ckpt
-from train.episode import EpisodeRecord, PolicyCheckpoint, evaluation_task, load_checkpoint, record_episode
+from train.episode import (
+    EpisodeOptions,
+    EpisodeRecord,
+    PolicyCheckpoint,
+    evaluation_task,
+    load_checkpoint,
+    record_episode,
+)
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -126,8 +133,11 @@ class RobotGeometry:
         import newton  # noqa: PLC0415
 
         shape_body = model.shape_body.numpy()
-        spheres = np.flatnonzero((model.shape_type.numpy() == int(newton.GeoType.SPHERE))
-                                 & (shape_body >= 0) & (shape_body < bodies))
+        spheres = np.flatnonzero(
+            (model.shape_type.numpy() == int(newton.GeoType.SPHERE))
+            & (shape_body >= 0)
+            & (shape_body < bodies)
+        )
         feet_bodies = shape_body[spheres]
         if spheres.size == 0 or np.unique(feet_bodies).size != spheres.size:
             raise ValueError(
@@ -189,8 +199,9 @@ def foot_contacts(
     Returns:
         ``(T, F)`` bool.
     """
-    surface = course_surface_height(feet[..., 0], gap_start=gap_start, gap_size=gap_size,
-                                    hurdle_height=hurdle_height)
+    surface = course_surface_height(
+        feet[..., 0], gap_start=gap_start, gap_size=gap_size, hurdle_height=hurdle_height
+    )
     return feet[..., 2] - radius - surface <= threshold
 
 
@@ -247,7 +258,7 @@ def range_once_faster(values: np.ndarray, speed: np.ndarray, threshold: float) -
     above = np.flatnonzero(np.asarray(speed) > threshold)
     if above.size == 0:
         return None
-    rest = np.asarray(values)[above[0]:]
+    rest = np.asarray(values)[above[0] :]
     rest = rest[np.isfinite(rest)]
     return (float(rest.min()), float(rest.max())) if rest.size else None
 
@@ -281,14 +292,24 @@ def analyze_episode(
 ) -> EpisodeAnalysis:
     """Compute CoM, feet, contacts, flight phases and cost of transport of an episode."""
     feet = robot.feet(record.body_q)
-    contacts = foot_contacts(feet, robot.foot_radius, gap_start=record.gap_start, gap_size=record.gap_size,
-                             hurdle_height=record.hurdle_height, threshold=contact_threshold)
+    contacts = foot_contacts(
+        feet,
+        robot.foot_radius,
+        gap_start=record.gap_start,
+        gap_size=record.gap_size,
+        hurdle_height=record.hurdle_height,
+        threshold=contact_threshold,
+    )
     flight = ~contacts.any(axis=1)
     # the robot starts in the air above its standing height: that drop is no flight phase of the gait
     phases = [p for p in flight_phases(flight, record.pose_time, record.dt) if p[0] > 0.0]
     return EpisodeAnalysis(
-        record=record, com=robot_com(record.body_q, robot.body_mass, robot.body_com), feet=feet,
-        contacts=contacts, flight=flight, phases=phases,
+        record=record,
+        com=robot_com(record.body_q, robot.body_mass, robot.body_com),
+        feet=feet,
+        contacts=contacts,
+        flight=flight,
+        phases=phases,
         cot=cost_of_transport(record.mechanical_power, record.forward_velocity, robot.mass),
     )
 
@@ -321,12 +342,20 @@ def episode_summary(a: EpisodeAnalysis, robot: RobotGeometry) -> dict:
     if a.phases:
         start, end = max(a.phases, key=lambda p: p[1] - p[0])
         during = (r.step_time > start) & (r.step_time <= end)
-        longest = {"start": start, "end": end, "duration": end - start,
-                   "mean_positive_power": float(power[during].mean())}
+        longest = {
+            "start": start,
+            "end": end,
+            "duration": end - start,
+            "mean_positive_power": float(power[during].mean()),
+        }
     return {
-        "course": r.course, "gap_start": r.gap_start, "gap_size": r.gap_size,
+        "course": r.course,
+        "gap_start": r.gap_start,
+        "gap_size": r.gap_size,
         "hurdle_height": r.hurdle_height,
-        "outcome": r.outcome, "episode_return": r.episode_return, "duration": r.length * r.dt,
+        "outcome": r.outcome,
+        "episode_return": r.episode_return,
+        "duration": r.length * r.dt,
         "peak_forward_speed": float(r.forward_velocity.max()),
         "com_peak_height": float(a.com[:, 2].max()),
         "com_peak_height_over_gap": float(a.com[over_gap, 2].max()) if over_gap.any() else None,
@@ -356,8 +385,15 @@ def _draw_course(ax, r: EpisodeRecord) -> None:
     ax.add_patch(Rectangle((end, -depth), 8.0 - end, depth, color="0.75", lw=0))
     if r.hurdle_height > 0:
         centre = r.gap_start + 0.5 * r.gap_size
-        ax.add_patch(Rectangle((centre - 0.5 * HURDLE_THICKNESS, -depth), HURDLE_THICKNESS,
-                               r.hurdle_height + depth, color="tab:brown", lw=0))
+        ax.add_patch(
+            Rectangle(
+                (centre - 0.5 * HURDLE_THICKNESS, -depth),
+                HURDLE_THICKNESS,
+                r.hurdle_height + depth,
+                color="tab:brown",
+                lw=0,
+            )
+        )
 
 
 def plot_trajectories(analyses: list[EpisodeAnalysis], robot: RobotGeometry, path: Path) -> None:
@@ -370,8 +406,9 @@ def plot_trajectories(analyses: list[EpisodeAnalysis], robot: RobotGeometry, pat
         r = a.record
         _draw_course(ax, r)
         for i, name in enumerate(robot.foot_names):
-            ax.plot(a.feet[:, i, 0], a.feet[:, i, 2], lw=0.8, color=_LEG_COLORS.get(name),
-                    label=f"{name} foot")
+            ax.plot(
+                a.feet[:, i, 0], a.feet[:, i, 2], lw=0.8, color=_LEG_COLORS.get(name), label=f"{name} foot"
+            )
         ax.plot(a.com[:, 0], a.com[:, 2], lw=2.0, color="k", label="CoM")
         if r.use_mentor:
             ax.plot(r.checkpoint[0], r.checkpoint[2], "x", color="tab:green", ms=8, label="checkpoint")
@@ -401,12 +438,21 @@ def plot_motors(a: EpisodeAnalysis, robot: RobotGeometry, path: Path) -> None:
     ax.plot(r.pose_time, a.com[:, 2], color="tab:purple", label="CoM height [m]")
     ax.set_ylabel("speed, height")
     ax.legend(fontsize=7, loc="upper left")
-    panels = ((axes[1], r.motor_torque, "torque [N m]"), (axes[2], r.motor_speed, "joint speed [rad/s]"),
-              (axes[3], r.mechanical_power, "mech. power [W]"))
+    panels = (
+        (axes[1], r.motor_torque, "torque [N m]"),
+        (axes[2], r.motor_speed, "joint speed [rad/s]"),
+        (axes[3], r.mechanical_power, "mech. power [W]"),
+    )
     for ax, values, ylabel in panels:
         for m, name in enumerate(JOINT_NAMES):
-            ax.plot(t, values[:, m], lw=0.6, ls=_JOINT_STYLES[m % 3], color=_LEG_COLORS[name[:2]],
-                    label=name.removesuffix("_joint") if ax is axes[1] else None)
+            ax.plot(
+                t,
+                values[:, m],
+                lw=0.6,
+                ls=_JOINT_STYLES[m % 3],
+                color=_LEG_COLORS[name[:2]],
+                label=name.removesuffix("_joint") if ax is axes[1] else None,
+            )
         ax.set_ylabel(ylabel)
     axes[1].plot(t, np.abs(r.motor_torque).mean(axis=1), lw=2.0, color="k", label="mean |torque|")
     axes[1].legend(fontsize=6, ncol=7, loc="upper left")
@@ -432,17 +478,11 @@ def plot_motors(a: EpisodeAnalysis, robot: RobotGeometry, path: Path) -> None:
 
 # ---------------------------------------------------------------------------------------------- CLI
 @dataclasses.dataclass(kw_only=True)
-class AnalyzeArgs:
+class AnalyzeArgs(EpisodeOptions):
     """Options of an analysis."""
 
-    checkpoint: Path
-    """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
     out_dir: Path = Path("analysis")
     """Directory for the figures and summary.json."""
-    stage: Stage | None = None
-    """Protocol (with or without checkpoint observations), and the stage taken from run directories."""
-    task: TaskName | None = None
-    """Course of the gap-start episodes; default: the course the checkpoint was trained on."""
     gap_starts: tuple[float, ...] = (2.15, 2.75, 3.05)
     """Gap starts of the trajectory episodes [m]."""
     motors_gap_start: float = 2.75
@@ -453,21 +493,21 @@ class AnalyzeArgs:
     """Gap start of the hurdle episode [m]."""
     contact_threshold: float = 0.01
     """Largest gap between toe sphere and course surface that counts as contact [m]."""
-    episode_seconds: float | None = None
-    """Episode time limit [s]; default: the task's (4 s)."""
-    device: str = "cpu"
-    """Device for simulation and policy: cpu or cuda:N."""
-    seed: int = 0
-    """Seed of the envs."""
 
 
 def _episode(
     policy: PolicyCheckpoint, course: TaskName, gap_start: float, args: AnalyzeArgs
 ) -> tuple[EpisodeRecord, MentorEnv]:
-    task = evaluation_task(args.stage or policy.stage, course, gap_start=gap_start, gap_size=GAP_SIZE[course],
-                           episode_seconds=args.episode_seconds)
-    return record_episode(policy, task, device=args.device, seed=args.seed,
-                          desc=f"{course} episode, gap at {gap_start:g} m")
+    task = evaluation_task(
+        args.stage or policy.stage,
+        course,
+        gap_start=gap_start,
+        gap_size=GAP_SIZE[course],
+        episode_seconds=args.episode_seconds,
+    )
+    return record_episode(
+        policy, task, device=args.device, seed=args.seed, desc=f"{course} episode, gap at {gap_start:g} m"
+    )
 
 
 def analyze(args: AnalyzeArgs) -> dict:
@@ -513,8 +553,10 @@ def analyze(args: AnalyzeArgs) -> dict:
     summary = {
         "checkpoint": str(policy.path),
         "hurdle_checkpoint": None if hurdle_policy is None else str(hurdle_policy.path),
-        "stage": args.stage or policy.stage, "contact_threshold": args.contact_threshold,
-        "cot_speed_threshold": COT_SPEED_THRESHOLD, "robot_mass": robot.mass,
+        "stage": args.stage or policy.stage,
+        "contact_threshold": args.contact_threshold,
+        "cot_speed_threshold": COT_SPEED_THRESHOLD,
+        "robot_mass": robot.mass,
         "motors": episode_summary(motors, robot),
         "episodes": [episode_summary(a, robot) for a in trajectories],
         "paper": PAPER,
@@ -541,26 +583,39 @@ def format_summary(summary: dict) -> str:
         ("mean motor torque", _fmt(m["mean_motor_torque_range"], " N m"), PAPER["mean_motor_torque_range"]),
         ("max motor torque", _fmt(m["max_motor_torque"], " N m"), PAPER["max_motor_torque"]),
         ("cost of transport", _fmt(m["cot_range"]), PAPER["cot_range"]),
-        ("longest flight", "-" if flight is None else
-         f"{flight['duration']:.2f} s ({flight['start']:.2f}-{flight['end']:.2f} s), "
-         f"{flight['mean_positive_power']:.0f} W", PAPER["longest_flight"]),
-        ("CoM peak over hurdle", _fmt(hurdles[0]["com_peak_height_over_gap"] if hurdles else None, " m"),
-         PAPER["com_peak_height_over_hurdle"]),
+        (
+            "longest flight",
+            "-"
+            if flight is None
+            else f"{flight['duration']:.2f} s ({flight['start']:.2f}-{flight['end']:.2f} s), "
+            f"{flight['mean_positive_power']:.0f} W",
+            PAPER["longest_flight"],
+        ),
+        (
+            "CoM peak over hurdle",
+            _fmt(hurdles[0]["com_peak_height_over_gap"] if hurdles else None, " m"),
+            PAPER["com_peak_height_over_hurdle"],
+        ),
     ]
-    lines = [f"motor episode: {m['course']} course, gap at {m['gap_start']:g} m, {m['outcome']}, "
-             f"{m['duration']:.2f} s"]
+    lines = [
+        f"motor episode: {m['course']} course, gap at {m['gap_start']:g} m, {m['outcome']}, "
+        f"{m['duration']:.2f} s"
+    ]
     width = max(len(r[0]) for r in rows)
     vwidth = max(len(r[1]) for r in rows)
     lines += [f"  {'':<{width}}  {'this policy':<{vwidth}}  paper"]
     lines += [f"  {name:<{width}}  {value:<{vwidth}}  {paper}" for name, value, paper in rows]
-    lines.append("episodes:  course  gap start  outcome        peak v   CoM peak over gap  front feet peak  "
-                 "flight")
+    lines.append(
+        "episodes:  course  gap start  outcome        peak v   CoM peak over gap  front feet peak  flight"
+    )
     for e in summary["episodes"]:
         f = e["longest_flight"]
-        lines.append(f"           {e['course']:<6}  {e['gap_start']:>7.2f} m  {e['outcome']:<13}  "
-                     f"{e['peak_forward_speed']:4.2f} m/s  {_fmt(e['com_peak_height_over_gap'], ' m'):>17}  "
-                     f"{e['front_feet_peak_height']:13.2f} m  "
-                     f"{'-' if f is None else format(f['duration'], '.2f') + ' s'}")
+        lines.append(
+            f"           {e['course']:<6}  {e['gap_start']:>7.2f} m  {e['outcome']:<13}  "
+            f"{e['peak_forward_speed']:4.2f} m/s  {_fmt(e['com_peak_height_over_gap'], ' m'):>17}  "
+            f"{e['front_feet_peak_height']:13.2f} m  "
+            f"{'-' if f is None else format(f['duration'], '.2f') + ' s'}"
+        )
     return "\n".join(lines)
 
 

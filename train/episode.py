@@ -48,6 +48,25 @@ _REQUIRED_KEYS = ("algo", "stage", "task", "policy", "mentor", "config")
 _CONFIGS = {"ppo": PPOConfig, "ars": ARSConfig}
 
 
+@dataclasses.dataclass(kw_only=True)
+class EpisodeOptions:
+    """Command-line options shared by the tools that run episodes of a stage result."""
+
+    checkpoint: Path
+    """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
+    stage: Stage | None = None
+    """Evaluation protocol (with or without checkpoint observations), and the stage taken from a run
+    directory; default: the checkpoint's stage."""
+    task: TaskName | None = None
+    """Course: gap or hurdle; default: the course the checkpoint was trained on."""
+    episode_seconds: float | None = None
+    """Episode time limit [s]; default: the task's (4 s)."""
+    device: str = "cpu"
+    """Device for simulation and policy: cpu or cuda:N."""
+    seed: int = 0
+    """Seed of the envs' course draws."""
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class PolicyCheckpoint:
     """A stage result: the best member's policy with its mentor and hyperparameters.
@@ -83,11 +102,20 @@ class PolicyCheckpoint:
         from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps CLI --help fast)
 
         if self.algo == "ppo":
-            trainer = PPO(MentorEnv.obs_layout, MentorEnv.obs_dim, MentorEnv.action_dim, 1, 1,
-                          config=self.config, device=device, seed=0)
+            trainer = PPO(
+                MentorEnv.obs_layout,
+                MentorEnv.obs_dim,
+                MentorEnv.action_dim,
+                1,
+                1,
+                config=self.config,
+                device=device,
+                seed=0,
+            )
         else:
-            trainer = ARS(MentorEnv.obs_dim, MentorEnv.action_dim, 1, config=self.config, device=device,
-                          seed=0)
+            trainer = ARS(
+                MentorEnv.obs_dim, MentorEnv.action_dim, 1, config=self.config, device=device, seed=0
+            )
         try:
             trainer.load_member_state_dict(self.policy)
         except (KeyError, RuntimeError) as exc:
@@ -157,10 +185,15 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
     if mentor.shape != (5,):
         raise ckpt.CheckpointError(f"{path}: mentor must have 5 values, got shape {mentor.shape}")
     return PolicyCheckpoint(
-        path=path, algo=data["algo"], stage=str(data["stage"]), task=data["task"],
-        member=int(data.get("member", 0)), mentor=mentor,
+        path=path,
+        algo=data["algo"],
+        stage=str(data["stage"]),
+        task=data["task"],
+        member=int(data.get("member", 0)),
+        mentor=mentor,
         config=_config(data["algo"], dict(data["config"]), path),
-        policy=data["policy"], eval_return=float(data.get("eval_return", float("nan"))),
+        policy=data["policy"],
+        eval_return=float(data.get("eval_return", float("nan"))),
     )
 
 
@@ -219,8 +252,9 @@ class EpisodeResults:
     @staticmethod
     def concatenate(parts: list[EpisodeResults]) -> EpisodeResults:
         """Join the results of several batches."""
-        return EpisodeResults(*(np.concatenate([getattr(p, f.name) for p in parts])
-                                for f in dataclasses.fields(EpisodeResults)))
+        return EpisodeResults(
+            *(np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(EpisodeResults))
+        )
 
     def take(self, count: int) -> EpisodeResults:
         """The first ``count`` episodes."""
@@ -290,8 +324,12 @@ class EpisodeRecorder:
     Everything stays on the env's device until :meth:`records`.
     """
 
-    _MOTOR_FIELDS = (("motor_torque", "torque"), ("motor_speed", "speed"),
-                     ("mechanical_power", "mechanical_power"), ("electrical_power", "electrical_power"))
+    _MOTOR_FIELDS = (
+        ("motor_torque", "torque"),
+        ("motor_speed", "speed"),
+        ("mechanical_power", "mechanical_power"),
+        ("electrical_power", "electrical_power"),
+    )
 
     def __init__(self):
         self._env = None
@@ -327,19 +365,28 @@ class EpisodeRecorder:
         env = self._env
         frames = {name: torch.stack(values).cpu().numpy() for name, values in self._frames.items()}
         # to the micrometre: float32 0.9 reads 0.9, not 0.8999999761581421
-        layout = {name: np.round(value.cpu().numpy().astype(np.float64), 6)
-                  for name, value in self._layout.items()}
+        layout = {
+            name: np.round(value.cpu().numpy().astype(np.float64), 6) for name, value in self._layout.items()
+        }
         out = []
         for i in range(env.num_envs):
             n = int(results.length[i])
-            out.append(EpisodeRecord(
-                dt=env.dt, course=env.task.course, gap_start=float(layout["gap_start"][i]),
-                gap_size=float(layout["gap_size"][i]), hurdle_height=float(layout["hurdle_height"][i]),
-                use_mentor=env.task.use_mentor, checkpoint=layout["checkpoint"][i],
-                outcome=OUTCOMES[int(results.outcome[i])], episode_return=float(results.episode_return[i]),
-                body_q=frames["body_q"][:n, i], collected=frames["collected"][:n, i],
-                **{name: frames[name][:n, i] for name in ("forward_velocity", *self._motor)},
-            ))
+            out.append(
+                EpisodeRecord(
+                    dt=env.dt,
+                    course=env.task.course,
+                    gap_start=float(layout["gap_start"][i]),
+                    gap_size=float(layout["gap_size"][i]),
+                    hurdle_height=float(layout["hurdle_height"][i]),
+                    use_mentor=env.task.use_mentor,
+                    checkpoint=layout["checkpoint"][i],
+                    outcome=OUTCOMES[int(results.outcome[i])],
+                    episode_return=float(results.episode_return[i]),
+                    body_q=frames["body_q"][:n, i],
+                    collected=frames["collected"][:n, i],
+                    **{name: frames[name][:n, i] for name in ("forward_velocity", *self._motor)},
+                )
+            )
         return out
 
 
@@ -375,8 +422,15 @@ def run_episodes(
     returns = torch.zeros(e, device=dev)
     lengths = torch.zeros(e, dtype=torch.long, device=dev)
     speed_sum = torch.zeros(e, device=dev)
-    bar = tqdm(total=env.max_episode_steps, desc=desc, unit="step", file=sys.stderr, leave=False,
-               dynamic_ncols=True, disable=desc is None)
+    bar = tqdm(
+        total=env.max_episode_steps,
+        desc=desc,
+        unit="step",
+        file=sys.stderr,
+        leave=False,
+        dynamic_ncols=True,
+        disable=desc is None,
+    )
     for _ in range(env.max_episode_steps):
         obs, reward, terminated, truncated, info = env.step(act(obs))
         if recorder is not None:
@@ -393,9 +447,12 @@ def run_episodes(
             break
     bar.close()
     return EpisodeResults(
-        outcome=outcome.cpu().numpy(), episode_return=returns.cpu().numpy(), length=lengths.cpu().numpy(),
+        outcome=outcome.cpu().numpy(),
+        episode_return=returns.cpu().numpy(),
+        length=lengths.cpu().numpy(),
         mean_forward_speed=(speed_sum / lengths.clamp(min=1)).cpu().numpy(),
-        gap_start=gap_start.cpu().numpy(), gap_size=gap_size.cpu().numpy(),
+        gap_start=gap_start.cpu().numpy(),
+        gap_size=gap_size.cpu().numpy(),
     )
 
 

@@ -23,31 +23,25 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from agile_newton.task import Stage, TaskName
 from train import checkpoint as ckpt
-from train.episode import OUTCOMES, EpisodeResults, evaluation_task, load_checkpoint, run_episodes
+from train.episode import (
+    OUTCOMES,
+    EpisodeOptions,
+    EpisodeResults,
+    evaluation_task,
+    load_checkpoint,
+    run_episodes,
+)
 
 
 @dataclasses.dataclass(kw_only=True)
-class EvalArgs:
+class EvalArgs(EpisodeOptions):
     """Options of an evaluation."""
 
-    checkpoint: Path
-    """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
-    stage: Stage | None = None
-    """Evaluation protocol, and the stage taken from a run directory; default: the checkpoint's stage."""
-    task: TaskName | None = None
-    """Course: gap or hurdle; default: the course the checkpoint was trained on."""
     episodes: int = 100
     """Number of episodes (each the first episode of its own env)."""
     num_envs: int = 100
     """Most envs simulated at once; more episodes run in several batches."""
-    episode_seconds: float | None = None
-    """Episode time limit [s]; default: the task's (4 s)."""
-    device: str = "cpu"
-    """Device for simulation and policy: cpu or cuda:N."""
-    seed: int = 0
-    """Seed of the course draws (batch b uses seed + b)."""
     json: Path | None = None
     """Also write the results as JSON to this file."""
 
@@ -99,20 +93,32 @@ def evaluate(args: EvalArgs) -> dict:
     env = MentorEnv(batch, task=task, device=args.device, seed=args.seed, mentors=policy.mentor)
     trainer = policy.trainer(env.device)
     parts = [
-        run_episodes(env, trainer.act_deterministic, seed=args.seed + b,
-                     desc=f"eval batch {b + 1}/{batches} ({batch} envs)")
+        run_episodes(
+            env,
+            trainer.act_deterministic,
+            seed=args.seed + b,
+            desc=f"eval batch {b + 1}/{batches} ({batch} envs)",
+        )
         for b in range(batches)
     ]
     results = EpisodeResults.concatenate(parts).take(args.episodes)
     return {
-        "checkpoint": str(policy.path), "algo": policy.algo, "trained_stage": policy.stage, "stage": stage,
-        "task": course, "gap_start_range": [task.gap_start.low, task.gap_start.high.end],
-        "gap_size": task.gap_size.low, "checkpoint_observed": task.dropout.end < 0.5 and task.use_mentor,
-        "episode_seconds": task.episode_seconds, "seed": args.seed, **summarize(results),
+        "checkpoint": str(policy.path),
+        "algo": policy.algo,
+        "trained_stage": policy.stage,
+        "stage": stage,
+        "task": course,
+        "gap_start_range": [task.gap_start.low, task.gap_start.high.end],
+        "gap_size": task.gap_size.low,
+        "checkpoint_observed": task.dropout.end < 0.5 and task.use_mentor,
+        "episode_seconds": task.episode_seconds,
+        "seed": args.seed,
+        **summarize(results),
         "per_episode": [
             {"gap_start": round(float(g), 6), "outcome": OUTCOMES[o], "return": float(r), "length": int(n)}
-            for g, o, r, n in zip(results.gap_start, results.outcome, results.episode_return, results.length,
-                                  strict=True)
+            for g, o, r, n in zip(
+                results.gap_start, results.outcome, results.episode_return, results.length, strict=True
+            )
         ],
     }
 
@@ -122,9 +128,12 @@ def format_table(result: dict) -> str:
     lo, hi = result["gap_start_range"]
     rows = [
         ("checkpoint", f"{result['checkpoint']} ({result['algo']}, stage {result['trained_stage']})"),
-        ("protocol", f"stage {result['stage']}, {result['task']} course: gap {result['gap_size']:.2f} m "
-                     f"starting at {lo:.2f}-{hi:.2f} m, checkpoint "
-                     f"{'observed' if result['checkpoint_observed'] else 'not observed'}"),
+        (
+            "protocol",
+            f"stage {result['stage']}, {result['task']} course: gap {result['gap_size']:.2f} m "
+            f"starting at {lo:.2f}-{hi:.2f} m, checkpoint "
+            f"{'observed' if result['checkpoint_observed'] else 'not observed'}",
+        ),
         ("episodes", f"{result['episodes']} of at most {result['episode_seconds']:g} s"),
         ("success", f"{100 * result['success_rate']:5.1f} %"),
         ("fell into gap", f"{100 * result['fell_into_gap_rate']:5.1f} %"),

@@ -33,9 +33,15 @@ import tyro
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from agile_newton.course import GAP_SIZE, GAP_START, check_gap
-from agile_newton.task import Stage, TaskName
 from scenes.make_scenes import write_scene
-from train.episode import EpisodeRecord, PolicyCheckpoint, evaluation_task, load_checkpoint, record_episode
+from train.episode import (
+    EpisodeOptions,
+    EpisodeRecord,
+    PolicyCheckpoint,
+    evaluation_task,
+    load_checkpoint,
+    record_episode,
+)
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -43,33 +49,25 @@ if TYPE_CHECKING:
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
 CHECKPOINT_MARKER_RADIUS = 0.03
 """Radius of the checkpoint marker sphere [m] (the checkpoint's capture radius is the mentor's M5)."""
-_BODY_COLORS = {"trunk": (0.2, 0.2, 0.22), "hip": (0.55, 0.55, 0.6), "upper": (0.75, 0.75, 0.8),
-                "lower": (0.35, 0.35, 0.4)}
+_BODY_COLORS = {
+    "trunk": (0.2, 0.2, 0.22),
+    "hip": (0.55, 0.55, 0.6),
+    "upper": (0.75, 0.75, 0.8),
+    "lower": (0.35, 0.35, 0.4),
+}
 _CHECKPOINT_COLOR = (0.1, 0.8, 0.2)
 
 
 @dataclasses.dataclass(kw_only=True)
-class ExportArgs:
+class ExportArgs(EpisodeOptions):
     """Options of an episode export."""
 
-    checkpoint: Path
-    """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
     out: Path = Path("episode.usda")
     """Output USD file; .usda writes text, .usdc (or .usd) binary crate."""
-    stage: Stage | None = None
-    """Protocol (with or without checkpoint observations), and the stage taken from a run directory."""
-    task: TaskName | None = None
-    """Course: gap or hurdle; default: the course the checkpoint was trained on."""
     gap_start: float = GAP_START
     """Gap start g_x [m]."""
     gap_size: float | None = None
     """Gap size g_s [m]; default: the task's (0.9 m gap, 0.45 m hurdle)."""
-    episode_seconds: float | None = None
-    """Episode time limit [s]; default: the task's (4 s)."""
-    device: str = "cpu"
-    """Device for simulation and policy: cpu or cuda:N."""
-    seed: int = 0
-    """Seed of the env."""
 
 
 def _name(label: str) -> str:
@@ -78,8 +76,10 @@ def _name(label: str) -> str:
 
 def _pose_ops(xformable):
     """Add a translate and an orient op (float precision) to a prim."""
-    return (xformable.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat),
-            xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat))
+    return (
+        xformable.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat),
+        xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat),
+    )
 
 
 def _set_pose(ops, pose: np.ndarray, time=None) -> None:
@@ -118,8 +118,9 @@ def _add_shape(stage, path: str, shape_type: int, scale: np.ndarray, transform: 
 
 def _copy_course(stage, record: EpisodeRecord, spec, path: str) -> None:
     """Write the episode's course as ``scenes.make_scenes`` does and copy it to ``path``."""
-    laid_out = spec.with_gap(record.gap_start, record.gap_size,
-                             hurdle_height=record.hurdle_height if spec.has_hurdle else None)
+    laid_out = spec.with_gap(
+        record.gap_start, record.gap_size, hurdle_height=record.hurdle_height if spec.has_hurdle else None
+    )
     with tempfile.TemporaryDirectory() as tmp:
         scene = Path(tmp) / "course.usda"
         write_scene(laid_out, scene)
@@ -167,8 +168,12 @@ def write_episode_usd(
     )
     data = {"outcome": record.outcome, "episode_return": record.episode_return, "policy_rate_hz": rate}
     if policy is not None:
-        data |= {"checkpoint": str(policy.path), "algo": policy.algo, "stage": policy.stage,
-                 "mentor": Vt.FloatArray([float(v) for v in policy.mentor])}
+        data |= {
+            "checkpoint": str(policy.path),
+            "algo": policy.algo,
+            "stage": policy.stage,
+            "mentor": Vt.FloatArray([float(v) for v in policy.mentor]),
+        }
     layer.customLayerData = data
 
     root = UsdGeom.Xform.Define(stage, "/Episode")
@@ -189,8 +194,14 @@ def write_episode_usd(
             _set_pose(ops, record.body_q[k, b], time=k)
         color = next((c for part, c in _BODY_COLORS.items() if name.endswith(part)), _BODY_COLORS["trunk"])
         for j, s in enumerate(np.flatnonzero(shape_body == b)):
-            _add_shape(stage, f"{body.GetPath()}/collision_{j}", int(shape_type[s]), shape_scale[s],
-                       shape_transform[s], color)
+            _add_shape(
+                stage,
+                f"{body.GetPath()}/collision_{j}",
+                int(shape_type[s]),
+                shape_scale[s],
+                shape_transform[s],
+                color,
+            )
 
     if record.use_mentor:
         marker = UsdGeom.Sphere.Define(stage, "/Episode/Checkpoint")
@@ -223,8 +234,13 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
     course = args.task or policy.task
     gap_size = GAP_SIZE[course] if args.gap_size is None else args.gap_size
     check_gap(args.gap_start, gap_size)
-    task = evaluation_task(args.stage or policy.stage, course, gap_start=args.gap_start, gap_size=gap_size,
-                           episode_seconds=args.episode_seconds)
+    task = evaluation_task(
+        args.stage or policy.stage,
+        course,
+        gap_start=args.gap_start,
+        gap_size=gap_size,
+        episode_seconds=args.episode_seconds,
+    )
     record, env = record_episode(policy, task, device=args.device, seed=args.seed, desc="episode")
     write_episode_usd(record, env, args.out, policy=policy)
     return record, args.out
@@ -241,8 +257,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     seconds = record.length * record.dt
-    print(f"wrote {out}: {record.length} frames at {1.0 / record.dt:g} Hz ({seconds:.2f} s), "
-          f"outcome {record.outcome}, return {record.episode_return:.3f}, {out.stat().st_size / 1e6:.2f} MB")
+    print(
+        f"wrote {out}: {record.length} frames at {1.0 / record.dt:g} Hz ({seconds:.2f} s), "
+        f"outcome {record.outcome}, return {record.episode_return:.3f}, {out.stat().st_size / 1e6:.2f} MB"
+    )
 
 
 if __name__ == "__main__":
