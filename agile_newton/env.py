@@ -164,9 +164,9 @@ class MentorEnv:
         """Current target position per env (checkpoint or track end) [m]."""
         self.prev_distance = torch.zeros(e, device=dev)
         self.prev_action = torch.zeros(e, ACTION_DIM, device=dev)
-        self.dropped = torch.zeros(e, dtype=torch.bool, device=dev)
         self.episode_return = torch.zeros(e, device=dev)
         self._track_end = torch.tensor([COURSE_LENGTH, 0.0, TRACK_END_HEIGHT], device=dev)
+        self._goal_dummy = torch.tensor(GOAL_DUMMY, device=dev)
 
     # ------------------------------------------------------------------ configuration
     def set_mentors(self, mentors) -> None:
@@ -319,8 +319,8 @@ class MentorEnv:
         heading = torch.remainder(heading + math.pi, 2.0 * math.pi) - math.pi
         goal = torch.stack((torch.linalg.vector_norm(delta, dim=1), heading, delta[:, 2]), dim=1)
         p_drop = self.curriculum["dropout"]
-        self.dropped = torch.rand(self.num_envs, generator=self.generator, device=self.device) < p_drop
-        goal = torch.where(self.dropped[:, None], torch.tensor(GOAL_DUMMY, device=self.device), goal)
+        dropped = torch.rand(self.num_envs, generator=self.generator, device=self.device) < p_drop
+        goal = torch.where(dropped[:, None], self._goal_dummy, goal)
 
         obs, lay = self.obs, OBS_LAYOUT
         obs[:, slice(*lay["goal"])] = goal

@@ -138,7 +138,6 @@ class A1Sim:
                 hz=0.5,
             )
         self.bodies_per_env = world.body_count
-        self.shapes_per_env = world.shape_count
 
         scene = newton.ModelBuilder()
         scene.replicate(world, env_count)
