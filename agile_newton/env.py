@@ -219,8 +219,9 @@ class MentorEnv:
             ``(obs, reward, terminated, truncated, info)``; ``info`` holds per-env tensors
             ``final_obs`` (last observation before an auto-reset), ``success``,
             ``fell_into_gap``, ``fell_over``, ``nonfinite``, ``checkpoint_reached``,
-            ``episode_return`` and ``episode_length`` (valid where done), and
-            ``forward_velocity`` [m/s].
+            ``episode_return`` and ``episode_length`` (valid where done),
+            ``forward_velocity`` [m/s] and ``trunk_x`` [m] (trunk position along the course at
+            the end of the step, before an auto-reset).
         """
         if actions.shape != (self.num_envs, ACTION_DIM):
             raise ValueError(
@@ -275,6 +276,7 @@ class MentorEnv:
             "episode_return": self.episode_return.clone(),
             "episode_length": self.episode_step.clone(),
             "forward_velocity": torch.nan_to_num(qd[:, 0]),
+            "trunk_x": x.clone(),
         }
         self._mask.copy_(done)
         self._reset_masked()

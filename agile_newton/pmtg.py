@@ -6,9 +6,9 @@ parameters and 12 residual joint offsets:
 ===========  =====================  =====================================================
 action       TG parameter            range (affine map of [-1, 1])
 ===========  =====================  =====================================================
-0            frequency f             [0, 4] Hz
-1            amplitude I             [0, 1]
-2            walking height h        [-0.3, 0.3] (leg extension, rad of knee)
+0            frequency f             [2, 5] Hz
+1            amplitude I             [0, 2]
+2            walking height h        [-0.4, 0.2] (leg extension, rad of knee)
 3 .. 14      residuals               [-0.4, 0.4] rad per joint
 ===========  =====================  =====================================================
 
@@ -24,7 +24,10 @@ Positive ``swing`` moves the foot forward (a positive A1 hip angle turns the thi
 backward), positive ``extend`` straightens the knee and lengthens the leg, and the hip takes
 half of it so the foot stays under the hip. The joint target is the TG output plus the
 residual, clipped to the joint limits. With ``I = 0``, ``h = 0`` and zero residuals it is
-the standing pose ``[0, 0.9, -1.8]`` per leg. The TG state observation is
+the standing pose ``[0, 0.9, -1.8]`` per leg. The ranges are centred on the fastest open-loop
+trot of a sweep over ``(f, I, h)`` (``f = 3.5`` Hz, ``I = 1``, ``h = -0.1``: about 0.85 m/s with
+zero residuals), so a policy whose actions start near zero starts from a running gait. The TG
+state observation is
 ``((cos phi + 1) / 2, (sin phi + 1) / 2)``.
 """
 
@@ -45,11 +48,11 @@ TG_STATE_DIM = 2
 class PMTGConfig:
     """Ranges of the trajectory generator's parameters and of the residuals."""
 
-    frequency: tuple[float, float] = (0.0, 4.0)
+    frequency: tuple[float, float] = (2.0, 5.0)
     """Gait frequency range [Hz]."""
-    amplitude: tuple[float, float] = (0.0, 1.0)
+    amplitude: tuple[float, float] = (0.0, 2.0)
     """Swing amplitude range I [-] (hip swing of 0.5 I rad, lift of 0.9 I)."""
-    height: tuple[float, float] = (-0.3, 0.3)
+    height: tuple[float, float] = (-0.4, 0.2)
     """Walking height range h: leg extension [rad of knee]."""
     residual: float = 0.4
     """Largest residual joint offset [rad]."""

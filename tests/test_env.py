@@ -12,6 +12,8 @@ from agile_newton.pmtg import PMTG, PMTGConfig
 from agile_newton.robot import STANDING_POSE, joint_limits
 from agile_newton.task import Schedule, final_task, fixed, make_task
 
+TG_RANGES = PMTGConfig(frequency=(0.0, 4.0), amplitude=(0.0, 1.0), height=(-0.3, 0.3))
+"""Ranges whose zero action is f = 2 Hz, I = 0.5 and h = 0."""
 MENTORS = np.array([[0.5, 0.0, 0.1, 0.0, 0.3], [0.2, 0.1, 0.3, 0.05, 0.2]], np.float32)
 
 
@@ -189,7 +191,7 @@ def test_bad_construction_raises():
 
 
 def test_pmtg_phase_and_standing_pose():
-    pmtg = PMTG(3, device=torch.device("cpu"), config=PMTGConfig())
+    pmtg = PMTG(3, device=torch.device("cpu"), config=TG_RANGES)
     out = torch.zeros(3, 12)
     a = torch.zeros(3, 15)
     a[:, 0] = 0.0  # f = 2 Hz
@@ -210,7 +212,7 @@ def test_pmtg_phase_and_standing_pose():
 
 
 def test_pmtg_swing_moves_feet_in_opposite_phase():
-    pmtg = PMTG(1, device=torch.device("cpu"))
+    pmtg = PMTG(1, device=torch.device("cpu"), config=TG_RANGES)
     out = torch.zeros(1, 12)
     a = torch.zeros(1, 15)
     a[:, 0] = -1.0  # f = 0: phase stays 0
@@ -221,3 +223,13 @@ def test_pmtg_swing_moves_feet_in_opposite_phase():
     assert hips[0].item() == pytest.approx(hips[3].item())
     assert hips[1].item() == pytest.approx(hips[2].item())
     assert hips[1] < hips[0]  # the stance-start legs are forward (smaller hip angle)
+
+
+def test_zero_action_is_a_forward_trot():
+    """The TG ranges are centred on a running gait: zero actions move the robot forward upright."""
+    env = MentorEnv(2, task=make_task("1"), seed=0)
+    env.reset()
+    for _ in range(100):  # 1 s
+        _, _, terminated, _, info = env.step(torch.zeros(2, env.action_dim))
+        assert not terminated.any()
+    assert torch.all(info["trunk_x"] > 0.3)

@@ -9,8 +9,8 @@ import torch
 
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
 from train import checkpoint
-from train.episode import OUTCOMES, evaluation_task, load_checkpoint, resolve_checkpoint
-from train.eval import EvalArgs, evaluate, main
+from train.episode import OUTCOMES, EpisodeResults, evaluation_task, load_checkpoint, resolve_checkpoint
+from train.eval import EvalArgs, evaluate, main, summarize
 from train.ppo import PPO, PPOConfig
 
 SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
@@ -100,6 +100,26 @@ def test_untrained_policy_fails_the_final_task_and_writes_json(tmp_path, device,
     assert len(episodes) == 3
     assert all(2.0 <= e["gap_start"] <= 3.0 and e["outcome"] in OUTCOMES for e in episodes)
     assert len({e["gap_start"] for e in episodes}) == 3  # drawn per env and per batch
+    assert all(abs(e["max_x"]) < 0.5 for e in episodes)  # 0.3 s from the start at x = 0
+    assert result["reached_gap_rate"] == result["crossed_gap_rate"] == 0.0
+
+
+def test_summary_counts_gap_progress_whatever_the_outcome():
+    outcome = np.array([OUTCOMES.index(name) for name in ("success", "fell_into_gap", "timeout", "fell_over")])
+    results = EpisodeResults(
+        outcome=outcome,
+        episode_return=np.array([10.0, 3.0, 4.0, 1.0]),
+        length=np.array([300, 150, 400, 50]),
+        mean_forward_speed=np.array([2.0, 1.5, 1.2, 0.5]),
+        max_x=np.array([6.0, 2.4, 3.5, 0.8]),
+        gap_start=np.array([2.0, 2.2, 2.5, 2.0]),
+        gap_size=np.full(4, 0.9),
+    )
+    summary = summarize(results)
+    assert summary["success_rate"] == summary["fell_into_gap_rate"] == summary["timeout_rate"] == 0.25
+    assert summary["reached_gap_rate"] == 0.75  # all but the early fall
+    assert summary["crossed_gap_rate"] == 0.5  # the success and the timeout beyond the gap
+    assert summary["mean_max_x"] == pytest.approx(3.175)
 
 
 def test_evaluate_overrides_stage_and_course(tmp_path, device):

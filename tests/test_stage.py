@@ -20,7 +20,7 @@ from train.ppo import PPO
 EPISODE_S = 0.05
 TINY_PPO = ["--ppo.num-steps-per-env", "4", "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1",
             "--eval-envs-per-member", "1"]
-PIPELINE = ["cpu", "--envs-per-member", "2", "--population", "2", "2", "2", "--iterations", "1", "1", "2",
+PIPELINE = ["smoke", "--envs-per-member", "2", "--population", "2", "2", "2", "--iterations", "1", "1", "2",
             "--baseline", "--baseline-population", "2", *TINY_PPO]
 STAGE_FILES = ("config.json", "metrics.csv", "last.pt", "best.pt", "summary.json")
 
@@ -208,7 +208,7 @@ def test_stage_bad_input_is_one_error_line(tmp_path, capsys, argv, garbage_check
 )
 def test_pipeline_bad_input_is_one_error_line(tmp_path, capsys, options):
     with pytest.raises(SystemExit) as exc:
-        pipeline.main(["cpu", *options, "--run-dir", str(tmp_path)])
+        pipeline.main(["smoke", *options, "--run-dir", str(tmp_path)])
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ")

@@ -20,6 +20,7 @@ velocity are those of the step's last physics step, at ``t = k dt``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -238,6 +239,7 @@ class EpisodeResults:
         episode_return: Undiscounted return.
         length: Policy steps.
         mean_forward_speed: Mean trunk velocity along the course over the episode [m/s].
+        max_x: Farthest trunk position along the course in the episode [m].
         gap_start: Gap start of the episode [m].
         gap_size: Gap size of the episode [m].
     """
@@ -246,6 +248,7 @@ class EpisodeResults:
     episode_return: np.ndarray
     length: np.ndarray
     mean_forward_speed: np.ndarray
+    max_x: np.ndarray
     gap_start: np.ndarray
     gap_size: np.ndarray
 
@@ -422,6 +425,7 @@ def run_episodes(
     returns = torch.zeros(e, device=dev)
     lengths = torch.zeros(e, dtype=torch.long, device=dev)
     speed_sum = torch.zeros(e, device=dev)
+    max_x = torch.full((e,), -math.inf, device=dev)
     bar = tqdm(
         total=env.max_episode_steps,
         desc=desc,
@@ -437,6 +441,7 @@ def run_episodes(
             recorder.step(info)
         returns += torch.where(alive, reward, 0.0)
         speed_sum += torch.where(alive, info["forward_velocity"], 0.0)
+        max_x = torch.where(alive, torch.maximum(max_x, info["trunk_x"]), max_x)
         lengths += alive
         ended = alive & (terminated | truncated)
         for name in OUTCOMES[:-1]:  # a timeout is the default
@@ -451,6 +456,7 @@ def run_episodes(
         episode_return=returns.cpu().numpy(),
         length=lengths.cpu().numpy(),
         mean_forward_speed=(speed_sum / lengths.clamp(min=1)).cpu().numpy(),
+        max_x=max_x.cpu().numpy(),
         gap_start=gap_start.cpu().numpy(),
         gap_size=gap_size.cpu().numpy(),
     )

@@ -52,7 +52,9 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
     Returns:
         ``episodes``, ``success_rate``, ``fell_into_gap_rate``, ``fell_over_rate``,
         ``nonfinite_rate``, ``timeout_rate`` (fractions that sum to 1), ``mean_return``,
-        ``std_return``, ``mean_forward_speed`` [m/s] and ``mean_length`` [policy steps].
+        ``std_return``, ``mean_forward_speed`` [m/s], ``mean_length`` [policy steps],
+        ``reached_gap_rate`` and ``crossed_gap_rate`` (episodes whose trunk got to the gap's
+        near edge, and past its far edge, whatever the outcome) and ``mean_max_x`` [m].
     """
     n = len(results.outcome)
     summary: dict[str, float | int] = {"episodes": n}
@@ -62,6 +64,9 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
     summary["std_return"] = float(np.std(results.episode_return))
     summary["mean_forward_speed"] = float(np.mean(results.mean_forward_speed))
     summary["mean_length"] = float(np.mean(results.length))
+    summary["reached_gap_rate"] = float(np.mean(results.max_x >= results.gap_start))
+    summary["crossed_gap_rate"] = float(np.mean(results.max_x >= results.gap_start + results.gap_size))
+    summary["mean_max_x"] = float(np.mean(results.max_x))
     return summary
 
 
@@ -72,7 +77,8 @@ def evaluate(args: EvalArgs) -> dict:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
         ``trained_stage``, ``stage`` (protocol), ``task``, ``gap_start_range``, ``gap_size``,
         ``checkpoint_observed``, ``episode_seconds`` and ``seed``; and ``per_episode``, a list of
-        ``gap_start`` [m], ``outcome``, ``return`` and ``length`` [policy steps] per episode.
+        ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps] and ``max_x`` [m]
+        per episode.
 
     Raises:
         ValueError: Bad options.
@@ -115,9 +121,20 @@ def evaluate(args: EvalArgs) -> dict:
         "seed": args.seed,
         **summarize(results),
         "per_episode": [
-            {"gap_start": round(float(g), 6), "outcome": OUTCOMES[o], "return": float(r), "length": int(n)}
-            for g, o, r, n in zip(
-                results.gap_start, results.outcome, results.episode_return, results.length, strict=True
+            {
+                "gap_start": round(float(g), 6),
+                "outcome": OUTCOMES[o],
+                "return": float(r),
+                "length": int(n),
+                "max_x": float(x),
+            }
+            for g, o, r, n, x in zip(
+                results.gap_start,
+                results.outcome,
+                results.episode_return,
+                results.length,
+                results.max_x,
+                strict=True,
             )
         ],
     }
@@ -142,6 +159,9 @@ def format_table(result: dict) -> str:
         ("timeout", f"{100 * result['timeout_rate']:5.1f} %"),
         ("mean return", f"{result['mean_return']:.3f} (std {result['std_return']:.3f})"),
         ("mean fwd speed", f"{result['mean_forward_speed']:.3f} m/s"),
+        ("reached gap", f"{100 * result['reached_gap_rate']:5.1f} % (trunk at the near edge)"),
+        ("crossed gap", f"{100 * result['crossed_gap_rate']:5.1f} % (trunk past the far edge)"),
+        ("mean max x", f"{result['mean_max_x']:.2f} m"),
     ]
     width = max(len(name) for name, _ in rows)
     return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)

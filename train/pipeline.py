@@ -2,9 +2,10 @@
 
 Example::
 
-    python -m train.pipeline cpu --run-dir runs/gap --baseline
-    python -m train.pipeline cpu --run-dir runs/gap --baseline --resume
-    python -m train.pipeline gpu --device cuda:0 --run-dir runs/paper --baseline
+    python -m train.pipeline cpu --run-dir runs/gap
+    python -m train.pipeline cpu --run-dir runs/gap --resume
+    python -m train.pipeline smoke --run-dir runs/try --baseline
+    python -m train.pipeline gpu --device cuda:0 --run-dir runs/paper
 
 Each stage is one :func:`train.stage.run_stage` call writing ``RUN_DIR/stage_<s>/``, the same as
 ``python -m train.stage --stage <s>`` with the stage's population and iterations: stage 1 trains
@@ -17,8 +18,9 @@ way through the three stages took (the x axis of the paper's learning curves).
 interrupted one from its ``last.pt`` and runs the rest. ``RUN_DIR/summary.json`` collects the
 stage summaries.
 
-Presets (the first argument; every option can be overridden after it): ``cpu`` finishes in
-minutes on a CPU; ``gpu`` has the paper's population sizes 90 / 30 / 30 and a longer budget.
+Presets (the first argument; every option can be overridden after it): ``cpu`` (the defaults)
+is the run reported in the README, about 2.5 h on a 2-core CPU; ``smoke`` finishes in minutes;
+``gpu`` has the paper's population sizes 90 / 30 / 30 and a longer budget.
 """
 
 from __future__ import annotations
@@ -51,20 +53,36 @@ class PipelineArgs(RunOptions):
     """Learning algorithm of stages 1 to 3 (the baseline always trains with PPO)."""
     population: tuple[int, int, int] = (4, 2, 2)
     """Members of stages 1, 2 and 3 (paper: 90, 30, 30)."""
-    iterations: tuple[int, int, int] = (4, 4, 4)
+    iterations: tuple[int, int, int] = (200, 60, 60)
     """Training iterations of stages 1, 2 and 3."""
-    envs_per_member: int = 8
+    envs_per_member: int = 128
     """Parallel envs of every member in every stage (ARS: 2 x ars.num-directions)."""
-    baseline: bool = False
+    baseline: bool = True
     """Also train the baseline without a mentor, with the stages' env steps per member."""
-    baseline_population: int = 2
+    baseline_population: int = 1
     """Members of the baseline."""
+    eval_envs_per_member: int = 16
+    """Evaluation episodes per member on the end state of the stage's curriculum."""
+    eval_every: int = 40
+    """Also evaluate every N iterations for the learning curves (0: only at the end of a stage)."""
 
 
 PRESETS: dict[str, tuple[str, PipelineArgs]] = {
     "cpu": (
-        "A few minutes on a CPU: populations 4 / 2 / 2 of 8 envs, 4 iterations per stage.",
+        "The settings of the CPU run in the README (about 2.5 h on 2 cores): populations 4 / 2 / 2 "
+        "of 128 envs, 200 / 60 / 60 iterations, the baseline with 1 member.",
         PipelineArgs(),
+    ),
+    "smoke": (
+        "A few minutes on a CPU, to try the pipeline: populations 4 / 2 / 2 of 8 envs, 4 iterations per stage.",
+        PipelineArgs(
+            iterations=(4, 4, 4),
+            envs_per_member=8,
+            baseline=False,
+            baseline_population=2,
+            eval_envs_per_member=4,
+            eval_every=0,
+        ),
     ),
     "gpu": (
         "The paper's populations 90 / 30 / 30 of 32 envs, 300 iterations per stage, curves every 10.",

@@ -94,7 +94,7 @@ class PPOConfig:
     normalize_advantage: bool = True
     normalize_observations: bool = True
     observation_clip: float = 10.0
-    init_noise_std: float = 1.0
+    init_noise_std: float = 0.5
     lidar_hidden_dims: tuple[int, ...] = (32, 16, 4)
     proprio_hidden_dims: tuple[int, ...] = (128, 64)
     policy_hidden_dims: tuple[int, ...] = (256, 128)
