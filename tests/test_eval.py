@@ -105,7 +105,8 @@ def test_untrained_policy_fails_the_final_task_and_writes_json(tmp_path, device,
 
 
 def test_summary_counts_gap_progress_whatever_the_outcome():
-    outcome = np.array([OUTCOMES.index(name) for name in ("success", "fell_into_gap", "timeout", "fell_over")])
+    names = ("success", "fell_into_gap", "timeout", "fell_over")
+    outcome = np.array([OUTCOMES.index(name) for name in names])
     results = EpisodeResults(
         outcome=outcome,
         episode_return=np.array([10.0, 3.0, 4.0, 1.0]),

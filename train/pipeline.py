@@ -74,7 +74,8 @@ PRESETS: dict[str, tuple[str, PipelineArgs]] = {
         PipelineArgs(),
     ),
     "smoke": (
-        "A few minutes on a CPU, to try the pipeline: populations 4 / 2 / 2 of 8 envs, 4 iterations per stage.",
+        "A few minutes on a CPU, to try the pipeline: populations 4 / 2 / 2 of 8 envs, "
+        "4 iterations per stage.",
         PipelineArgs(
             iterations=(4, 4, 4),
             envs_per_member=8,
