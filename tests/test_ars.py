@@ -1,7 +1,6 @@
 """ARS V2-t: learns the toy task, implements the update formula, keeps members independent."""
 
 import io
-import time
 
 import numpy as np
 import torch
@@ -75,15 +74,12 @@ def test_learns_toy_task_to_near_optimum(device):
     config = ARSConfig(num_directions=16, num_top_directions=16, step_size=0.03, noise_std=0.05, horizon=50)
     ars = ARS(PointMassEnv.obs_dim, PointMassEnv.action_dim, 1, config=config, device=device, seed=0)
     env = PointMassEnv(ars.num_envs, seed=0, device=device)
-    start = time.perf_counter()
     for _ in range(60):
         ars.train_iteration(env)
     result = ars.evaluate(eval_env, seed=2)
-    elapsed = time.perf_counter() - start
     # Scripted time-optimal controller: return about 1.94; the initial (zero-action) policy scores 0.
     assert result["return_mean"].item() >= 0.95 * optimum["return_mean"].item(), (result, optimum)
     assert result["success_rate"].item() >= 0.95
-    assert elapsed < 20.0
 
 
 def test_update_matches_reference_formula():

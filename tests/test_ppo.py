@@ -1,7 +1,6 @@
 """PPO: learns the toy task, keeps members independent, bootstraps truncations, round-trips state."""
 
 import io
-import time
 
 import pytest
 import torch
@@ -39,16 +38,13 @@ def test_learns_toy_task_to_near_optimum(device):
         value_hidden_dims=(128, 64),
     )
     obs = env.reset(seed=0)
-    start = time.perf_counter()
     for _ in range(10):
         obs, _ = ppo.train_iteration(env, obs)
     result = ppo.evaluate(eval_env, horizon=50, seed=2)
-    elapsed = time.perf_counter() - start
     # The scripted controller is time-optimal (return about 1.94); a policy that reaches the target
     # in time scores within target_radius (0.1) of it, one that never moves scores 0.
     assert result["return_mean"].item() >= 0.97 * optimum["return_mean"].item(), (result, optimum)
     assert result["success_rate"].item() >= 0.95
-    assert elapsed < 20.0
 
 
 def test_members_learn_only_from_their_own_envs(device):

@@ -35,6 +35,7 @@ from agile_newton.task import Stage, TaskConfig, TaskName, UniformCurriculum, fi
 from train import checkpoint as ckpt
 from train.ars import ARS, ARSConfig
 from train.ppo import PPO, PPOConfig
+from train.rollout import run_first_episodes
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -415,15 +416,8 @@ def run_episodes(
         desc: Label of a progress bar (stderr, in policy steps); ``None`` shows none.
     """
     e, dev = env.num_envs, env.device
-    obs = env.reset(seed=seed)
-    gap_start = wp.to_torch(env.course.gap_start).clone()
-    gap_size = wp.to_torch(env.course.gap_size).clone()
-    if recorder is not None:
-        recorder.begin(env)
-    alive = torch.ones(e, dtype=torch.bool, device=dev)
+    layout: dict[str, torch.Tensor] = {}
     outcome = torch.full((e,), OUTCOMES.index("timeout"), dtype=torch.long, device=dev)
-    returns = torch.zeros(e, device=dev)
-    lengths = torch.zeros(e, dtype=torch.long, device=dev)
     speed_sum = torch.zeros(e, device=dev)
     max_x = torch.full((e,), -math.inf, device=dev)
     bar = tqdm(
@@ -435,30 +429,36 @@ def run_episodes(
         dynamic_ncols=True,
         disable=desc is None,
     )
-    for _ in range(env.max_episode_steps):
-        obs, reward, terminated, truncated, info = env.step(act(obs))
+
+    def after_reset() -> None:
+        layout["gap_start"] = wp.to_torch(env.course.gap_start).clone()
+        layout["gap_size"] = wp.to_torch(env.course.gap_size).clone()
+        if recorder is not None:
+            recorder.begin(env)
+
+    def after_step(info: dict[str, torch.Tensor], alive: torch.Tensor, done: torch.Tensor) -> None:
+        nonlocal outcome, max_x
         if recorder is not None:
             recorder.step(info)
-        returns += torch.where(alive, reward, 0.0)
-        speed_sum += torch.where(alive, info["forward_velocity"], 0.0)
+        speed_sum.add_(torch.where(alive, info["forward_velocity"], 0.0))
         max_x = torch.where(alive, torch.maximum(max_x, info["trunk_x"]), max_x)
-        lengths += alive
-        ended = alive & (terminated | truncated)
+        ended = alive & done
         for name in OUTCOMES[:-1]:  # a timeout is the default
             outcome = torch.where(ended & info[name], OUTCOMES.index(name), outcome)
-        alive &= ~ended
         bar.update()
-        if not bool(alive.any()):
-            break
+
+    first = run_first_episodes(
+        env, act, horizon=env.max_episode_steps, seed=seed, after_reset=after_reset, after_step=after_step
+    )
     bar.close()
     return EpisodeResults(
         outcome=outcome.cpu().numpy(),
-        episode_return=returns.cpu().numpy(),
-        length=lengths.cpu().numpy(),
-        mean_forward_speed=(speed_sum / lengths.clamp(min=1)).cpu().numpy(),
+        episode_return=first.returns.cpu().numpy(),
+        length=first.lengths.cpu().numpy(),
+        mean_forward_speed=(speed_sum / first.lengths.clamp(min=1)).cpu().numpy(),
         max_x=max_x.cpu().numpy(),
-        gap_start=gap_start.cpu().numpy(),
-        gap_size=gap_size.cpu().numpy(),
+        gap_start=layout["gap_start"].cpu().numpy(),
+        gap_size=layout["gap_size"].cpu().numpy(),
     )
 
 

@@ -79,8 +79,10 @@ def run_first_episodes(
     policy: Callable[[torch.Tensor], torch.Tensor],
     *,
     horizon: int,
-    observe: Callable[[torch.Tensor, torch.Tensor], None] | None = None,
     seed: int | None = None,
+    observe: Callable[[torch.Tensor, torch.Tensor], None] | None = None,
+    after_reset: Callable[[], None] | None = None,
+    after_step: Callable[[dict[str, torch.Tensor], torch.Tensor, torch.Tensor], None] | None = None,
 ) -> EpisodeOutcome:
     """Resets the env and runs a policy until every env's first episode ends or ``horizon`` steps.
 
@@ -90,14 +92,20 @@ def run_first_episodes(
         env: Batched environment.
         policy: Maps observations ``(num_envs, obs_dim)`` to actions ``(num_envs, action_dim)``.
         horizon: Maximum number of policy steps.
+        seed: Passed to ``env.reset``.
         observe: Optional callback ``observe(obs, alive)`` called before each action with the
             observations and a ``(num_envs,)`` bool mask of envs still in their first episode.
-        seed: Passed to ``env.reset``.
+        after_reset: Optional callback called once after ``env.reset``, before the first step.
+        after_step: Optional callback ``after_step(info, alive, done)`` called after each step
+            with its ``info``, the mask of envs that were in their first episode during the step
+            and the mask of envs whose episode the step ended.
 
     Returns:
         The first-episode outcome of every env.
     """
     obs = env.reset(seed=seed)
+    if after_reset is not None:
+        after_reset()
     returns = torch.zeros(env.num_envs, device=env.device)
     lengths = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
     alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
@@ -109,6 +117,8 @@ def run_first_episodes(
         returns += torch.where(alive, reward, 0.0)
         lengths += alive
         done = terminated | truncated
+        if after_step is not None:
+            after_step(info, alive, done)
         if "success" in info:
             success |= info["success"] & alive & done
         alive &= ~done
