@@ -254,7 +254,8 @@ class MentorEnv:
         up_z = 1.0 - 2.0 * (quat[:, 0] ** 2 + quat[:, 1] ** 2)
         tilt = torch.acos(up_z.clamp(-1.0, 1.0))
         over_gap = (x >= self._gap_start) & (x <= self._gap_start + self._gap_size)
-        fell_into_gap = finite & (z < self.task.fall_height)
+        # tipping over with the trunk above the gap is the start of a fall into it
+        fell_into_gap = finite & ((z < self.task.fall_height) | (over_gap & (tilt > self.task.max_tilt)))
         fell_over = (
             finite & ~fell_into_gap & ((tilt > self.task.max_tilt) | ((z < self.task.min_height) & ~over_gap))
         )

@@ -135,6 +135,16 @@ def test_fall_into_gap_terminates(env):
     assert terminated[1]
 
 
+def test_tipping_over_above_the_gap_is_a_fall_into_it(env):
+    env.reset()
+    env._q[:2, 0] = env._gap_start[:2] + 0.5 * env._gap_size[:2]  # envs 0, 1 above their gap
+    env._q[:, 3:7] = torch.tensor([0.0, math.sin(0.75), 0.0, math.cos(0.75)])  # pitched 1.5 rad
+    _, _, terminated, _, info = env.step(standing_action(env))
+    assert info["fell_into_gap"].tolist() == [True, True, False, False]
+    assert info["fell_over"].tolist() == [False, False, True, True]
+    assert terminated.all()
+
+
 def test_time_limit_truncates():
     task = dataclasses.replace(make_task("1"), episode_seconds=0.05)
     e = MentorEnv(2, task=task)

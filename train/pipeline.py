@@ -53,7 +53,7 @@ class PipelineArgs(RunOptions):
     """Learning algorithm of stages 1 to 3 (the baseline always trains with PPO)."""
     population: tuple[int, int, int] = (4, 2, 2)
     """Members of stages 1, 2 and 3 (paper: 90, 30, 30)."""
-    iterations: tuple[int, int, int] = (200, 60, 60)
+    iterations: tuple[int, int, int] = (200, 40, 40)
     """Training iterations of stages 1, 2 and 3."""
     envs_per_member: int = 128
     """Parallel envs of every member in every stage (ARS: 2 x ars.num-directions)."""
@@ -70,7 +70,7 @@ class PipelineArgs(RunOptions):
 PRESETS: dict[str, tuple[str, PipelineArgs]] = {
     "cpu": (
         "The settings of the CPU run in the README (about 2.5 h on 2 cores): populations 4 / 2 / 2 "
-        "of 128 envs, 200 / 60 / 60 iterations, the baseline with 1 member.",
+        "of 128 envs, 200 / 40 / 40 iterations, the baseline with 1 member.",
         PipelineArgs(),
     ),
     "smoke": (
