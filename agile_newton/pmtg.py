@@ -24,9 +24,10 @@ Positive ``swing`` moves the foot forward (a positive A1 hip angle turns the thi
 backward), positive ``extend`` straightens the knee and lengthens the leg, and the hip takes
 half of it so the foot stays under the hip. The joint target is the TG output plus the
 residual, clipped to the joint limits. With ``I = 0``, ``h = 0`` and zero residuals it is
-the standing pose ``[0, 0.9, -1.8]`` per leg. The ranges are centred on the fastest open-loop
-trot of a sweep over ``(f, I, h)`` (``f = 3.5`` Hz, ``I = 1``, ``h = -0.1``: about 0.85 m/s with
-zero residuals), so a policy whose actions start near zero starts from a running gait. The TG
+the standing pose ``[0, 0.9, -1.8]`` per leg. The ranges are centred on a fast open-loop trot
+(``f = 3.5`` Hz, ``I = 1``, ``h = -0.1``: 0.85 m/s with zero residuals in ``python -m
+benchmarks.pmtg_sweep``, with neighbours as fast), so a policy whose actions start near zero
+starts from a running gait. The TG
 state observation is
 ``((cos phi + 1) / 2, (sin phi + 1) / 2)``.
 """
