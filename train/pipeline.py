@@ -19,7 +19,7 @@ interrupted one from its ``last.pt`` and runs the rest. ``RUN_DIR/summary.json``
 stage summaries.
 
 Presets (the first argument; every option can be overridden after it): ``cpu`` (the defaults)
-is the run reported in the README, about 2.5 h on a 2-core CPU; ``smoke`` finishes in minutes;
+is the run reported in the README, hours on a 2-core CPU; ``smoke`` finishes in minutes;
 ``gpu`` has the paper's population sizes 90 / 30 / 30 and a longer budget.
 """
 
@@ -69,7 +69,7 @@ class PipelineArgs(RunOptions):
 
 PRESETS: dict[str, tuple[str, PipelineArgs]] = {
     "cpu": (
-        "The settings of the CPU run in the README (about 2.5 h on 2 cores): populations 4 / 2 / 2 "
+        "The settings of the CPU run in the README (hours on 2 cores): populations 4 / 2 / 2 "
         "of 128 envs, 200 / 40 / 40 iterations, the baseline with 1 member.",
         PipelineArgs(),
     ),

@@ -1,0 +1,38 @@
+"""The policies shipped in ``results/gap_cpu`` load, evaluate and export straight after a clone."""
+
+import json
+from pathlib import Path
+
+import pytest
+from pxr import Usd
+
+from agile_newton.env import OBS_DIM
+from train import eval as evaluation
+from train import export_usd
+from train.episode import load_checkpoint
+
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "gap_cpu"
+
+
+@pytest.mark.parametrize("stage", ["3", "baseline"])
+def test_shipped_policy_is_a_ppo_stage_result(stage):
+    policy = load_checkpoint(RESULTS, stage=stage)
+    assert policy.stage == stage and policy.algo == "ppo" and policy.task == "gap"
+    summary = json.loads((RESULTS / f"stage_{stage}" / "summary.json").read_text())
+    assert summary["env_steps"] > 0
+    trainer = policy.trainer("cpu")
+    assert trainer.population == 1 and trainer.obs_dim == OBS_DIM  # fits the current env
+
+
+def test_shipped_run_dir_evaluates_and_exports(tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    evaluation.main(["--checkpoint", str(RESULTS), "--episodes", "2", "--num-envs", "2",
+                     "--episode-seconds", "0.2", "--json", str(out)])
+    result = json.loads(out.read_text())
+    assert result["trained_stage"] == "3" and result["episodes"] == 2
+    usd = tmp_path / "episode.usda"
+    export_usd.main(["--checkpoint", str(RESULTS), "--episode-seconds", "0.2", "--gap-start", "2.75",
+                     "--out", str(usd)])
+    stage = Usd.Stage.Open(str(usd))
+    assert stage.GetEndTimeCode() > stage.GetStartTimeCode()
+    capsys.readouterr()
