@@ -27,9 +27,7 @@ residual, clipped to the joint limits. With ``I = 0``, ``h = 0`` and zero residu
 the standing pose ``[0, 0.9, -1.8]`` per leg. The ranges are centred on a fast open-loop trot
 (``f = 3.5`` Hz, ``I = 1``, ``h = -0.1``: 0.85 m/s with zero residuals in ``python -m
 benchmarks.pmtg_sweep``, with neighbours as fast), so a policy whose actions start near zero
-starts from a running gait. The TG
-state observation is
-``((cos phi + 1) / 2, (sin phi + 1) / 2)``.
+starts from a running gait. The TG state observation is ``((cos phi + 1) / 2, (sin phi + 1) / 2)``.
 """
 
 from __future__ import annotations
