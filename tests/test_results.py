@@ -24,7 +24,7 @@ def test_shipped_policy_is_a_ppo_stage_result(stage):
     assert trainer.population == 1 and trainer.obs_dim == OBS_DIM  # fits the current env
 
 
-def test_shipped_run_dir_evaluates_and_exports(tmp_path, capsys):
+def test_shipped_run_dir_evaluates_and_exports(tmp_path):
     out = tmp_path / "eval.json"
     evaluation.main(["--checkpoint", str(RESULTS), "--episodes", "2", "--num-envs", "2",
                      "--episode-seconds", "0.2", "--json", str(out)])
@@ -35,4 +35,3 @@ def test_shipped_run_dir_evaluates_and_exports(tmp_path, capsys):
                      "--out", str(usd)])
     stage = Usd.Stage.Open(str(usd))
     assert stage.GetEndTimeCode() > stage.GetStartTimeCode()
-    capsys.readouterr()

@@ -437,14 +437,13 @@ def run_episodes(
             recorder.begin(env)
 
     def after_step(info: dict[str, torch.Tensor], alive: torch.Tensor, done: torch.Tensor) -> None:
-        nonlocal outcome, max_x
         if recorder is not None:
             recorder.step(info)
         speed_sum.add_(torch.where(alive, info["forward_velocity"], 0.0))
-        max_x = torch.where(alive, torch.maximum(max_x, info["trunk_x"]), max_x)
+        torch.maximum(max_x, torch.where(alive, info["trunk_x"], -math.inf), out=max_x)
         ended = alive & done
         for name in OUTCOMES[:-1]:  # a timeout is the default
-            outcome = torch.where(ended & info[name], OUTCOMES.index(name), outcome)
+            outcome.masked_fill_(ended & info[name], OUTCOMES.index(name))
         bar.update()
 
     first = run_first_episodes(
