@@ -14,6 +14,7 @@ import newton
 import warp as wp
 
 from .actuator import AK80_6Config, MotorDrive, PDGains
+from .contact import ContactMaterial, set_shape_material
 from .course import CourseSpec, add_course
 from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, add_a1
 
@@ -45,6 +46,12 @@ class SimConfig:
     """Joint PD gains."""
     actuator: AK80_6Config = AK80_6Config()
     """Actuator model parameters."""
+    robot_contact: ContactMaterial = ContactMaterial()
+    """Friction of every robot shape. MuJoCo gives a contact the larger of its two shapes'
+    friction (PyBullet multiplies them); with ``course_contact`` at the same 0.5, a foot on the
+    ground sees 0.5, as the A1 (0.5) on PyBullet's plane (1.0) does."""
+    course_contact: ContactMaterial = ContactMaterial()
+    """Friction of every course shape (ground boxes, hurdle)."""
 
 
 @wp.kernel
@@ -126,6 +133,7 @@ class A1Sim:
 
         world = newton.ModelBuilder()
         add_a1(world, base_height=config.base_height)
+        robot_shape_count = world.shape_count
         self.course_shape_ids: list[int] = []
         if course is not None:
             self.course_shape_ids = add_course(world, course)
@@ -137,6 +145,8 @@ class A1Sim:
                 hy=2.0,
                 hz=0.5,
             )
+        set_shape_material(world, range(robot_shape_count), config.robot_contact)
+        set_shape_material(world, range(robot_shape_count, world.shape_count), config.course_contact)
         self.bodies_per_env = world.body_count
 
         scene = newton.ModelBuilder()
