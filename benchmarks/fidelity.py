@@ -363,7 +363,9 @@ def format_table(result: dict) -> str:
     ]
     for row in result["sequences"]:
         n, b = row["newton"], row["pybullet"]
-        spread = f"{n['spread']:6.0%} / {b['spread']:4.0%}" if "spread" in n else ""
+        spread = ""
+        if "spread" in n and row["kind"] != "standing":  # standing: relative to a distance of about 0
+            spread = f"{n['spread']:6.0%} / {b['spread']:4.0%}"
         rel = row["relative_difference_2s"]
         lines.append(
             f"{row['name']:<22} {n['x_1s']:6.2f} / {b['x_1s']:6.2f} {n['x_2s']:6.2f} / {b['x_2s']:6.2f} "
