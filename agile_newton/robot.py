@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import os
 import xml.etree.ElementTree as ET
+from typing import Literal
 
 import newton
 import numpy as np
@@ -30,6 +31,17 @@ BASE_DOF_COUNT = 6
 TRUNK_BODY = 0
 """Index of the trunk among the robot's bodies (the articulation root)."""
 
+InertiaSource = Literal["pybullet", "urdf"]
+"""Where the links' inertias come from.
+
+* ``"urdf"``: the ``<inertial>`` elements of ``a1.urdf`` as written.
+* ``"pybullet"``: what PyBullet's ``loadURDF`` gives with its default flags (as Google's
+  locomotion code, the paper's, loads the A1): the URDF's masses and centres of mass, and each
+  link's inertia recomputed by Bullet from the bounding box of its collision shapes, diagonal
+  in the URDF's inertial frame (trunk: Ixx, Iyy, Izz 0.020, 0.034, 0.044 kg m^2 against the
+  URDF's 0.017, 0.057, 0.065).
+"""
+
 
 def urdf_path() -> str:
     """Return the path of ``a1/a1.urdf`` inside the installed ``pybullet_data`` package."""
@@ -42,17 +54,151 @@ def urdf_path() -> str:
 
 
 @functools.cache
-def collision_urdf() -> str:
+def pybullet_inertials() -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
+    """Return, per URDF link name, the mass and inertia that PyBullet gives the A1 by default.
+
+    The URDF is loaded with default ``loadURDF`` flags in a ``DIRECT`` client, and each link's
+    ``getDynamicsInfo`` read: mass [kg], and the centre of mass [m] and inertia tensor about it
+    [kg m^2], both in the link's URDF frame (PyBullet's diagonal rotated out of its inertial
+    frame, which with these flags is the URDF's ``<inertial><origin>``). Fixed-joint links (IMU,
+    shoulders, toes) are kept on their own, as PyBullet keeps them.
+    """
+    import pybullet as p  # noqa: PLC0415  (optional heavy import, only needed for this option)
+
+    client = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(urdf_path(), flags=0, physicsClientId=client)
+        names = {-1: p.getBodyInfo(body, physicsClientId=client)[0].decode()}
+        for j in range(p.getNumJoints(body, physicsClientId=client)):
+            names[j] = p.getJointInfo(body, j, physicsClientId=client)[12].decode()
+        inertials = {}
+        for index, name in names.items():
+            info = p.getDynamicsInfo(body, index, physicsClientId=client)
+            mass, diagonal, com, orientation = info[0], info[2], info[3], info[4]
+            rotation = np.array(p.getMatrixFromQuaternion(orientation), dtype=np.float64).reshape(3, 3)
+            inertia = rotation @ np.diag(diagonal) @ rotation.T
+            com = np.array(com, dtype=np.float64)
+            com.setflags(write=False)
+            inertia.setflags(write=False)
+            inertials[name] = (float(mass), com, inertia)
+        return inertials
+    finally:
+        p.disconnect(client)
+
+
+_INERTIA_ENTRIES = {"ixx": (0, 0), "ixy": (0, 1), "ixz": (0, 2), "iyy": (1, 1), "iyz": (1, 2), "izz": (2, 2)}
+
+
+def _set_inertial(link: ET.Element, mass: float, com: np.ndarray, inertia: np.ndarray) -> None:
+    """Replace the ``<inertial>`` of ``link``: centre of mass ``com`` in the link frame, tensor about it."""
+    for old in link.findall("inertial"):
+        link.remove(old)
+    inertial = ET.Element("inertial")
+    ET.SubElement(inertial, "origin", xyz=" ".join(repr(float(x)) for x in com), rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=repr(mass))
+    entries = {name: repr(float(inertia[i, j])) for name, (i, j) in _INERTIA_ENTRIES.items()}
+    ET.SubElement(inertial, "inertia", entries)
+    link.insert(0, inertial)
+
+
+@functools.cache
+def collision_urdf(inertia: InertiaSource = "urdf") -> str:
     """Return the A1 URDF as XML text with the ``<visual>`` elements removed.
 
     The simulation needs only the collision primitives (boxes, cylinders, spheres); dropping the
     visual OBJ meshes keeps mesh loaders out of the simulation path.
+
+    Args:
+        inertia: Link inertias to write (:data:`InertiaSource`). With ``"pybullet"`` every
+            link's ``<inertial>`` is replaced by :func:`pybullet_inertials`, link by link, so a
+            loader that merges fixed-joint links combines them as it does the URDF's own.
     """
+    if inertia not in ("pybullet", "urdf"):
+        raise ValueError(f"inertia must be 'pybullet' or 'urdf', got {inertia!r}")
     root = ET.parse(urdf_path()).getroot()
+    inertials = pybullet_inertials() if inertia == "pybullet" else None
     for link in root.iter("link"):
         for visual in link.findall("visual"):
             link.remove(visual)
+        if inertials is not None:
+            _set_inertial(link, *inertials[link.get("name")])
     return ET.tostring(root, encoding="unicode")
+
+
+def _origin(element: ET.Element) -> tuple[np.ndarray, np.ndarray]:
+    """Position and rotation matrix of the ``<origin>`` child of ``element`` (identity if none)."""
+    origin = element.find("origin")
+    xyz = np.zeros(3)
+    rpy = np.zeros(3)
+    if origin is not None:
+        xyz = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()])
+        rpy = np.array([float(v) for v in origin.get("rpy", "0 0 0").split()])
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
+    rotation = np.array(  # URDF convention: fixed axes x, y, z, i.e. Rz(yaw) Ry(pitch) Rx(roll)
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+    return xyz, rotation
+
+
+def link_inertials(inertia: InertiaSource = "urdf") -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
+    """Return, per URDF link name, its mass [kg], centre of mass [m] and inertia tensor about it
+    [kg m^2], both in the link's frame, from the source ``inertia`` (:data:`InertiaSource`)."""
+    if inertia == "pybullet":
+        return pybullet_inertials()
+    if inertia != "urdf":
+        raise ValueError(f"inertia must be 'pybullet' or 'urdf', got {inertia!r}")
+    inertials = {}
+    for link in ET.parse(urdf_path()).getroot().iter("link"):
+        element = link.find("inertial")
+        if element is None:
+            continue
+        com, rotation = _origin(element)
+        tensor = np.zeros((3, 3))
+        entries = element.find("inertia")
+        for name, (i, j) in _INERTIA_ENTRIES.items():
+            tensor[i, j] = tensor[j, i] = float(entries.get(name, 0.0))
+        inertials[link.get("name")] = (
+            float(element.find("mass").get("value")),
+            com,
+            rotation @ tensor @ rotation.T,
+        )
+    return inertials
+
+
+@functools.cache
+def merged_inertials(inertia: InertiaSource = "urdf") -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
+    """Return :func:`link_inertials` with every fixed-joint link merged into the link it hangs from.
+
+    Keys are the links that remain once fixed joints are collapsed (the 13 bodies); values are
+    the combined mass, centre of mass and inertia about that combined centre, in the remaining
+    link's frame.
+    """
+    root = ET.parse(urdf_path()).getroot()
+    fixed = {}
+    for joint in root.findall("joint"):
+        if joint.get("type") == "fixed":
+            fixed[joint.find("child").get("link")] = (joint.find("parent").get("link"), *_origin(joint))
+    parts: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {}
+    for name, (mass, com, tensor) in link_inertials(inertia).items():
+        while name in fixed:  # express the part in its parent's frame, up to a movable link
+            name, offset, rotation = fixed[name]
+            com, tensor = offset + rotation @ com, rotation @ tensor @ rotation.T
+        parts.setdefault(name, []).append((mass, com, tensor))
+    merged = {}
+    for name, group in parts.items():
+        mass = sum(m for m, _, _ in group)
+        com = sum(m * c for m, c, _ in group) / mass
+        tensor = sum(
+            t + m * (np.dot(c - com, c - com) * np.eye(3) - np.outer(c - com, c - com)) for m, c, t in group
+        )
+        com.setflags(write=False)
+        tensor.setflags(write=False)
+        merged[name] = (mass, com, tensor)
+    return merged
 
 
 def joint_limits() -> tuple[np.ndarray, np.ndarray]:
@@ -64,7 +210,9 @@ def joint_limits() -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
-def add_a1(builder: newton.ModelBuilder, *, base_height: float = 0.30) -> None:
+def add_a1(
+    builder: newton.ModelBuilder, *, base_height: float = 0.30, inertia: InertiaSource = "urdf"
+) -> None:
     """Add one A1 to ``builder`` in the standing pose, with its joints in effort mode.
 
     The joints get no built-in position or velocity drive (``target_ke = target_kd = 0``,
@@ -75,14 +223,30 @@ def add_a1(builder: newton.ModelBuilder, *, base_height: float = 0.30) -> None:
     Args:
         builder: Builder of one world; the robot becomes its first articulation.
         base_height: Initial height of the trunk origin above z = 0 [m].
+        inertia: Where the link inertias come from (:data:`InertiaSource`); the masses
+            (12.458 kg in all) and centres of mass are the URDF's either way. Each body gets
+            the inertia of its URDF links combined (:func:`merged_inertials`).
     """
+    first_body = builder.body_count
     builder.add_urdf(
-        collision_urdf(),
+        collision_urdf(inertia),
         xform=wp.transform(wp.vec3(0.0, 0.0, base_height), wp.quat_identity()),
         floating=True,
         enable_self_collisions=False,
         collapse_fixed_joints=True,
     )
+    # Newton 1.8's collapse_fixed_joints adds a merged link's inertia shifted to the joint origin,
+    # not to the combined centre of mass (a shank with its toe gets 5.4e-3 kg m^2 instead of the
+    # URDF's 3.4e-3); masses and centres of mass it combines correctly. Set the combined tensors.
+    merged = merged_inertials(inertia)
+    for body in range(first_body, builder.body_count):
+        mass, com, tensor = merged[builder.body_label[body].rsplit("/", 1)[-1]]
+        if not (
+            np.isclose(builder.body_mass[body], mass) and np.allclose(builder.body_com[body], com, atol=1e-6)
+        ):
+            raise RuntimeError(f"unexpected mass or centre of mass of body {builder.body_label[body]!r}")
+        builder.body_inertia[body] = wp.mat33(tensor)
+        builder.body_inv_inertia[body] = wp.inverse(wp.mat33(tensor))
     first_coord = len(builder.joint_q) - MOTOR_COUNT
     first_dof = builder.joint_dof_count - MOTOR_COUNT
     builder.joint_q[first_coord:] = list(STANDING_POSE)

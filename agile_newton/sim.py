@@ -16,7 +16,7 @@ import warp as wp
 from .actuator import AK80_6Config, MotorDrive, PDGains
 from .contact import ContactMaterial, set_shape_material
 from .course import CourseSpec, add_course
-from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, add_a1
+from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, InertiaSource, add_a1
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -52,6 +52,10 @@ class SimConfig:
     ground sees 0.5, as the A1 (0.5) on PyBullet's plane (1.0) does."""
     course_contact: ContactMaterial = ContactMaterial()
     """Friction of every course shape (ground boxes, hurdle)."""
+    robot_inertia: InertiaSource = "urdf"
+    """Link inertias of the A1 (:data:`~agile_newton.robot.InertiaSource`): ``"urdf"`` as written
+    in ``a1.urdf``, or ``"pybullet"`` as PyBullet recomputes them by default (trunk pitch 0.034
+    instead of 0.057 kg m^2). Masses and centres of mass are the URDF's either way."""
 
 
 @wp.kernel
@@ -132,7 +136,7 @@ class A1Sim:
         )
 
         world = newton.ModelBuilder()
-        add_a1(world, base_height=config.base_height)
+        add_a1(world, base_height=config.base_height, inertia=config.robot_inertia)
         robot_shape_count = world.shape_count
         self.course_shape_ids: list[int] = []
         if course is not None:
