@@ -32,6 +32,7 @@ Usage::
 
     python -m benchmarks.fidelity
     python -m benchmarks.fidelity --mu 1.0 --json fidelity_mu1.json
+    python -m benchmarks.fidelity --newton-inertia urdf --pybullet-urdf-inertia
 """
 
 from __future__ import annotations
@@ -88,6 +89,9 @@ class Args:
     Off by default: PyBullet's default, which the paper's code used, recomputes every link's
     inertia from its collision shapes (the trunk's pitch inertia becomes 0.034 kg m^2 instead
     of the URDF's 0.057)."""
+    newton_inertia: robot.InertiaSource | None = None
+    """Link inertias of the Newton A1 (``SimConfig.robot_inertia``): ``"pybullet"`` (PyBullet's
+    default recomputation) or ``"urdf"``; default: SimConfig's."""
     mu: float | None = None
     """Override the sliding friction of every Newton shape (robot and course); default: SimConfig's."""
     json: Path | None = None
@@ -166,7 +170,13 @@ def _yaw_quat_xyzw(yaw: float) -> tuple[float, float, float, float]:
 
 
 def run_newton(
-    targets: np.ndarray, yaws: np.ndarray, *, settle_steps: int, mu: float | None, device: str
+    targets: np.ndarray,
+    yaws: np.ndarray,
+    *,
+    settle_steps: int,
+    mu: float | None,
+    device: str,
+    inertia: robot.InertiaSource | None = None,
 ) -> np.ndarray:
     """Trunk positions, shape ``(envs, steps + 1, 3)``, of one batched ``A1Sim`` run.
 
@@ -182,6 +192,8 @@ def run_newton(
             robot_contact=dataclasses.replace(config.robot_contact, mu=mu),
             course_contact=dataclasses.replace(config.course_contact, mu=mu),
         )
+    if inertia is not None:
+        config = dataclasses.replace(config, robot_inertia=inertia)
     envs, steps, _ = targets.shape
     sim = A1Sim(envs, device=device, config=config)
     initial = sim.initial_q.numpy()
@@ -286,6 +298,7 @@ def run(args: Args) -> dict:
         settle_steps=settle_steps,
         mu=args.mu,
         device=args.device,
+        inertia=args.newton_inertia,
     ).reshape(len(yaws), len(sequences), -1, 3)
     rows = []
     for i, sequence in enumerate(sequences):
@@ -318,6 +331,7 @@ def run(args: Args) -> dict:
     return {
         "newton_foot_ground_mu": mu,
         "pybullet_foot_ground_mu": _pybullet_foot_ground_mu(),
+        "newton_inertia": args.newton_inertia or config.robot_inertia,
         "pybullet_urdf_inertia": args.pybullet_urdf_inertia,
         "seconds": args.seconds,
         "settle_seconds": args.settle_seconds,
@@ -351,12 +365,19 @@ def _pybullet_foot_ground_mu() -> float:
         p.disconnect(client)
 
 
+_INERTIA_LABELS = {
+    "urdf": "from the URDF",
+    "pybullet": "recomputed from the collision shapes (PyBullet's default)",
+}
+
+
 def format_table(result: dict) -> str:
     """The results as a plain-text table."""
     lines = [
         f"foot-ground friction: Newton {result['newton_foot_ground_mu']:g} (max rule), "
-        f"PyBullet {result['pybullet_foot_ground_mu']:g} (product rule); PyBullet link inertias "
-        f"{'from the URDF' if result['pybullet_urdf_inertia'] else 'recomputed from the collision shapes'}",
+        f"PyBullet {result['pybullet_foot_ground_mu']:g} (product rule)",
+        f"link inertias: Newton {_INERTIA_LABELS[result['newton_inertia']]}, PyBullet "
+        f"{_INERTIA_LABELS['urdf' if result['pybullet_urdf_inertia'] else 'pybullet']}",
         f"{'sequence':<22} {'x 1 s [m]':>15} {'x 2 s [m]':>15} {'rel. diff':>9} {'height [m]':>15} "
         f"{'drift y [m]':>15} {'peak z [m]':>13} {'spread N / PB':>15}",
         f"{'':<22} {'N / PB':>15} {'N / PB':>15} {'2 s':>9} {'N / PB':>15} {'N / PB':>15} {'N / PB':>13}",
