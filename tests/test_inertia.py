@@ -112,3 +112,61 @@ def test_sim_config_picks_the_inertia():
 def test_unknown_inertia_source_raises():
     with pytest.raises(ValueError, match="inertia"):
         robot.collision_urdf("mesh")
+
+
+def _free_fall_joint_angles(inertia: str | None, steps: int = 40) -> np.ndarray:
+    """Joint angles every 10 ms of an A1 in free fall (no contact) after a step in every target.
+
+    ``inertia=None`` runs PyBullet's default A1 (1 kHz PD in Python, torque clipped at 12 N m);
+    otherwise ``A1Sim`` with that ``robot_inertia``.
+    """
+    target = np.asarray(robot.STANDING_POSE) + np.array([0.25, 0.5, -0.5] * 4)
+    if inertia is not None:
+        sim = A1Sim(1, config=SimConfig(base_height=2.0, robot_inertia=inertia))
+        sim.drive.target_q.assign(target[None].astype(np.float32))
+        angles = []
+        for _ in range(steps):
+            sim.step()
+            angles.append(sim.joint_q.numpy()[0, 7:].copy())
+        return np.array(angles)
+    from agile_newton.actuator import PDGains  # noqa: PLC0415
+
+    kp, kd = (g.astype(np.float64) for g in PDGains().per_motor())
+    client = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=client)
+        p.setTimeStep(1e-3, physicsClientId=client)
+        body = p.loadURDF(robot.urdf_path(), [0, 0, 2.0], physicsClientId=client)
+        by_name = {
+            p.getJointInfo(body, j, physicsClientId=client)[1].decode(): j
+            for j in range(p.getNumJoints(body, physicsClientId=client))
+        }
+        joints = [by_name[n] for n in robot.JOINT_NAMES]
+        for j, q in zip(joints, robot.STANDING_POSE, strict=True):
+            p.resetJointState(body, j, q, physicsClientId=client)
+        p.setJointMotorControlArray(
+            body, joints, p.VELOCITY_CONTROL, forces=[0.0] * 12, physicsClientId=client
+        )
+        angles = []
+        for _ in range(steps):
+            for _ in range(10):
+                states = p.getJointStates(body, joints, physicsClientId=client)
+                q, qd = np.array([s[0] for s in states]), np.array([s[1] for s in states])
+                tau = np.clip(kp * (target - q) - kd * qd, -12.0, 12.0)
+                p.setJointMotorControlArray(
+                    body, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client
+                )
+                p.stepSimulation(physicsClientId=client)
+            angles.append([s[0] for s in p.getJointStates(body, joints, physicsClientId=client)])
+        return np.array(angles)
+    finally:
+        p.disconnect(client)
+
+
+def test_pybullet_inertia_swings_the_legs_as_pybullet_does():
+    reference = _free_fall_joint_angles(None)
+    rms = {
+        src: np.sqrt(np.mean((_free_fall_joint_angles(src) - reference) ** 2)) for src in ("pybullet", "urdf")
+    }
+    assert rms["pybullet"] < 3e-4, rms  # measured 0.1 mrad
+    assert rms["urdf"] > 1e-3, rms  # measured 2.2 mrad: the inertias make the difference
