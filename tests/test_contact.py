@@ -32,7 +32,7 @@ def test_materials_reach_mujoco_contacts(device):
     robot_shapes = len(mu[0]) - 1  # the flat ground box is the last shape of each world
     np.testing.assert_allclose(mu[:, :robot_shapes], 0.8)
     np.testing.assert_allclose(mu[:, robot_shapes:], 0.3)
-    for _ in range(3):
+    for _ in range(30):  # 0.3 s: the robot has landed
         sim.step()
     friction, geoms = _contact_friction(sim)
     ground = np.isclose(sim.solver.mjw_model.geom_friction.numpy()[0, :, 0], 0.3)
