@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 
 import newton
-import numpy as np
 import warp as wp
 
 from .actuator import AK80_6Config, MotorDrive, PDGains
@@ -36,34 +35,28 @@ class SimConfig:
     """
     base_height: float = 0.30
     """Initial trunk height above the course surface [m]."""
-    contact_links: tuple[str, ...] = ("trunk", "upper", "lower")
-    """Robot links whose shapes collide with the course: a URDF link name, or a suffix after the
-    leg prefix (``"upper"`` is ``FR_upper`` ... ``RL_upper``, the thighs; ``"lower"`` the calves
-    with their foot spheres). The robot never collides with itself.
-
-    The hips (abduction motor cylinders, ``"hip"``) are left out: they sit above the knees and
-    the trunk, and an open-loop trot and random-action falls gave the same trajectories, to the
-    bit, with and without them. Leaving them out drops 16 of 44 shape pairs per world, the
-    costliest ones (cylinder against box), and cut Newton's collision detection from 23.7 to
-    11.4 us per env-step on the 2-core CPU (512 envs, running trot)."""
     contact_gap: float = 0.01
     """Contact detection gap of every shape [m] (Newton's ``ModelBuilder.rigid_gap``).
 
     Newton's pipeline generates a contact for two shapes closer than the sum of their gaps, so a
     contact exists before the shapes touch as long as they close at under 2 x 0.01 m per 1 ms
     step (20 m/s). Newton's default, 0.1 m, made every limb within 20 cm of the ground a contact
-    for MuJoCo to carry. An open-loop trot at 512 envs on the 2-core CPU ran the same trajectory,
-    to the bit, with 0.1 / 0.02 / 0.005 m, at 63.7 / 54.5 / 52.5 us per env-step."""
+    to detect and hand to MuJoCo. An open-loop trot at 512 envs on the 2-core CPU ran the same
+    trajectory, to the bit, with 0.1 / 0.02 / 0.005 m, at 63.7 / 54.5 / 52.5 us per env-step.
+
+    Every robot shape collides with the course (the robot never with itself): a nose-down trunk
+    puts the hip motors, which sit ahead of the trunk box, on the ground first. With the 1 cm gap
+    the hips' pairs cost nothing measurable; with 0.1 m, leaving them out halved the collision
+    time."""
     njmax: int = 128
     """Constraint rows per world reserved in MuJoCo Warp (4 per frictional contact with the
     pyramidal cone, plus joint limits). It sets the size of MuJoCo Warp's per-world solver arrays
     and so its cost: at 512 envs of a running trot on the CPU, 128 rows measured 41 us per
-    env-step of the solver against 45 us with 256. With :attr:`contact_links`, 400 policy steps
-    of random actions (falls included) needed at most 64 rows in any world; an overflow is
-    reported by MuJoCo Warp."""
+    env-step of the solver against 45 us with 256. 400 policy steps of random actions (falls
+    included) needed at most 72 rows in any of 256 worlds; an overflow is reported by MuJoCo
+    Warp."""
     nconmax: int = 128
-    """Contacts per world reserved in MuJoCo Warp (the most seen with :attr:`contact_links`
-    under random actions: 27 per world on average over a batch of 256 envs)."""
+    """Contacts per world reserved in MuJoCo Warp."""
     pd: PDGains = PDGains()
     """Joint PD gains."""
     actuator: AK80_6Config = AK80_6Config()
@@ -102,30 +95,6 @@ def _reset_envs_kernel(
     for m in range(current.shape[1]):
         current[env, m] = 0.0
         target_q[env, m] = initial_q[env, motor_q_offset + m]
-
-
-def _link_matches(label: str, links: tuple[str, ...]) -> bool:
-    """Whether the body ``label`` (``".../FR_upper"``) is one of ``links`` (names or leg-part suffixes)."""
-    name = label.rsplit("/", 1)[-1]
-    return any(name == link or name.endswith(f"_{link}") for link in links)
-
-
-def _course_contact_pairs(model: newton.Model, links: tuple[str, ...]) -> wp.array:
-    """The model's shape pairs (``model.shape_contact_pairs``) whose robot shapes belong to ``links``.
-
-    Static shapes (the course) always take part; a robot shape takes part when its body is one of
-    ``links``.
-    """
-    body_ok = np.array([_link_matches(label, links) for label in model.body_label] + [True])
-    unknown = [link for link in links if not any(_link_matches(label, (link,)) for label in model.body_label)]
-    if unknown:
-        names = sorted({label.rsplit("/", 1)[-1] for label in model.body_label})
-        raise ValueError(f"contact_links {unknown} name no robot link (links: {', '.join(names)})")
-    shape_body = model.shape_body.numpy()  # -1 (static) indexes the trailing True
-    shape_ok = body_ok[shape_body]
-    pairs = model.shape_contact_pairs.numpy()
-    kept = pairs[shape_ok[pairs[:, 0]] & shape_ok[pairs[:, 1]]]
-    return wp.array(kept, dtype=wp.vec2i, device=model.device)
 
 
 def _check_device(device: wp.context.Devicelike) -> wp.context.Device:
@@ -170,8 +139,8 @@ class A1Sim:
             raise ValueError(f"env_count must be a positive integer, got {env_count!r}")
         if config.action_repeat < 1:
             raise ValueError(f"config.action_repeat must be >= 1, got {config.action_repeat}")
-        if not config.contact_links:
-            raise ValueError("config.contact_links must name at least one robot link")
+        if not config.contact_gap >= 0.0:
+            raise ValueError(f"config.contact_gap must be >= 0, got {config.contact_gap}")
         self.device = _check_device(device)
         self.env_count = env_count
         self.config = config
@@ -219,11 +188,7 @@ class A1Sim:
             self._collision = None
             self.contacts = None
         else:
-            self._collision = newton.CollisionPipeline(
-                self.model,
-                broad_phase="explicit",
-                shape_pairs_filtered=_course_contact_pairs(self.model, config.contact_links),
-            )
+            self._collision = newton.CollisionPipeline(self.model)
             self.contacts = self._collision.contacts()
 
         coords = self.model.joint_coord_count // env_count
