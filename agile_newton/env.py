@@ -37,6 +37,7 @@ from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .lidar import Lidar
 from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY
+from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
 from .task import CHECKPOINT_WALKING_HEIGHT, DEFAULT_MENTOR, TaskConfig
 
@@ -87,7 +88,10 @@ class MentorEnv:
         population: Number of groups (P) with their own mentor.
         task: Course, curricula, mentor use and episode rules.
         device: Warp device name (``"cpu"``, ``"cuda:0"``).
-        seed: Seed of the env's random draws (gap layout, dropout).
+        seed: Seed of the env's random draws (gap layout, dropout); each member's envs draw from a
+            stream of their own (:class:`~agile_newton.seeding.MemberStreams`).
+        first_member: Index of this env's group 0 in the whole population, so that a population
+            split over several envs draws the layouts it would draw in one.
         mentors: Mentor parameters per group, shape ``(P, 5)`` or ``(5,)`` for all;
             ``None`` uses :data:`~agile_newton.task.DEFAULT_MENTOR`.
         sim_config: Simulation settings.
@@ -106,6 +110,7 @@ class MentorEnv:
         task: TaskConfig = TaskConfig(),
         device: str = "cpu",
         seed: int = 0,
+        first_member: int = 0,
         mentors: np.ndarray | None = None,
         sim_config: SimConfig = SimConfig(),
         pmtg_config: PMTGConfig = PMTGConfig(),
@@ -118,6 +123,7 @@ class MentorEnv:
             raise ValueError(f"population ({population}) must divide num_envs ({num_envs})")
         self.num_envs = num_envs
         self.population = population
+        self.first_member = first_member
         self.task = task
         self.spec = read_course(scene_path(task.course))
         self.sim = A1Sim(num_envs, device=device, config=sim_config, course=self.spec)
@@ -130,8 +136,10 @@ class MentorEnv:
             )
         self.dt = self.sim.policy_dt
         self.max_episode_steps = max(1, round(task.episode_seconds / self.dt))
-        self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(seed)
+        self.streams = MemberStreams(
+            seed, range(first_member, first_member + population), purpose="course", device=self.device
+        )
+        """Per-member streams of the gap layouts and the mentor dropout."""
         self.pmtg = PMTG(num_envs, device=self.device, config=pmtg_config)
         self.progress = 0.0
         self.total_env_steps = 0
@@ -206,7 +214,7 @@ class MentorEnv:
     def reset(self, *, seed: int | None = None) -> torch.Tensor:
         """Reset every env and return the first observations ``(E, 437)``."""
         if seed is not None:
-            self.generator.manual_seed(seed)
+            self.streams.reseed(seed)
         self._mask.fill_(True)
         self._reset_masked()
         self._write_observations()
@@ -289,7 +297,7 @@ class MentorEnv:
         mask = self._mask
         self.sim.reset_envs(self._mask_wp)
         cur = self.curriculum
-        u = torch.rand(2, self.num_envs, generator=self.generator, device=self.device)
+        u = self.streams.rand(2, self.num_envs // self.population).transpose(0, 1).reshape(2, self.num_envs)
         self._new_gap_start.copy_(
             cur["gap_start_low"] + u[0] * (cur["gap_start_high"] - cur["gap_start_low"])
         )
@@ -322,7 +330,7 @@ class MentorEnv:
         heading = torch.remainder(heading + math.pi, 2.0 * math.pi) - math.pi
         goal = torch.stack((torch.linalg.vector_norm(delta, dim=1), heading, delta[:, 2]), dim=1)
         p_drop = self.curriculum["dropout"]
-        dropped = torch.rand(self.num_envs, generator=self.generator, device=self.device) < p_drop
+        dropped = self.streams.rand(self.num_envs // self.population).reshape(self.num_envs) < p_drop
         goal = torch.where(dropped[:, None], self._goal_dummy, goal)
 
         obs, lay = self.obs, OBS_LAYOUT

@@ -5,6 +5,7 @@ import io
 import numpy as np
 import torch
 
+from agile_newton.seeding import MemberStreams
 from train.ars import ARS, ARSConfig
 from train.rollout import run_first_episodes
 from train.toy import PointMassEnv
@@ -18,6 +19,7 @@ class BanditEnv:
     obs_dim = 3
     action_dim = 2
     obs_layout = {"lidar": (0, 3)}
+    first_member = 0
 
     def __init__(self, population: int, envs_per_member: int, targets: torch.Tensor, device: str = "cpu"):
         self.population = population
@@ -42,6 +44,7 @@ class CountingEnv:
     obs_dim = 1
     action_dim = 1
     obs_layout = {"lidar": (0, 1)}
+    first_member = 0
 
     def __init__(self, num_envs: int):
         self.num_envs = num_envs
@@ -91,10 +94,9 @@ def test_update_matches_reference_formula():
     ars.params.normal_(generator=torch.Generator().manual_seed(3))
     env = BanditEnv(population, 2 * n, torch.tensor([[0.5, -0.5], [1.0, 2.0]]))
     theta = ars.params.clone().numpy()
-    deltas = torch.randn(
-        (population, n, ars.policy.num_params),
-        generator=torch.Generator().set_state(ars.generator.get_state()),
-    )
+    replay = MemberStreams(0, range(population), purpose="ars", device="cpu")
+    replay.set_state(ars.streams.get_state())
+    deltas = replay.randn(n, ars.policy.num_params)
 
     metrics = ars.train_iteration(env)
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from agile_newton.seeding import MemberStreams
 from train.networks import (
     ARSPolicy,
     PopulationActorCritic,
@@ -20,12 +21,16 @@ ACTION_DIM = 5
 
 def make_actor_critic(population: int, seed: int = 0, device: str = "cpu") -> PopulationActorCritic:
     return PopulationActorCritic(
-        LAYOUT, OBS_DIM, ACTION_DIM, population, generator=torch.Generator().manual_seed(seed), device=device
+        LAYOUT, OBS_DIM, ACTION_DIM, population, streams=_streams(population, seed), device=device
     )
 
 
+def _streams(population: int, seed: int = 0) -> MemberStreams:
+    return MemberStreams(seed, range(population), purpose="init", device="cpu")
+
+
 def test_population_linear_matches_matmul_per_member():
-    layer = PopulationLinear(4, 6, 3, gain=1.0, generator=torch.Generator().manual_seed(0), device="cpu")
+    layer = PopulationLinear(4, 6, 3, gain=1.0, streams=_streams(4), device="cpu")
     with torch.no_grad():
         layer.bias.normal_()
     x = torch.randn(4, 10, 6)
@@ -144,7 +149,7 @@ def test_ars_policy_matches_unflattened_layers():
 
 def test_ars_initial_policy_outputs_zero():
     policy = ARSPolicy(7, 3)
-    params = policy.init_params(4, generator=torch.Generator().manual_seed(0), device="cpu")
+    params = policy.init_params(4, streams=_streams(4), device="cpu")
     assert params.shape == (4, policy.num_params)
     assert not torch.equal(params[0], params[1])
     assert torch.equal(policy(params, torch.randn(4, 5, 7)), torch.zeros(4, 5, 3))

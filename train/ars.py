@@ -22,6 +22,7 @@ from typing import Any
 
 import torch
 
+from agile_newton.seeding import MemberStreams
 from train.networks import ARSPolicy, load_member_state_dict, member_state_dict
 from train.normalizer import RunningNormalizer
 from train.rollout import VecEnv, run_first_episodes
@@ -65,6 +66,7 @@ class ARS:
         config: ARSConfig,
         device: torch.device | str,
         seed: int,
+        first_member: int = 0,
     ) -> None:
         """Creates policies and normaliser.
 
@@ -74,8 +76,11 @@ class ARS:
             population: Number of members P.
             config: Hyperparameters.
             device: Device of all tensors.
-            seed: Seed of the initialisation and perturbation generators.
+            seed: Seed of the run; each member's initialisation and directions come from streams
+                of its own (:class:`~agile_newton.seeding.MemberStreams`).
+            first_member: Index of this trainer's first member in the whole population.
         """
+        members = range(first_member, first_member + population)
         if not 1 <= config.num_top_directions <= config.num_directions:
             raise ValueError(
                 f"need 1 <= num_top_directions ({config.num_top_directions}) <= "
@@ -87,18 +92,26 @@ class ARS:
         self.obs_dim = obs_dim
         self.action_dim = action_dim
         self.policy = ARSPolicy(obs_dim, action_dim, hidden_dims=config.hidden_dims)
-        self.params = self.policy.init_params(
-            population, generator=torch.Generator().manual_seed(seed), device=self.device
-        )
+        init_streams = MemberStreams(seed, members, purpose="ars init", device="cpu")
+        self.params = self.policy.init_params(population, streams=init_streams, device=self.device)
         self.normalizer = RunningNormalizer(
             population, obs_dim, clip=config.observation_clip, device=self.device
         )
-        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.streams = MemberStreams(seed, members, purpose="ars", device=self.device)
+        """Per-member streams of the perturbation directions."""
 
     @classmethod
     def for_env(cls, env: VecEnv, *, config: ARSConfig, seed: int) -> ARS:
         """Creates a trainer sized for ``env`` (its widths, population and device)."""
-        return cls(env.obs_dim, env.action_dim, env.population, config=config, device=env.device, seed=seed)
+        return cls(
+            env.obs_dim,
+            env.action_dim,
+            env.population,
+            config=config,
+            device=env.device,
+            seed=seed,
+            first_member=env.first_member,
+        )
 
     @property
     def num_envs(self) -> int:
@@ -151,7 +164,7 @@ class ARS:
                 f"env has {env.num_envs} in {env.population}"
             )
         p, n, b = self.population, cfg.num_directions, cfg.num_top_directions
-        deltas = torch.randn((p, n, self.policy.num_params), generator=self.generator, device=self.device)
+        deltas = self.streams.randn(n, self.policy.num_params)
         signs = torch.tensor([1.0, -1.0], device=self.device).view(1, 1, 2, 1)
         perturbed = self.params.view(p, 1, 1, -1) + cfg.noise_std * signs * deltas.unsqueeze(2)
         perturbed = perturbed.reshape(p * n * 2, -1)
@@ -208,18 +221,18 @@ class ARS:
         return outcome.per_member(self.population)
 
     def state_dict(self) -> dict[str, Any]:
-        """Full trainer state (parameters, normaliser, random generator)."""
+        """Full trainer state (parameters, normaliser, random streams); every tensor is member-first."""
         return {
             "params": self.params.clone(),
             "normalizer": self.normalizer.state_dict(),
-            "generator": self.generator.get_state(),
+            "streams": self.streams.get_state(),
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restores a state returned by :meth:`state_dict` (same population and sizes)."""
         self.params.copy_(state["params"])
         self.normalizer.load_state_dict(state["normalizer"])
-        self.generator.set_state(state["generator"])
+        self.streams.set_state(state["streams"])
 
     def member_state_dict(self, index: int) -> dict[str, Any]:
         """One member's flat parameters and observation statistics (no population axis).

@@ -27,6 +27,8 @@ from collections.abc import Mapping, Sequence
 import torch
 from torch import nn
 
+from agile_newton.seeding import MemberStreams
+
 __all__ = [
     "ARSPolicy",
     "PopulationActorCritic",
@@ -37,8 +39,15 @@ __all__ = [
 ]
 
 
+def _check_streams(population: int, streams: MemberStreams) -> None:
+    if len(streams) != population or streams.device.type != "cpu":
+        raise ValueError(
+            f"initialisation needs {population} CPU member streams, got {len(streams)} on {streams.device}"
+        )
+
+
 def _orthogonal(
-    population: int, rows: int, cols: int, *, gain: float, generator: torch.Generator
+    population: int, rows: int, cols: int, *, gain: float, streams: MemberStreams
 ) -> torch.Tensor:
     """Draws ``population`` independent (semi-)orthogonal matrices of shape ``(rows, cols)``.
 
@@ -47,14 +56,14 @@ def _orthogonal(
         rows: Rows of each matrix.
         cols: Columns of each matrix.
         gain: Scale applied to each matrix.
-        generator: CPU random generator.
+        streams: CPU random streams, one per member; matrix ``p`` comes from stream ``p``.
 
     Returns:
         Tensor of shape ``(P, rows, cols)`` on the CPU.
     """
+    _check_streams(population, streams)
     tall = rows >= cols
-    shape = (population, rows, cols) if tall else (population, cols, rows)
-    q, r = torch.linalg.qr(torch.randn(shape, generator=generator))
+    q, r = torch.linalg.qr(streams.randn(rows, cols) if tall else streams.randn(cols, rows))
     q = q * torch.sign(torch.diagonal(r, dim1=-2, dim2=-1)).unsqueeze(-2)
     return gain * (q if tall else q.transpose(-2, -1))
 
@@ -76,7 +85,7 @@ class PopulationLinear(nn.Module):
         out_features: int,
         *,
         gain: float,
-        generator: torch.Generator,
+        streams: MemberStreams,
         device: torch.device | str,
     ) -> None:
         """Creates the layer.
@@ -86,11 +95,11 @@ class PopulationLinear(nn.Module):
             in_features: Input width.
             out_features: Output width.
             gain: Orthogonal initialisation gain.
-            generator: CPU random generator used for initialisation.
+            streams: CPU random streams of the members, used for initialisation.
             device: Device of the parameters.
         """
         super().__init__()
-        weight = _orthogonal(population, in_features, out_features, gain=gain, generator=generator)
+        weight = _orthogonal(population, in_features, out_features, gain=gain, streams=streams)
         self.weight = nn.Parameter(weight.to(device))
         self.bias = nn.Parameter(torch.zeros(population, out_features, device=device))
 
@@ -102,7 +111,13 @@ class PopulationLinear(nn.Module):
 
         Returns:
             Output of shape ``(P, B, out_features)``.
+
+        A one-wide output (the value head) is a product and a sum instead of a batched matrix
+        product: a matrix-vector product rounds differently for one member than for several,
+        and a member's result must not depend on how many members share the batch.
         """
+        if self.weight.shape[-1] == 1:
+            return (x * self.weight.transpose(1, 2)).sum(dim=-1, keepdim=True) + self.bias.unsqueeze(1)
         return torch.baddbmm(self.bias.unsqueeze(1), x, self.weight)
 
 
@@ -120,7 +135,7 @@ class PopulationMLP(nn.Module):
         *,
         activate_output: bool,
         output_gain: float,
-        generator: torch.Generator,
+        streams: MemberStreams,
         device: torch.device | str,
     ) -> None:
         """Creates the network.
@@ -131,7 +146,7 @@ class PopulationMLP(nn.Module):
             activate_output: Whether a ReLU follows the last layer.
             output_gain: Orthogonal initialisation gain of the last layer (hidden layers use
                 ``sqrt(2)``, the ReLU gain).
-            generator: CPU random generator used for initialisation.
+            streams: CPU random streams of the members, used for initialisation.
             device: Device of the parameters.
         """
         super().__init__()
@@ -142,7 +157,7 @@ class PopulationMLP(nn.Module):
             last = i == len(dims) - 2
             gain = output_gain if last else math.sqrt(2.0)
             layers.append(
-                PopulationLinear(population, fan_in, fan_out, gain=gain, generator=generator, device=device)
+                PopulationLinear(population, fan_in, fan_out, gain=gain, streams=streams, device=device)
             )
             if not last or activate_output:
                 layers.append(nn.ReLU())
@@ -199,7 +214,7 @@ class PopulationActorCritic(nn.Module):
         policy_hidden_dims: Sequence[int] = (256, 128),
         value_hidden_dims: Sequence[int] = (512, 256),
         init_noise_std: float = 1.0,
-        generator: torch.Generator,
+        streams: MemberStreams,
         device: torch.device | str,
     ) -> None:
         """Creates the network.
@@ -214,7 +229,7 @@ class PopulationActorCritic(nn.Module):
             policy_hidden_dims: Hidden widths of the policy head.
             value_hidden_dims: Hidden widths of the value head.
             init_noise_std: Initial action standard deviation (in normalised action units).
-            generator: CPU random generator used for initialisation.
+            streams: CPU random streams of the members, used for initialisation.
             device: Device of the parameters.
         """
         super().__init__()
@@ -236,7 +251,7 @@ class PopulationActorCritic(nn.Module):
                 (stop - start, *lidar_hidden_dims),
                 activate_output=True,
                 output_gain=math.sqrt(2.0),
-                generator=generator,
+                streams=streams,
                 device=device,
             )
             proprio_encoder = PopulationMLP(
@@ -244,7 +259,7 @@ class PopulationActorCritic(nn.Module):
                 (len(proprio), *proprio_hidden_dims),
                 activate_output=True,
                 output_gain=math.sqrt(2.0),
-                generator=generator,
+                streams=streams,
                 device=device,
             )
             return lidar, proprio_encoder
@@ -257,7 +272,7 @@ class PopulationActorCritic(nn.Module):
             (features, *policy_hidden_dims, action_dim),
             activate_output=False,
             output_gain=0.01,
-            generator=generator,
+            streams=streams,
             device=device,
         )
         self.value_head = PopulationMLP(
@@ -265,7 +280,7 @@ class PopulationActorCritic(nn.Module):
             (features, *value_hidden_dims, 1),
             activate_output=False,
             output_gain=1.0,
-            generator=generator,
+            streams=streams,
             device=device,
         )
         self.log_std = nn.Parameter(
@@ -342,7 +357,7 @@ class ARSPolicy:
         self.num_params = sum(fan_in * fan_out + fan_out for fan_in, fan_out in self.layer_shapes)
 
     def init_params(
-        self, population: int, *, generator: torch.Generator, device: torch.device | str
+        self, population: int, *, streams: MemberStreams, device: torch.device | str
     ) -> torch.Tensor:
         """Draws initial parameters.
 
@@ -351,18 +366,19 @@ class ARSPolicy:
 
         Args:
             population: Number of parameter sets.
-            generator: CPU random generator.
+            streams: CPU random streams, one per parameter set.
             device: Device of the result.
 
         Returns:
             Tensor of shape ``(population, num_params)``.
         """
+        _check_streams(population, streams)
         chunks = []
         for i, (fan_in, fan_out) in enumerate(self.layer_shapes):
             if i == len(self.layer_shapes) - 1:
                 weight = torch.zeros(population, fan_in * fan_out)
             else:
-                weight = torch.randn(population, fan_in * fan_out, generator=generator) / math.sqrt(fan_in)
+                weight = streams.randn(fan_in * fan_out) / math.sqrt(fan_in)
             chunks += [weight, torch.zeros(population, fan_out)]
         return torch.cat(chunks, dim=1).to(device)
 

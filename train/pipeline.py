@@ -107,6 +107,7 @@ def _stage_args(
 ) -> StageArgs:
     shared = {f.name: getattr(args, f.name) for f in dataclasses.fields(RunOptions)}
     shared["resume"] = False
+    shared["workers"] = min(args.workers, population)
     return StageArgs(
         **shared,
         stage=stage,

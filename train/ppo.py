@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import torch
 
+from agile_newton.seeding import MemberStreams
 from train.networks import PopulationActorCritic, load_member_state_dict, member_state_dict
 from train.normalizer import RunningNormalizer
 from train.rollout import VecEnv, run_first_episodes
@@ -288,6 +289,7 @@ class PPO:
         config: PPOConfig,
         device: torch.device | str,
         seed: int,
+        first_member: int = 0,
     ) -> None:
         """Creates networks, normaliser, optimiser and rollout storage.
 
@@ -299,8 +301,12 @@ class PPO:
             envs_per_member: Envs per member; the env has ``population * envs_per_member`` envs.
             config: Hyperparameters.
             device: Device of all tensors.
-            seed: Seed of the initialisation, action-noise and minibatch generators.
+            seed: Seed of the run; each member's initialisation, action noise and minibatch order
+                come from streams of its own (:class:`~agile_newton.seeding.MemberStreams`).
+            first_member: Index of this trainer's first member in the whole population, so that a
+                population split over several trainers draws what it would draw in one.
         """
+        members = range(first_member, first_member + population)
         self.config = config
         self.device = torch.device(device)
         self.population = population
@@ -318,7 +324,7 @@ class PPO:
             policy_hidden_dims=config.policy_hidden_dims,
             value_hidden_dims=config.value_hidden_dims,
             init_noise_std=config.init_noise_std,
-            generator=torch.Generator().manual_seed(seed),
+            streams=MemberStreams(seed, members, purpose="ppo init", device="cpu"),
             device=self.device,
         )
         self.normalizer = RunningNormalizer(
@@ -331,7 +337,8 @@ class PPO:
         self.storage = RolloutStorage(
             config.num_steps_per_env, self.num_envs, obs_dim, action_dim, device=self.device
         )
-        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.streams = MemberStreams(seed, members, purpose="ppo", device=self.device)
+        """Per-member streams of the action noise and the minibatch order."""
         self._episode_return = torch.zeros(self.num_envs, device=self.device)
         self._episode_length = torch.zeros(self.num_envs, device=self.device)
         self._reset_episode_statistics()
@@ -348,6 +355,7 @@ class PPO:
             config=config,
             device=env.device,
             seed=seed,
+            first_member=env.first_member,
         )
 
     @property
@@ -382,7 +390,7 @@ class PPO:
         obs_n = self._normalize(obs, update=True)
         mean = self.actor_critic.action_mean(obs_n)
         std = self.actor_critic.action_std.unsqueeze(1).expand_as(mean)
-        noise = torch.randn(mean.shape, generator=self.generator, device=self.device)
+        noise = self.streams.randn(*mean.shape[1:])
         actions = mean + std * noise
         log_prob = (-0.5 * noise.square() - std.log() - 0.5 * math.log(2.0 * math.pi)).sum(-1)
         t = storage.step
@@ -487,9 +495,7 @@ class PPO:
         totals: dict[str, torch.Tensor] = {}
         num_updates = 0
         for _ in range(cfg.num_learning_epochs):
-            order = torch.rand(
-                (self.population, num_samples), generator=self.generator, device=self.device
-            ).argsort(dim=1)
+            order = self.streams.rand(num_samples).argsort(dim=1)
             for idx in order.tensor_split(cfg.num_mini_batches, dim=1):
                 metrics = self._learn_minibatch(
                     {key: _gather_samples(value, idx) for key, value in data.items()}
@@ -650,12 +656,12 @@ class PPO:
         return stats
 
     def state_dict(self) -> dict[str, Any]:
-        """Full trainer state (networks, normaliser, optimiser, random generator)."""
+        """Full trainer state (networks, normaliser, optimiser, random streams), member-first."""
         return {
             "actor_critic": self.actor_critic.state_dict(),
             "normalizer": self.normalizer.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "generator": self.generator.get_state(),
+            "streams": self.streams.get_state(),
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -663,7 +669,7 @@ class PPO:
         self.actor_critic.load_state_dict(state["actor_critic"])
         self.normalizer.load_state_dict(state["normalizer"])
         self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
+        self.streams.set_state(state["streams"])
 
     def member_state_dict(self, index: int) -> dict[str, dict[str, torch.Tensor]]:
         """One member's policy, value function and observation statistics (no population axis).

@@ -18,10 +18,13 @@ class VecEnv(Protocol):
     ``[p * num_envs / population, (p + 1) * num_envs / population)``. Done envs are reset
     automatically; ``info["final_obs"]`` holds the last observation before the reset (valid where
     done), and ``info`` may hold per-env tensors such as ``info["success"]`` (bool).
+    ``first_member`` is the index of the env's member 0 in the whole population (non-zero when
+    a population is split over several envs).
     """
 
     num_envs: int
     population: int
+    first_member: int
     obs_dim: int
     action_dim: int
     obs_layout: dict[str, tuple[int, int]]

@@ -28,15 +28,17 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
 import tyro
 import warp as wp
 from tqdm import tqdm
 
-from agile_newton.task import MentorRanges, Stage, TaskName, final_task, make_task
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import SimConfig
+from agile_newton.task import MentorRanges, Stage, TaskConfig, TaskName, make_task
 from train import checkpoint
-from train.ars import ARS, ARSConfig
-from train.ppo import PPO, PPOConfig
+from train.ars import ARSConfig
+from train.ppo import PPOConfig
+from train.worker import WorkerGroup, WorkerSpec
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
 METRIC_FIELDS = (
@@ -77,6 +79,15 @@ class RunOptions:
     """PPO hyperparameters."""
     ars: ARSConfig = dataclasses.field(default_factory=ARSConfig)
     """ARS hyperparameters."""
+    sim: SimConfig = SimConfig()
+    """Simulation settings (physics step, contacts, robot inertia, PD, actuator)."""
+    pmtg: PMTGConfig = PMTGConfig()
+    """Trajectory-generator ranges (the action map)."""
+    workers: int = 1
+    """Worker processes the population is split over; 1 trains in this process, more start a
+    local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
+    ray_address: str | None = None
+    """Address of a running Ray cluster (e.g. ray://head:10001 or auto) to run the workers on."""
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -116,14 +127,12 @@ def validate(args: StageArgs) -> None:
             f"ARS needs --num-envs = population x 2 x directions = "
             f"{args.population * 2 * args.ars.num_directions}, got {args.num_envs}"
         )
+    if not 1 <= args.workers <= args.population:
+        raise ValueError(
+            f"--workers must be between 1 and --population {args.population}, got {args.workers}"
+        )
     if args.stage == "baseline" and args.algo != "ppo":
         raise ValueError("the baseline trains with PPO (--algo ppo)")
-
-
-def _make_trainer(args: StageArgs, env):
-    if args.algo == "ppo":
-        return PPO.for_env(env, config=args.ppo, seed=args.seed)
-    return ARS.for_env(env, config=args.ars, seed=args.seed)
 
 
 def _previous_result(args: StageArgs) -> dict | None:
@@ -147,20 +156,6 @@ def _initial_mentors(args: StageArgs, previous: dict | None) -> np.ndarray:
     if previous is not None:
         return np.asarray(previous["mentor"], np.float32)
     return args.mentor_ranges.sample(args.population, np.random.default_rng(args.seed))
-
-
-def _evaluate(args: StageArgs, trainer, task, mentors: np.ndarray) -> dict[str, torch.Tensor]:
-    from agile_newton.env import MentorEnv  # noqa: PLC0415
-
-    env = MentorEnv(
-        args.population * args.eval_envs_per_member,
-        population=args.population,
-        task=final_task(task),
-        device=args.device,
-        seed=args.seed + 1000,
-        mentors=mentors,
-    )
-    return trainer.evaluate(env, horizon=env.max_episode_steps, seed=args.seed + 1000)
 
 
 def _write_metrics(path: Path, rows: list[dict]) -> None:
@@ -187,10 +182,19 @@ def _float(x) -> float:
     return float(x) if x is not None and math.isfinite(float(x)) else float("nan")
 
 
-def run_stage(args: StageArgs) -> dict:
-    """Train one stage and return its summary (also written to ``summary.json``)."""
-    from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps --help fast)
+@dataclasses.dataclass
+class _StageRun:
+    """State of a stage between setup, the training loop and the finish."""
 
+    out: Path
+    task: TaskConfig
+    group: WorkerGroup
+    start_iteration: int
+    env_steps: int
+
+
+def _setup(args: StageArgs) -> _StageRun:
+    """Check the options and the run dir, start the workers from scratch, a warm start or ``last.pt``."""
     validate(args)
     out = args.stage_dir
     task = make_task(args.stage, args.task)
@@ -205,37 +209,63 @@ def run_stage(args: StageArgs) -> dict:
         raise ValueError(f"{out} already holds a stage result; pass --resume or choose another --run-dir")
 
     mentors = resumed["mentors"] if resumed is not None else _initial_mentors(args, previous)
-    env = MentorEnv(
-        args.num_envs,
-        population=args.population,
+    spec = WorkerSpec(
+        algo=args.algo,
         task=task,
+        sim=args.sim,
+        pmtg=args.pmtg,
+        ppo=args.ppo,
+        ars=args.ars,
         device=args.device,
         seed=args.seed,
+        envs_per_member=args.num_envs // args.population,
+        eval_envs_per_member=args.eval_envs_per_member,
+        first_member=0,
+        member_count=args.population,
+    )
+    group = WorkerGroup(
+        spec,
+        population=args.population,
         mentors=mentors,
+        worker_count=args.workers,
+        ray_address=args.ray_address,
     )
-    trainer = _make_trainer(args, env)
-    start_iteration, env_steps = 0, 0
-    if resumed is not None:
-        try:
-            trainer.load_state_dict(resumed["trainer"])
-        except (KeyError, RuntimeError) as exc:
-            raise checkpoint.CheckpointError(
-                f"{last_path} does not match these options (population, network sizes, algorithm): {exc}"
-            ) from exc
-        start_iteration, env_steps = resumed["iteration"], resumed["env_steps"]
-    elif previous is not None:
-        trainer.load_member_state_dict(previous["policy"])
-    _truncate_metrics(out / "metrics.csv", start_iteration)
-    out.mkdir(parents=True, exist_ok=True)
-    checkpoint.save_json(
-        {"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
-        out / "config.json",
-    )
+    run = _StageRun(out=out, task=task, group=group, start_iteration=0, env_steps=0)
+    try:
+        if resumed is not None:
+            try:
+                group.load_state_dict(resumed["trainer"])
+            except (KeyError, RuntimeError, ValueError, IndexError) as exc:
+                raise checkpoint.CheckpointError(
+                    f"{last_path} does not match these options (population, network sizes, algorithm): {exc}"
+                ) from exc
+            run.start_iteration, run.env_steps = resumed["iteration"], resumed["env_steps"]
+        elif previous is not None:
+            group.call("load_member_state_dict", previous["policy"])
+        _truncate_metrics(out / "metrics.csv", run.start_iteration)
+        out.mkdir(parents=True, exist_ok=True)
+        checkpoint.save_json(
+            {"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
+            out / "config.json",
+        )
+        group.call("start", args.seed + run.start_iteration)
+    except BaseException:
+        group.close()
+        raise
+    return run
 
-    obs = env.reset(seed=args.seed + start_iteration)
+
+def _evaluate(group: WorkerGroup) -> dict[str, np.ndarray]:
+    results = group.call("evaluate")
+    return {key: group.per_member(results, key) for key in ("return_mean", "success_rate")}
+
+
+def _train(args: StageArgs, run: _StageRun) -> None:
+    """The training loop: one iteration of every member, its metrics and ``last.pt`` after each."""
+    group = run.group
     bar = tqdm(
-        range(start_iteration, args.iterations),
-        initial=start_iteration,
+        range(run.start_iteration, args.iterations),
+        initial=run.start_iteration,
         total=args.iterations,
         desc=f"stage {args.stage}",
         unit="it",
@@ -243,71 +273,71 @@ def run_stage(args: StageArgs) -> dict:
         dynamic_ncols=True,
     )
     for iteration in bar:
-        env.set_progress(iteration / args.iterations)
         t0 = time.perf_counter()
-        steps_before = env.total_env_steps
-        if args.algo == "ppo":
-            obs = trainer.rollout(env, obs)
-            t_update = time.perf_counter()
-            trainer.update()
-            update_s = time.perf_counter() - t_update
-            stats = trainer.episode_statistics()
-            train_return, train_success = stats["return_mean"], stats["success_rate"]
-        else:
-            stats = trainer.train_iteration(env, seed=args.seed + iteration)
-            train_return = stats["return_mean"]
-            train_success = stats.get("success_rate", torch.full((args.population,), float("nan")))
-            update_s = float("nan")
-        env_steps += env.total_env_steps - steps_before
+        results = group.call(
+            "train_iteration", progress=iteration / args.iterations, seed=args.seed + iteration
+        )
+        iteration_steps = int(sum(int(r["env_steps"]) for r in results))
+        run.env_steps += iteration_steps
         iteration_s = time.perf_counter() - t0
-        steps_per_s = (env.total_env_steps - steps_before) / iteration_s
+        train_return = group.per_member(results, "train_return")
+        train_success = group.per_member(results, "train_success")
+        update_s = np.concatenate(
+            [
+                np.full(len(members), float(r["update_s"]))
+                for r, members in zip(results, group.ranges, strict=True)
+            ]
+        )
         evaluation = None
         if args.eval_every and (iteration + 1) % args.eval_every == 0 and iteration + 1 < args.iterations:
-            evaluation = _evaluate(args, trainer, task, env.mentors.cpu().numpy())
+            evaluation = _evaluate(group)
         rows = [
             {
                 "iteration": iteration,
-                "env_steps": env_steps,
+                "env_steps": run.env_steps,
                 "member": p,
                 "train_return": _float(train_return[p]),
                 "train_success": _float(train_success[p]),
                 "eval_return": _float(evaluation["return_mean"][p]) if evaluation else float("nan"),
                 "eval_success": _float(evaluation["success_rate"][p]) if evaluation else float("nan"),
-                "progress": env.progress,
+                "progress": iteration / args.iterations,
                 "iteration_s": iteration_s,
-                "update_s": update_s,
+                "update_s": _float(update_s[p]),
             }
             for p in range(args.population)
         ]
-        _write_metrics(out / "metrics.csv", rows)
+        _write_metrics(run.out / "metrics.csv", rows)
         checkpoint.save(
             {
-                "trainer": trainer.state_dict(),
+                "trainer": group.state_dict(),
                 "iteration": iteration + 1,
-                "env_steps": env_steps,
-                "mentors": env.mentors.cpu().numpy(),
+                "env_steps": run.env_steps,
+                "mentors": np.concatenate(group.call("mentors")),
             },
-            last_path,
+            run.out / "last.pt",
         )
-        returns = np.array([r["train_return"] for r in rows])
-        finite = returns[np.isfinite(returns)]
+        finite = train_return[np.isfinite(train_return)]
         bar.set_postfix(
             best=f"{finite.max():.2f}" if finite.size else "-",
             mean=f"{finite.mean():.2f}" if finite.size else "-",
-            sps=f"{steps_per_s:.0f}",
+            sps=f"{iteration_steps / iteration_s:.0f}",
         )
     bar.close()
 
-    mentors_np = env.mentors.cpu().numpy()
-    evaluation = _evaluate(args, trainer, task, mentors_np)
-    eval_return = evaluation["return_mean"].cpu()
-    best = int(torch.nan_to_num(eval_return, nan=-math.inf).argmax())
+
+def _finish(args: StageArgs, run: _StageRun) -> dict:
+    """Evaluate every member, keep the best one's policy in ``best.pt``, write the summary."""
+    group = run.group
+    mentors = np.concatenate(group.call("mentors"))
+    evaluation = _evaluate(group)
+    eval_return = evaluation["return_mean"]
+    best = int(np.nan_to_num(eval_return, nan=-math.inf).argmax())
     _write_metrics(
-        out / "metrics.csv",
+        run.out / "metrics.csv",
         [
             {
                 "iteration": args.iterations,
-                "env_steps": env_steps,
+                "env_steps": run.env_steps,
                 "member": p,
                 "train_return": float("nan"),
                 "train_success": float("nan"),
@@ -326,12 +356,14 @@ def run_stage(args: StageArgs) -> dict:
             "stage": args.stage,
             "task": args.task,
             "member": best,
-            "policy": trainer.member_state_dict(best),
-            "mentor": mentors_np[best],
+            "policy": group.call_member(best, "member_state_dict"),
+            "mentor": mentors[best],
             "config": dataclasses.asdict(args.ppo if args.algo == "ppo" else args.ars),
+            "sim": dataclasses.asdict(args.sim),
+            "pmtg": dataclasses.asdict(args.pmtg),
             "eval_return": float(eval_return[best]),
         },
-        out / "best.pt",
+        run.out / "best.pt",
     )
     summary = {
         "stage": args.stage,
@@ -339,16 +371,27 @@ def run_stage(args: StageArgs) -> dict:
         "algo": args.algo,
         "population": args.population,
         "num_envs": args.num_envs,
+        "workers": args.workers,
         "iterations": args.iterations,
-        "env_steps": env_steps,
+        "env_steps": run.env_steps,
         "best_member": best,
-        "best_mentor": [float(v) for v in mentors_np[best]],
+        "best_mentor": [float(v) for v in mentors[best]],
         "eval_return": [_float(v) for v in eval_return],
-        "eval_success_rate": [_float(v) for v in evaluation["success_rate"].cpu()],
+        "eval_success_rate": [_float(v) for v in evaluation["success_rate"]],
         "best_eval_return": _float(eval_return[best]),
     }
-    checkpoint.save_json(summary, out / "summary.json")
+    checkpoint.save_json(summary, run.out / "summary.json")
     return summary
+
+
+def run_stage(args: StageArgs) -> dict:
+    """Train one stage and return its summary (also written to ``summary.json``)."""
+    run = _setup(args)
+    try:
+        _train(args, run)
+        return _finish(args, run)
+    finally:
+        run.group.close()
 
 
 def main(argv: list[str] | None = None) -> None:

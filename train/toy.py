@@ -31,6 +31,7 @@ class PointMassEnv:
     obs_dim = 12
     action_dim = 2
     lidar_beams = 8
+    first_member = 0
 
     def __init__(
         self,

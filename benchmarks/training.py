@@ -1,0 +1,171 @@
+"""Training throughput of a stage-1 population with 1 and with 2 workers, measured in one run.
+
+The shape is the ``cpu`` pipeline preset's stage 1: 4 members x 128 envs, PPO with 24 steps
+per env per iteration, the stage-1 task. For each worker count the population is built as
+``python -m train.stage`` builds it (:class:`train.worker.WorkerGroup`, so 2 workers are two
+Ray actors of one CPU each), trained for ``--warmup`` untimed and ``--iterations`` timed
+iterations, then evaluated twice (``--eval-envs-per-member`` episodes per member on the end of
+the curriculum; the first call builds the evaluation world, the second reuses it).
+
+Printed as a table and written with ``--json``::
+
+    {"by_workers": {"1": {"env_steps_per_s": ..., "iteration_s": ..., ...}, "2": {...}},
+     "speedup": ...}
+
+``evaluation_share`` is what one evaluation costs in a ``cpu``-preset stage, where every
+member is evaluated every 40 iterations: ``evaluation_s / (40 * iteration_s + evaluation_s)``.
+
+Usage::
+
+    python -m benchmarks.training --json training.json
+    python -m benchmarks.training --workers 1 --iterations 1 --envs-per-member 16
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+EVAL_EVERY = 40
+"""Iterations between the evaluations of the ``cpu`` preset."""
+
+
+@dataclasses.dataclass(kw_only=True)
+class Args:
+    """Options of the training benchmark."""
+
+    workers: tuple[int, ...] = (1, 2)
+    """Worker counts to measure."""
+    population: int = 4
+    """Members."""
+    envs_per_member: int = 128
+    """Training envs per member."""
+    eval_envs_per_member: int = 16
+    """Evaluation episodes per member."""
+    warmup: int = 1
+    """Untimed iterations first (kernel loading, first episodes)."""
+    iterations: int = 3
+    """Timed iterations."""
+    device: str = "cpu"
+    """Device: cpu or cuda:N."""
+    seed: int = 0
+    """Seed of the run."""
+    json: Path | None = None
+    """Also write the results to this JSON file."""
+
+
+def measure(args: Args, worker_count: int) -> dict[str, float]:
+    """Train and evaluate the population with ``worker_count`` workers; the timings."""
+    from agile_newton.pmtg import PMTGConfig
+    from agile_newton.sim import SimConfig
+    from agile_newton.task import MentorRanges, make_task
+    from train.ars import ARSConfig
+    from train.ppo import PPOConfig
+    from train.worker import WorkerGroup, WorkerSpec
+
+    spec = WorkerSpec(
+        algo="ppo",
+        task=make_task("1", "gap"),
+        sim=SimConfig(),
+        pmtg=PMTGConfig(),
+        ppo=PPOConfig(num_steps_per_env=24),
+        ars=ARSConfig(),
+        device=args.device,
+        seed=args.seed,
+        envs_per_member=args.envs_per_member,
+        eval_envs_per_member=args.eval_envs_per_member,
+        first_member=0,
+        member_count=args.population,
+    )
+    mentors = MentorRanges().sample(args.population, np.random.default_rng(args.seed))
+    t0 = time.perf_counter()
+    group = WorkerGroup(spec, population=args.population, mentors=mentors, worker_count=worker_count)
+    try:
+        group.call("start", args.seed)
+        setup_s = time.perf_counter() - t0
+        total = args.warmup + args.iterations
+        for iteration in range(args.warmup):
+            group.call("train_iteration", progress=iteration / total, seed=args.seed + iteration)
+        steps, update_s = 0, 0.0
+        t0 = time.perf_counter()
+        for iteration in range(args.warmup, total):
+            results = group.call("train_iteration", progress=iteration / total, seed=args.seed + iteration)
+            steps += sum(int(r["env_steps"]) for r in results)
+            update_s += max(float(r["update_s"]) for r in results)
+        train_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        group.call("evaluate")
+        first_eval_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        group.call("evaluate")
+        eval_s = time.perf_counter() - t0
+    finally:
+        group.close()
+    iteration_s = train_s / args.iterations
+    return {
+        "env_steps_per_s": steps / train_s,
+        "iteration_s": iteration_s,
+        "update_s": update_s / args.iterations,
+        "setup_s": setup_s,
+        "first_evaluation_s": first_eval_s,
+        "evaluation_s": eval_s,
+        "evaluation_share": eval_s / (EVAL_EVERY * iteration_s + eval_s),
+    }
+
+
+def run(args: Args) -> dict:
+    """Measure every worker count; the result dictionary."""
+    if args.population <= 0 or args.envs_per_member <= 0 or args.iterations <= 0:
+        raise ValueError("--population, --envs-per-member and --iterations must be positive")
+    by_workers = {str(w): measure(args, w) for w in args.workers}
+    result: dict = {
+        "device": args.device,
+        "population": args.population,
+        "envs_per_member": args.envs_per_member,
+        "num_steps_per_env": 24,
+        "timed_iterations": args.iterations,
+        "by_workers": by_workers,
+    }
+    if "1" in by_workers and "2" in by_workers:
+        result["speedup"] = by_workers["2"]["env_steps_per_s"] / by_workers["1"]["env_steps_per_s"]
+    return result
+
+
+def format_table(result: dict) -> str:
+    """The result as a plain-text table."""
+    lines = [
+        f"{result['population']} members x {result['envs_per_member']} envs, PPO, "
+        f"{result['num_steps_per_env']} steps per env per iteration, "
+        f"{result['timed_iterations']} timed iterations",
+        f"{'workers':>7} {'env steps/s':>12} {'iteration [s]':>14} {'update [s]':>11} "
+        f"{'eval (first) [s]':>17} {'eval [s]':>9} {'eval share':>11}",
+    ]
+    for workers, r in result["by_workers"].items():
+        lines.append(
+            f"{workers:>7} {r['env_steps_per_s']:12.0f} {r['iteration_s']:14.2f} {r['update_s']:11.2f} "
+            f"{r['first_evaluation_s']:17.1f} {r['evaluation_s']:9.1f} {r['evaluation_share']:11.1%}"
+        )
+    if "speedup" in result:
+        lines.append(f"2 workers / 1 worker: {result['speedup']:.2f}x")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    import warp as wp
+
+    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
+    result = run(args)
+    print(format_table(result))
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

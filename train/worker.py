@@ -1,0 +1,321 @@
+"""Workers that train a share of a stage population, in this process or as Ray actors.
+
+A :class:`MemberWorker` owns the members ``[first_member, first_member + member_count)`` of a
+stage: one batched :class:`~agile_newton.env.MentorEnv` for their training envs, one for their
+evaluation episodes (built once, on first use) and their learner (PPO or ARS). Every random
+draw of a member comes from streams of its own (:mod:`agile_newton.seeding`), so a member
+trains the same whichever worker it is on and whoever shares that worker with it.
+
+A :class:`WorkerGroup` splits a population over ``worker_count`` workers and calls them
+together. Every worker pins torch to one thread. With one worker it runs in this process;
+with more, each worker is a Ray actor with
+one CPU, on a local Ray started for the run or on an existing cluster
+(``ray_address``), so a population can spread over several machines.
+
+Trainer states are member-first (every tensor's leading dimension is the member), so the
+states of the workers concatenate into the state of one trainer of the whole population
+(:func:`concat_member_states`) and split back (:func:`slice_member_state`): a checkpoint does
+not depend on how many workers wrote it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import SimConfig
+from agile_newton.task import TaskConfig, final_task
+from train.ars import ARS, ARSConfig
+from train.ppo import PPO, PPOConfig
+
+__all__ = [
+    "MemberWorker",
+    "WorkerGroup",
+    "WorkerSpec",
+    "concat_member_states",
+    "slice_member_state",
+    "split_members",
+]
+
+EVAL_SEED_OFFSET = 1000
+"""Evaluation envs are seeded with the run's seed plus this offset."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class WorkerSpec:
+    """Everything a worker needs to build its envs and learner (plain, picklable values)."""
+
+    algo: Literal["ppo", "ars"]
+    task: TaskConfig
+    sim: SimConfig
+    pmtg: PMTGConfig
+    ppo: PPOConfig
+    ars: ARSConfig
+    device: str
+    seed: int
+    envs_per_member: int
+    """Training envs per member (ARS: 2 x directions)."""
+    eval_envs_per_member: int
+    """Evaluation episodes per member."""
+    first_member: int
+    """Index of the worker's first member in the whole population."""
+    member_count: int
+    """Members of this worker."""
+
+
+def split_members(population: int, worker_count: int) -> list[range]:
+    """Consecutive member ranges of ``worker_count`` workers, sizes differing by at most one."""
+    if not 1 <= worker_count <= population:
+        raise ValueError(f"workers must be between 1 and the population ({population}), got {worker_count}")
+    bounds = np.linspace(0, population, worker_count + 1).round().astype(int)
+    return [range(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def concat_member_states(states: Sequence[Any]) -> Any:
+    """Join member-first states (nested dicts/lists of tensors) of consecutive member blocks."""
+    first = states[0]
+    if isinstance(first, torch.Tensor):
+        return torch.cat(list(states), dim=0)
+    if isinstance(first, Mapping):
+        return type(first)((key, concat_member_states([s[key] for s in states])) for key in first)
+    if isinstance(first, (list, tuple)):
+        return type(first)(concat_member_states(parts) for parts in zip(*states, strict=True))
+    if any(s != first for s in states):
+        raise ValueError(f"non-tensor state entries differ between workers: {states}")
+    return first
+
+
+def slice_member_state(state: Any, members: range) -> Any:
+    """The part of a member-first state that belongs to ``members`` (indices into its members)."""
+    if isinstance(state, torch.Tensor):
+        return state[members.start : members.stop].clone()
+    if isinstance(state, Mapping):
+        return type(state)((key, slice_member_state(value, members)) for key, value in state.items())
+    if isinstance(state, (list, tuple)):
+        return type(state)(slice_member_state(value, members) for value in state)
+    return state
+
+
+class MemberWorker:
+    """Trains and evaluates the members of one :class:`WorkerSpec`.
+
+    Args:
+        spec: Members, envs and learner settings.
+        mentors: Mentor parameters of the worker's members, ``(member_count, 5)``.
+        torch_threads: Torch threads of the worker's process. One by default, in this process
+            too: torch's multithreaded kernels can round differently from its single-threaded
+            ones, and a member must train the same whatever the worker count.
+    """
+
+    def __init__(self, spec: WorkerSpec, mentors: np.ndarray, *, torch_threads: int = 1):
+        import warp as wp
+
+        from agile_newton.env import MentorEnv
+
+        torch.set_num_threads(torch_threads)
+        wp.config.quiet = True
+        wp.config.log_level = wp.LOG_WARNING
+        self.spec = spec
+        self.env = MentorEnv(
+            spec.member_count * spec.envs_per_member,
+            population=spec.member_count,
+            task=spec.task,
+            device=spec.device,
+            seed=spec.seed,
+            first_member=spec.first_member,
+            mentors=mentors,
+            sim_config=spec.sim,
+            pmtg_config=spec.pmtg,
+        )
+        if spec.algo == "ppo":
+            self.trainer: PPO | ARS = PPO.for_env(self.env, config=spec.ppo, seed=spec.seed)
+        else:
+            self.trainer = ARS.for_env(self.env, config=spec.ars, seed=spec.seed)
+        self._eval_env = None
+        self._obs: torch.Tensor | None = None
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict[str, Any]:
+        """The learner's full state (member-first)."""
+        return self.trainer.state_dict()
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a state of :meth:`state_dict` (the worker's slice of a population's state)."""
+        self.trainer.load_state_dict(state)
+
+    def load_member_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Copy one member's policy (a stage result) into every member of this worker."""
+        self.trainer.load_member_state_dict(state)
+
+    def member_state_dict(self, index: int) -> dict[str, Any]:
+        """Policy of the worker's member ``index`` (local index)."""
+        return self.trainer.member_state_dict(index)
+
+    def mentors(self) -> np.ndarray:
+        """Mentor parameters of the worker's members, ``(member_count, 5)``."""
+        return self.env.mentors.cpu().numpy()
+
+    # ------------------------------------------------------------------ training
+    def start(self, seed: int) -> None:
+        """Reset the training envs with ``seed`` (before the first iteration of a run or a resume)."""
+        self._obs = self.env.reset(seed=seed)
+
+    def train_iteration(self, *, progress: float, seed: int) -> dict[str, np.ndarray]:
+        """One training iteration of every member at curriculum ``progress``.
+
+        Args:
+            progress: Training progress in [0, 1] (drives the curricula).
+            seed: ARS resets its envs with this seed every iteration; PPO continues its episodes.
+
+        Returns:
+            Per-member ``train_return`` and ``train_success`` (NaN where unknown), and the
+            worker's ``env_steps`` and ``update_s`` (PPO update wall time; NaN for ARS).
+        """
+        if self._obs is None:
+            raise RuntimeError("call start() before train_iteration()")
+        self.env.set_progress(progress)
+        before = self.env.total_env_steps
+        update_s = float("nan")
+        if isinstance(self.trainer, PPO):
+            self._obs = self.trainer.rollout(self.env, self._obs)
+            t0 = time.perf_counter()
+            self.trainer.update()
+            update_s = time.perf_counter() - t0
+            stats = self.trainer.episode_statistics()
+            success = stats["success_rate"]
+        else:
+            stats = self.trainer.train_iteration(self.env, seed=seed)
+            success = stats.get("success_rate", torch.full((self.spec.member_count,), float("nan")))
+        return {
+            "train_return": stats["return_mean"].cpu().numpy(),
+            "train_success": success.cpu().numpy(),
+            "env_steps": np.array(self.env.total_env_steps - before),
+            "update_s": np.array(update_s),
+        }
+
+    def evaluate(self) -> dict[str, np.ndarray]:
+        """Deterministic first episodes of every member on the end state of the stage's curriculum.
+
+        The evaluation world (``eval_envs_per_member`` envs per member, one batch for all the
+        worker's members) is built on the first call and reused after.
+
+        Returns:
+            Per-member ``return_mean`` and ``success_rate``.
+        """
+        from agile_newton.env import MentorEnv
+
+        spec = self.spec
+        if self._eval_env is None:
+            self._eval_env = MentorEnv(
+                spec.member_count * spec.eval_envs_per_member,
+                population=spec.member_count,
+                task=final_task(spec.task),
+                device=spec.device,
+                seed=spec.seed + EVAL_SEED_OFFSET,
+                first_member=spec.first_member,
+                mentors=self.mentors(),
+                sim_config=spec.sim,
+                pmtg_config=spec.pmtg,
+            )
+        env = self._eval_env
+        env.set_mentors(self.mentors())
+        result = self.trainer.evaluate(env, horizon=env.max_episode_steps, seed=spec.seed + EVAL_SEED_OFFSET)
+        return {key: result[key].cpu().numpy() for key in ("return_mean", "success_rate")}
+
+
+class WorkerGroup:
+    """The workers of one stage: in this process (one worker) or as Ray actors (several).
+
+    Args:
+        spec: Settings shared by every worker (``first_member`` and ``member_count`` are set per
+            worker from ``population``).
+        population: Members of the whole stage.
+        mentors: Mentor parameters of every member, ``(population, 5)``.
+        worker_count: Number of workers; the members are split as evenly as possible.
+        ray_address: Address of an existing Ray cluster to run the workers on; ``None`` starts a
+            local Ray with ``worker_count`` CPUs (only when ``worker_count > 1``).
+    """
+
+    def __init__(
+        self,
+        spec: WorkerSpec,
+        *,
+        population: int,
+        mentors: np.ndarray,
+        worker_count: int = 1,
+        ray_address: str | None = None,
+    ):
+        self.ranges = split_members(population, worker_count)
+        self._started_ray = False
+        specs = [dataclasses.replace(spec, first_member=r.start, member_count=len(r)) for r in self.ranges]
+        mentors = np.asarray(mentors, dtype=np.float32)
+        if worker_count == 1 and ray_address is None:
+            self._ray = None
+            self.workers: list[Any] = [MemberWorker(specs[0], mentors)]
+            return
+        import ray
+
+        self._ray = ray
+        if not ray.is_initialized():
+            if ray_address is None:
+                ray.init(num_cpus=worker_count, include_dashboard=False, logging_level="warning")
+            else:
+                ray.init(address=ray_address, logging_level="warning")
+            self._started_ray = True
+        remote = ray.remote(num_cpus=1)(MemberWorker)
+        self.workers = [
+            remote.remote(s, mentors[r.start : r.stop])
+            for s, r in zip(specs, self.ranges, strict=True)
+        ]
+
+    def call(self, method: str, *args, **kwargs) -> list[Any]:
+        """Call ``method`` on every worker at once; the results in worker (member) order."""
+        if self._ray is None:
+            return [getattr(w, method)(*args, **kwargs) for w in self.workers]
+        return self._ray.get([getattr(w, method).remote(*args, **kwargs) for w in self.workers])
+
+    def call_member(self, member: int, method: str, *args) -> Any:
+        """Call ``method(local_index, *args)`` on the worker that owns ``member``."""
+        for worker, members in zip(self.workers, self.ranges, strict=True):
+            if member in members:
+                if self._ray is None:
+                    return getattr(worker, method)(member - members.start, *args)
+                return self._ray.get(getattr(worker, method).remote(member - members.start, *args))
+        raise IndexError(f"no worker owns member {member}")
+
+    def per_member(self, results: Sequence[Mapping[str, np.ndarray]], key: str) -> np.ndarray:
+        """Join the per-member arrays ``key`` of every worker's result into one ``(population,)`` array."""
+        return np.concatenate([np.atleast_1d(r[key]) for r in results])
+
+    def state_dict(self) -> dict[str, Any]:
+        """The learners' state of the whole population (as one worker would hold it)."""
+        return concat_member_states(self.call("state_dict"))
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Split a whole population's learner state over the workers."""
+        if self._ray is None:
+            self.workers[0].load_state_dict(state)
+            return
+        self._ray.get(
+            [
+                w.load_state_dict.remote(slice_member_state(state, r))
+                for w, r in zip(self.workers, self.ranges, strict=True)
+            ]
+        )
+
+    def close(self) -> None:
+        """Stop the actors (and the local Ray this group started)."""
+        if self._ray is None:
+            return
+        for worker in self.workers:
+            self._ray.kill(worker)
+        self.workers = []
+        if self._started_ray:
+            self._ray.shutdown()
+            self._started_ray = False
