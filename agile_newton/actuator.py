@@ -1,7 +1,9 @@
 """Typed configuration of the joint PD controller and the AK80-6 actuators, and their launcher.
 
 The physics lives in :mod:`kernels.actuator`; this module holds the parameters, validates
-them, owns the per-motor buffers and launches the two kernels.
+them, owns the per-motor buffers and launches the two kernels. :func:`ak80_6_step` is the same
+actuator model in numpy, the host reference that the kernel is tested against and that drives
+the PyBullet A1 of ``benchmarks.fidelity``.
 """
 
 from __future__ import annotations
@@ -103,6 +105,56 @@ class AK80_6Config:
             )
         if self.substep_count < 1:
             raise ValueError(f"AK80_6Config.substep_count must be >= 1, got {self.substep_count}")
+
+
+def ak80_6_step(
+    tau_demand: np.ndarray,
+    speed: np.ndarray,
+    current: np.ndarray,
+    config: AK80_6Config = AK80_6Config(),
+    physics_dt: float = 1e-3,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One physics step of the AK80-6 model in numpy (float64): the host reference of
+    :func:`kernels.actuator.ak80_6_actuator_kernel`, the same equations (see that module).
+
+    Args:
+        tau_demand: Torque demanded by the PD controller [N m], any shape.
+        speed: Joint speed, held over the step [rad/s], same shape.
+        current: Winding current at the start of the step [A], same shape; not modified.
+        config: Actuator parameters.
+        physics_dt: Physics step [s], split into ``config.substep_count`` substeps.
+
+    Returns:
+        ``(torque, current, electrical_power, mechanical_power)``: the effective torque of the
+        step (mean of the substep torques) [N m], the winding current at its end (the state to
+        pass to the next step) [A], and the mean electrical input and mechanical output power [W].
+    """
+    tau_demand = np.asarray(tau_demand, np.float64)
+    speed = np.asarray(speed, np.float64)
+    i = np.array(current, np.float64)
+    w = np.abs(speed)
+    scale = np.clip(
+        (config.zero_torque_speed - w) / (config.zero_torque_speed - config.rated_speed), 0.0, 1.0
+    )
+    kt = config.torque_constant * scale
+    back_emf = kt * speed
+    with np.errstate(divide="ignore", invalid="ignore"):
+        i_cmd = np.where(kt > 0.0, np.clip(tau_demand / kt, -config.current_limit, config.current_limit), 0.0)
+    decay = np.exp(-config.resistance * (physics_dt / config.substep_count) / config.inductance)
+    torque = np.zeros_like(i)
+    electrical = np.zeros_like(i)
+    for _ in range(config.substep_count):
+        voltage = np.clip(
+            config.resistance * i_cmd + back_emf + config.current_loop_gain * (i_cmd - i),
+            -config.supply_voltage,
+            config.supply_voltage,
+        )
+        i_ss = (voltage - back_emf) / config.resistance
+        i = i_ss + (i - i_ss) * decay
+        torque += kt * i
+        electrical += voltage * i
+    torque /= config.substep_count
+    return torque, i, electrical / config.substep_count, torque * speed
 
 
 class MotorDrive:

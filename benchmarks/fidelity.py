@@ -9,11 +9,16 @@ Both simulators get the same joint-target sequences, computed once up front: tar
   and hips to 1.6 rad in front, 2.0 rad behind, held.
 
 Actuators: the Newton side is ``A1Sim`` as it is, a 1 kHz PD (:class:`~agile_newton.actuator.PDGains`)
-feeding the AK80-6 model (current loop, back-EMF, torque-speed curve, 12 N m peak). The
-PyBullet side runs the same 1 kHz PD in Python, its torque clipped at 12 N m, with no motor
-model. Both start from the standing pose at base height 0.30 m, at rest, and hold the standing
-targets for ``--settle-seconds`` before the sequence starts; every distance is measured from
-where the trunk was at that moment. All Newton runs are envs of one batched ``A1Sim`` on a flat
+feeding the AK80-6 model (current loop, back-EMF, torque-speed curve, 12 N m peak; the Warp
+kernel of :mod:`kernels.actuator`). The PyBullet side runs the same 1 kHz PD in Python and, by
+default (``--pybullet-actuator ak80-6``), feeds it through the same AK80-6 model, as the paper's
+simulator does: :func:`~agile_newton.actuator.ak80_6_step`, the numpy implementation of the same
+equations, 10 substeps of 100 us per 1 ms step, with the winding current of each motor carried
+from step to step (zero at the start, as ``A1Sim`` resets it). ``--pybullet-actuator clip``
+instead applies the PD torque clipped at 12 N m, with no motor model (what this benchmark did
+before). Both start from the standing pose at base height 0.30 m, at rest, and hold the
+standing targets for ``--settle-seconds`` before the sequence starts; every distance is
+measured from where the trunk was at that moment. All Newton runs are envs of one batched ``A1Sim`` on a flat
 ground box; each PyBullet run is one A1 on ``plane.urdf`` (default ``loadURDF`` flags,
 default engine parameters, as in Google's motion_imitation code).
 
@@ -33,6 +38,7 @@ Usage::
     python -m benchmarks.fidelity
     python -m benchmarks.fidelity --mu 1.0 --json fidelity_mu1.json
     python -m benchmarks.fidelity --newton-inertia urdf --pybullet-urdf-inertia
+    python -m benchmarks.fidelity --pybullet-actuator clip
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import tyro
@@ -53,7 +60,10 @@ POLICY_DT = 0.01
 PHYSICS_DT = 1e-3
 """Physics and PD step [s] (1 kHz)."""
 TORQUE_LIMIT = 12.0
-"""PyBullet torque clip [N m], the AK80-6 peak."""
+"""PyBullet torque clip of ``--pybullet-actuator clip`` [N m], the AK80-6 peak."""
+
+PybulletActuator = Literal["ak80-6", "clip"]
+"""Actuator of the PyBullet A1: the AK80-6 model fed by the PD, or the PD torque clipped at 12 N m."""
 
 DEFAULT_GRID: tuple[tuple[float, float, float], ...] = (
     (2.0, 0.6, 0.0),
@@ -89,6 +99,9 @@ class Args:
     Off by default: PyBullet's default, which the paper's code used, recomputes every link's
     inertia from its collision shapes (the trunk's pitch inertia becomes 0.034 kg m^2 instead
     of the URDF's 0.057)."""
+    pybullet_actuator: PybulletActuator = "ak80-6"
+    """Actuator of the PyBullet A1: ``"ak80-6"``, the PD torque through the AK80-6 model, as the
+    Newton side and the paper's simulator have it; ``"clip"``, the PD torque clipped at 12 N m."""
     newton_inertia: robot.InertiaSource | None = None
     """Link inertias of the Newton A1 (``SimConfig.robot_inertia``): ``"pybullet"`` (PyBullet's
     default recomputation) or ``"urdf"``; default: SimConfig's."""
@@ -213,15 +226,29 @@ def run_newton(
 
 
 def run_pybullet(
-    targets: np.ndarray, yaw: float, *, settle_steps: int, urdf_inertia: bool = False
+    targets: np.ndarray,
+    yaw: float,
+    *,
+    settle_steps: int,
+    urdf_inertia: bool = False,
+    actuator: PybulletActuator = "ak80-6",
 ) -> np.ndarray:
-    """Trunk positions, shape ``(steps + 1, 3)``, of one PyBullet A1 run (rows as in :func:`run_newton`)."""
+    """Trunk positions, shape ``(steps + 1, 3)``, of one PyBullet A1 run (rows as in :func:`run_newton`).
+
+    Every 1 ms the PD torque from PyBullet's joint positions and velocities goes through the
+    AK80-6 model (``actuator="ak80-6"``; the default :class:`~agile_newton.actuator.AK80_6Config`,
+    as ``SimConfig`` has it) or is clipped at 12 N m (``"clip"``); PyBullet applies the result.
+    """
     import pybullet as p  # noqa: PLC0415
     import pybullet_data  # noqa: PLC0415
 
-    from agile_newton.actuator import PDGains  # noqa: PLC0415
+    from agile_newton.actuator import AK80_6Config, PDGains, ak80_6_step  # noqa: PLC0415
 
+    if actuator not in ("ak80-6", "clip"):
+        raise ValueError(f"unknown PyBullet actuator {actuator!r}; expected 'ak80-6' or 'clip'")
     kp, kd = (g.astype(np.float64) for g in PDGains().per_motor())
+    motor = AK80_6Config()
+    current = np.zeros(robot.MOTOR_COUNT)  # winding currents, the actuator state
     repeat = round(POLICY_DT / PHYSICS_DT)
     client = p.connect(p.DIRECT)
     try:
@@ -247,7 +274,11 @@ def run_pybullet(
                 states = p.getJointStates(a1, joints, physicsClientId=client)
                 q = np.array([s[0] for s in states])
                 qd = np.array([s[1] for s in states])
-                tau = np.clip(kp * (target - q) - kd * qd, -TORQUE_LIMIT, TORQUE_LIMIT)
+                tau = kp * (target - q) - kd * qd
+                if actuator == "ak80-6":
+                    tau, current[:], _, _ = ak80_6_step(tau, qd, current, motor, PHYSICS_DT)
+                else:
+                    tau = np.clip(tau, -TORQUE_LIMIT, TORQUE_LIMIT)
                 p.setJointMotorControlArray(
                     a1, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client
                 )
@@ -314,6 +345,7 @@ def run(args: Args) -> dict:
                         yaw,
                         settle_steps=settle_steps,
                         urdf_inertia=args.pybullet_urdf_inertia,
+                        actuator=args.pybullet_actuator,
                     )
                 runs.append(_figures(positions, yaw))
             row[side] = runs[0]
@@ -333,6 +365,8 @@ def run(args: Args) -> dict:
         "pybullet_foot_ground_mu": _pybullet_foot_ground_mu(),
         "newton_inertia": args.newton_inertia or config.robot_inertia,
         "pybullet_urdf_inertia": args.pybullet_urdf_inertia,
+        "newton_actuator": "ak80-6",
+        "pybullet_actuator": args.pybullet_actuator,
         "seconds": args.seconds,
         "settle_seconds": args.settle_seconds,
         "yaw_perturbation": args.yaw_perturbation,
@@ -371,9 +405,18 @@ _INERTIA_LABELS = {
 }
 
 
+_ACTUATOR_LABELS = {
+    "ak80-6": "PD into the AK80-6 model",
+    "clip": "PD clipped at 12 N m, no motor model",
+}
+
+
 def format_table(result: dict) -> str:
     """The results as a plain-text table."""
     lines = [
+        f"actuators: Newton {_ACTUATOR_LABELS[result.get('newton_actuator', 'ak80-6')]} (Warp kernel), "
+        f"PyBullet {_ACTUATOR_LABELS[result.get('pybullet_actuator', 'clip')]}"
+        + (" (numpy, same equations)" if result.get("pybullet_actuator") == "ak80-6" else ""),
         f"foot-ground friction: Newton {result['newton_foot_ground_mu']:g} (max rule), "
         f"PyBullet {result['pybullet_foot_ground_mu']:g} (product rule)",
         f"link inertias: Newton {_INERTIA_LABELS[result['newton_inertia']]}, PyBullet "

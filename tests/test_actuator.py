@@ -1,43 +1,15 @@
-"""PD and AK80-6 actuator kernels against their specification and a numpy reference."""
+"""PD and AK80-6 actuator kernels against their specification and the numpy reference
+(:func:`agile_newton.actuator.ak80_6_step`)."""
 
 import numpy as np
 import pytest
 import warp as wp
 
-from agile_newton.actuator import AK80_6Config, MotorDrive, PDGains
+from agile_newton.actuator import AK80_6Config, MotorDrive, PDGains, ak80_6_step
 from agile_newton.robot import MOTOR_COUNT
 
 CFG = AK80_6Config()
 DOFS = 6 + MOTOR_COUNT
-
-
-def reference_actuator(tau_demand, speed, current, cfg=CFG, dt=1e-3):
-    """Plain numpy AK80-6 model, written from the module docstring, for one physics step."""
-    tau_demand = np.asarray(tau_demand, np.float64)
-    speed = np.asarray(speed, np.float64)
-    i = np.asarray(current, np.float64).copy()
-    w = np.abs(speed)
-    scale = np.clip((cfg.zero_torque_speed - w) / (cfg.zero_torque_speed - cfg.rated_speed), 0.0, 1.0)
-    kt = cfg.torque_constant * scale
-    e = kt * speed
-    with np.errstate(divide="ignore", invalid="ignore"):
-        i_cmd = np.where(kt > 0, np.clip(tau_demand / kt, -cfg.current_limit, cfg.current_limit), 0.0)
-    h = dt / cfg.substep_count
-    decay = np.exp(-cfg.resistance * h / cfg.inductance)
-    torque = np.zeros_like(i)
-    p_el = np.zeros_like(i)
-    for _ in range(cfg.substep_count):
-        v = np.clip(
-            cfg.resistance * i_cmd + e + cfg.current_loop_gain * (i_cmd - i),
-            -cfg.supply_voltage,
-            cfg.supply_voltage,
-        )
-        i_ss = (v - e) / cfg.resistance
-        i = i_ss + (i - i_ss) * decay
-        torque += kt * i
-        p_el += v * i
-    torque /= cfg.substep_count
-    return torque, i, p_el / cfg.substep_count, torque * speed
 
 
 def run_actuator(device, tau_demand, speed, *, steps=1, current=None):
@@ -128,7 +100,7 @@ def test_kernel_matches_numpy_reference(device):
     drive.tau_demand.assign(demand.astype(np.float32))
     drive.current.assign(current.astype(np.float32))
     drive.apply_actuators(joint_qd, joint_f, qd_offset=6)
-    torque, i, p_el, p_mech = reference_actuator(
+    torque, i, p_el, p_mech = ak80_6_step(
         demand.astype(np.float32), speed.astype(np.float32), current.astype(np.float32)
     )
     atol = 1e-5 * CFG.peak_torque
@@ -137,6 +109,29 @@ def test_kernel_matches_numpy_reference(device):
     np.testing.assert_allclose(drive.electrical_power.numpy(), p_el, rtol=1e-5, atol=1e-3)
     np.testing.assert_allclose(drive.mechanical_power.numpy(), p_mech, rtol=1e-5, atol=1e-3)
     np.testing.assert_allclose(drive.speed.numpy(), speed, rtol=1e-6)
+
+
+def test_numpy_reference_carries_the_current_like_the_kernel(device):
+    rng = np.random.default_rng(4)
+    demand = rng.uniform(-40.0, 40.0, size=(8, MOTOR_COUNT))
+    speed = rng.uniform(-45.0, 45.0, size=(8, MOTOR_COUNT))
+    drive, _ = run_actuator(device, demand.astype(np.float32), speed.astype(np.float32), steps=5)
+    current = np.zeros_like(demand)
+    for _ in range(5):
+        torque, current, _, _ = ak80_6_step(demand.astype(np.float32), speed.astype(np.float32), current)
+    np.testing.assert_allclose(drive.torque.numpy(), torque, rtol=1e-5, atol=1e-5 * CFG.peak_torque)
+    np.testing.assert_allclose(drive.current.numpy(), current, rtol=1e-5, atol=1e-5 * CFG.current_limit)
+
+
+def test_numpy_reference_meets_the_specification():
+    current = np.zeros(4)
+    for _ in range(5):
+        torque, current, _, _ = ak80_6_step(
+            np.array([200.0, 3.0, 200.0, -200.0]), np.array([0.0, 0.0, 45.0, -41.35]), current
+        )
+    np.testing.assert_allclose(torque[:2], [CFG.peak_torque, 3.0], rtol=1e-3)
+    assert torque[2] == 0.0
+    np.testing.assert_allclose(torque[3], -0.5 * CFG.peak_torque, rtol=1e-3)  # halfway down the fall
 
 
 def test_actuator_is_odd_symmetric(device):

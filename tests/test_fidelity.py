@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from benchmarks import fidelity
 
@@ -30,6 +31,7 @@ def test_fidelity_runs_both_simulators(tmp_path):
     result = json.loads(out.read_text())
     assert [row["kind"] for row in result["sequences"]] == ["tg", "standing"]
     assert result["pybullet_foot_ground_mu"] == 0.5 and result["newton_foot_ground_mu"] == 0.5
+    assert result["newton_actuator"] == result["pybullet_actuator"] == "ak80-6"
     for row in result["sequences"]:
         for side in ("newton", "pybullet"):
             figures = row[side]
@@ -40,3 +42,14 @@ def test_fidelity_runs_both_simulators(tmp_path):
     heights = result["standing_height"]
     assert abs(heights["newton"] - heights["pybullet"]) < 0.01
     assert result["median_relative_difference_2s"] is not None
+
+
+def test_pybullet_actuator_ak80_6_and_clip_agree_on_standing():
+    """Standing needs a few N m per joint at rest, well below the 12 N m peak: the motor model and
+    the plain clip hold the same pose. An unknown actuator is refused."""
+    stand = np.tile(np.asarray(fidelity.robot.STANDING_POSE, dtype=np.float32), (30, 1))
+    ak80 = fidelity.run_pybullet(stand, 0.0, settle_steps=20, actuator="ak80-6")
+    clip = fidelity.run_pybullet(stand, 0.0, settle_steps=20, actuator="clip")
+    np.testing.assert_allclose(ak80[:, 2], clip[:, 2], atol=1e-3)
+    with pytest.raises(ValueError, match="actuator"):
+        fidelity.run_pybullet(stand, 0.0, settle_steps=1, actuator="ideal")
