@@ -67,10 +67,14 @@ class SimConfig:
     ground sees 0.5, as the A1 (0.5) on PyBullet's plane (1.0) does."""
     course_contact: ContactMaterial = ContactMaterial()
     """Friction of every course shape (ground boxes, hurdle)."""
-    robot_inertia: InertiaSource = "urdf"
-    """Link inertias of the A1 (:data:`~agile_newton.robot.InertiaSource`): ``"urdf"`` as written
-    in ``a1.urdf``, or ``"pybullet"`` as PyBullet recomputes them by default (trunk pitch 0.034
-    instead of 0.057 kg m^2). Masses and centres of mass are the URDF's either way."""
+    robot_inertia: InertiaSource = "pybullet"
+    """Link inertias of the A1 (:data:`~agile_newton.robot.InertiaSource`): ``"pybullet"`` as
+    PyBullet recomputes them by default (trunk pitch 0.034 instead of 0.057 kg m^2), which is how
+    the paper's code loads the A1, or ``"urdf"`` as written in ``a1.urdf``. Masses and centres of
+    mass are the URDF's either way. Against PyBullet with the AK80-6 model on both sides
+    (``python -m benchmarks.fidelity``), the median difference in 2 s distance over its trot grid
+    is 16.9 % with PyBullet's inertias and 26.2 % with the URDF's; the standing height is 2.5 mm
+    from PyBullet's with either."""
 
 
 @wp.kernel

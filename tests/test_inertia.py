@@ -103,10 +103,13 @@ def test_pybullet_inertia_matches_pybullet_and_keeps_the_masses():
 
 
 def test_sim_config_picks_the_inertia():
-    assert dataclasses.asdict(SimConfig())["robot_inertia"] == "urdf"
-    sim = A1Sim(1, config=SimConfig(robot_inertia="pybullet"))
-    expected = _model("pybullet").body_inertia.numpy()[robot.TRUNK_BODY]
-    np.testing.assert_allclose(sim.model.body_inertia.numpy()[robot.TRUNK_BODY], expected, rtol=1e-6)
+    assert dataclasses.asdict(SimConfig())["robot_inertia"] == "pybullet"
+    for inertia in ("pybullet", "urdf"):
+        sim = A1Sim(1, config=SimConfig(robot_inertia=inertia))
+        expected = _model(inertia).body_inertia.numpy()[robot.TRUNK_BODY]
+        np.testing.assert_allclose(sim.model.body_inertia.numpy()[robot.TRUNK_BODY], expected, rtol=1e-6)
+    default = A1Sim(1).model.body_inertia.numpy()[robot.TRUNK_BODY]
+    np.testing.assert_allclose(default, _model("pybullet").body_inertia.numpy()[robot.TRUNK_BODY], rtol=1e-6)
 
 
 def test_unknown_inertia_source_raises():
