@@ -6,8 +6,8 @@ parameters and 12 residual joint offsets:
 ===========  =====================  =====================================================
 action       TG parameter            range (affine map of [-1, 1])
 ===========  =====================  =====================================================
-0            frequency f             [2, 5] Hz
-1            amplitude I             [0, 2.4]
+0            frequency f             [1.5, 4.5] Hz
+1            amplitude I             [0, 2]
 2            walking height h        [-0.4, 0.2] (leg extension, rad of knee)
 3 .. 14      residuals               [-0.4, 0.4] rad per joint
 ===========  =====================  =====================================================
@@ -25,9 +25,9 @@ backward), positive ``extend`` straightens the knee and lengthens the leg, and t
 half of it so the foot stays under the hip. The joint target is the TG output plus the
 residual, clipped to the joint limits. With ``I = 0``, ``h = 0`` and zero residuals it is
 the standing pose ``[0, 0.9, -1.8]`` per leg. The ranges are centred on a fast open-loop trot
-(``f = 3.5`` Hz, ``I = 1.2``, ``h = -0.1``: 0.93 m/s with zero residuals in ``python -m
-benchmarks.pmtg_sweep`` under the default foot-ground friction of 0.5, its six grid neighbours
-upright at 0.58-0.94 m/s), so a policy whose actions start near zero starts from a running gait.
+(``f = 3`` Hz, ``I = 1``, ``h = -0.1``: 0.87 m/s with zero residuals in ``python -m
+benchmarks.pmtg_sweep`` under the default ``SimConfig``, its six grid neighbours upright at
+0.46-0.96 m/s), so a policy whose actions start near zero starts from a running gait.
 The TG state observation is ``((cos phi + 1) / 2, (sin phi + 1) / 2)``.
 """
 
@@ -48,9 +48,9 @@ TG_STATE_DIM = 2
 class PMTGConfig:
     """Ranges of the trajectory generator's parameters and of the residuals."""
 
-    frequency: tuple[float, float] = (2.0, 5.0)
+    frequency: tuple[float, float] = (1.5, 4.5)
     """Gait frequency range [Hz]."""
-    amplitude: tuple[float, float] = (0.0, 2.4)
+    amplitude: tuple[float, float] = (0.0, 2.0)
     """Swing amplitude range I [-] (hip swing of 0.5 I rad, lift of 0.9 I)."""
     height: tuple[float, float] = (-0.4, 0.2)
     """Walking height range h: leg extension [rad of knee]."""
