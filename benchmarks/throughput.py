@@ -48,8 +48,9 @@ class Args:
     """Timed policy steps (of 10 physics steps each) per measurement."""
     warmup_steps: int = 2
     """Untimed policy steps before each measurement (kernel loading, graph capture)."""
-    reference_steps: int = 2000
-    """Timed 1 ms steps of the single-robot PyBullet and MuJoCo C references."""
+    reference_steps: int = 20000
+    """Timed 1 ms steps of the single-robot PyBullet and MuJoCo C references (20 s of robot
+    time; with 2,000 the PyBullet figure varied from 18k to 22k steps/s between runs)."""
     contacts: Literal["mujoco", "newton", "both"] = "newton"
     """Contact detection: MuJoCo Warp's own, Newton's CollisionPipeline, or time both."""
     skip_references: bool = False

@@ -70,8 +70,8 @@ class PipelineArgs(RunOptions):
 PRESETS: dict[str, tuple[str, PipelineArgs]] = {
     "cpu": (
         "The settings of the CPU run in the README (hours on 2 cores): populations 4 / 2 / 2 "
-        "of 128 envs, 200 / 40 / 40 iterations, the baseline with 1 member.",
-        PipelineArgs(),
+        "of 128 envs, 200 / 40 / 40 iterations, the baseline with 1 member, 2 workers.",
+        PipelineArgs(workers=2),
     ),
     "smoke": (
         "A few minutes on a CPU, to try the pipeline: populations 4 / 2 / 2 of 8 envs, "

@@ -1,0 +1,110 @@
+"""Per-member random streams, member-first states, and a population split over two workers."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from agile_newton.seeding import MemberStreams, member_seed
+from agile_newton.task import make_task
+from train import stage
+from train.plot import read_metrics
+from train.worker import concat_member_states, slice_member_state, split_members
+
+TIMING = ("iteration_s", "update_s")
+
+
+def test_a_member_draws_the_same_whatever_its_block():
+    whole = MemberStreams(7, range(4), purpose="course", device="cpu")
+    tail = MemberStreams(7, range(2, 4), purpose="course", device="cpu")
+    assert torch.equal(whole.rand(5)[2:], tail.rand(5))
+    assert torch.equal(whole.randn(3, 2)[2:], tail.randn(3, 2))
+
+
+def test_streams_differ_by_member_purpose_and_seed():
+    seeds = {member_seed(0, 0, "a"), member_seed(0, 1, "a"), member_seed(0, 0, "b"), member_seed(1, 0, "a")}
+    assert len(seeds) == 4
+
+
+def test_stream_state_round_trips():
+    streams = MemberStreams(3, range(2), purpose="ppo", device="cpu")
+    state = streams.get_state()
+    first = streams.rand(4)
+    streams.set_state(state)
+    assert torch.equal(streams.rand(4), first)
+    with pytest.raises(ValueError, match="streams"):
+        streams.set_state(state[:1])
+
+
+def test_split_members_covers_the_population_in_order():
+    assert split_members(5, 2) == [range(0, 2), range(2, 5)]
+    assert [len(r) for r in split_members(4, 4)] == [1, 1, 1, 1]
+    with pytest.raises(ValueError, match="workers"):
+        split_members(2, 3)
+
+
+def test_member_states_concatenate_and_slice_back():
+    state = {"a": torch.arange(6.0).view(3, 2), "b": [torch.arange(3), {"c": torch.zeros(3, 1)}], "n": 5}
+    parts = [slice_member_state(state, r) for r in (range(0, 1), range(1, 3))]
+    joined = concat_member_states(parts)
+    assert torch.equal(joined["a"], state["a"]) and torch.equal(joined["b"][0], state["b"][0])
+    assert joined["n"] == 5
+
+
+def _short_task(s, course="gap"):
+    return dataclasses.replace(make_task(s, course), episode_seconds=0.05)
+
+
+def _run(tmp_path, monkeypatch, workers: int):
+    monkeypatch.setattr(stage, "make_task", _short_task)
+    run_dir = tmp_path / f"workers_{workers}"
+    stage.main(
+        ["--stage", "1", "--num-envs", "8", "--population", "4", "--iterations", "3",
+         "--workers", str(workers), "--ppo.num-steps-per-env", "8", "--ppo.num-learning-epochs", "1",
+         "--ppo.num-mini-batches", "1", "--eval-envs-per-member", "2", "--run-dir", str(run_dir)]
+    )
+    return run_dir / "stage_1"
+
+
+def test_two_workers_train_the_members_as_one_does(tmp_path, monkeypatch):
+    one, two = _run(tmp_path, monkeypatch, 1), _run(tmp_path, monkeypatch, 2)
+    a, b = read_metrics(one / "metrics.csv").columns, read_metrics(two / "metrics.csv").columns
+    assert a.keys() == b.keys()
+    for key in a:
+        if key in TIMING:
+            continue
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-4, atol=1e-5, err_msg=key)
+    assert np.isfinite(a["train_return"]).any()  # episodes of 5 steps finished, so returns were compared
+    best_a, best_b = (torch.load(d / "best.pt", weights_only=False) for d in (one, two))
+    assert best_a["member"] == best_b["member"]
+    np.testing.assert_allclose(best_a["mentor"], best_b["mentor"])
+    last_a, last_b = (torch.load(d / "last.pt", weights_only=False) for d in (one, two))
+    for key, value in last_a["trainer"]["actor_critic"].items():
+        torch.testing.assert_close(value, last_b["trainer"]["actor_critic"][key], rtol=1e-4, atol=1e-5)
+    summary_a = (one / "summary.json").read_text()
+    assert '"workers": 1' in summary_a and '"workers": 2' in (two / "summary.json").read_text()
+
+
+def test_resume_with_another_worker_count_continues_the_same_run(tmp_path, monkeypatch):
+    """A checkpoint holds the whole population's state, however many workers wrote it."""
+    run_dir = _run(tmp_path, monkeypatch, 2)
+    saved = torch.load(run_dir / "last.pt", weights_only=False)
+    assert saved["trainer"]["streams"].shape[0] == 4
+    assert all(v.shape[0] == 4 for v in saved["trainer"]["actor_critic"].values())
+    stage.main(
+        ["--stage", "1", "--num-envs", "8", "--population", "4", "--iterations", "4", "--workers", "1",
+         "--ppo.num-steps-per-env", "8", "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1",
+         "--eval-envs-per-member", "2", "--run-dir", str(run_dir.parent), "--resume"]
+    )
+    c = read_metrics(run_dir / "metrics.csv").columns
+    assert sorted(set(c["iteration"].tolist())) == [0, 1, 2, 3, 4]
+    assert not math.isnan(float(c["eval_return"][-1]))
+
+
+def test_more_workers_than_members_is_one_error_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        stage.main(["--num-envs", "4", "--population", "2", "--workers", "3", "--run-dir", str(tmp_path)])
+    assert exit_info.value.code == 2
+    assert "--workers" in capsys.readouterr().err
