@@ -39,7 +39,7 @@ from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY
 from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
-from .task import CHECKPOINT_WALKING_HEIGHT, DEFAULT_MENTOR, TaskConfig
+from .task import CHECKPOINT_WALKING_HEIGHT, CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, TaskConfig
 
 OBS_LAYOUT: dict[str, tuple[int, int]] = {}
 _start = 0
@@ -59,6 +59,9 @@ GOAL_DUMMY = (0.0, 0.0, 0.0)
 """Values that replace the goal vector when the mentor observation is dropped out."""
 TRACK_END_HEIGHT = CHECKPOINT_WALKING_HEIGHT
 """Height of the end-of-track target [m]."""
+FOOT_CONTACT_CLEARANCE = 0.01
+"""A toe sphere whose bottom is within this height of the ground below it touches it [m]
+(over the gap there is no ground); no foot touching is flight."""
 
 
 def _quat_to_rpy(quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -67,6 +70,14 @@ def _quat_to_rpy(quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.
     pitch = torch.asin(torch.clamp(2.0 * (w * y - z * x), -1.0, 1.0))
     yaw = torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def _rotate(quat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate body-frame vectors ``v`` (``(..., 3)``) by ``quat`` (xyzw, ``(..., 4)``) into the world."""
+    q_vec = quat[..., :3]
+    w = quat[..., 3:4]
+    t = 2.0 * torch.cross(q_vec, v, dim=-1)
+    return v + w * t + torch.cross(q_vec, t, dim=-1)
 
 
 def _rotate_inverse(quat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -174,6 +185,15 @@ class MentorEnv:
         self.prev_action = torch.zeros(e, ACTION_DIM, device=dev)
         self.episode_return = torch.zeros(e, device=dev)
         self._track_end = torch.tensor([COURSE_LENGTH, 0.0, TRACK_END_HEIGHT], device=dev)
+        self._body_q = wp.to_torch(self.sim.body_q)
+        self._foot_body, self._foot_offset, self._foot_radius = self._toe_spheres()
+        self._max_x = torch.zeros(e, device=dev)
+        self._edge_speed = torch.full((e,), math.nan, device=dev)
+        self._flight_steps = torch.zeros(e, device=dev)
+        self._longest_flight_steps = torch.zeros(e, device=dev)
+        self._landed = torch.zeros(e, dtype=torch.bool, device=dev)
+        self._bin_edges = torch.tensor(GAP_SIZE_BINS[1:], device=dev)
+        self._reset_episode_statistics()
         self._goal_dummy = torch.tensor(GOAL_DUMMY, device=dev)
 
     # ------------------------------------------------------------------ configuration
@@ -210,6 +230,97 @@ class MentorEnv:
         cz = CHECKPOINT_WALKING_HEIGHT + self._gap_size * m[:, 2] + m[:, 3]
         return torch.stack((cx, torch.zeros_like(cx), cz), dim=1)
 
+    def _toe_spheres(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Bodies (robot-local indices), centre offsets [m] and radii [m] of the toe spheres."""
+        model = self.sim.model
+        bodies = self.sim.bodies_per_env
+        shape_body = model.shape_body.numpy()
+        spheres = np.flatnonzero(
+            (model.shape_type.numpy() == int(newton.GeoType.SPHERE))
+            & (shape_body >= 0)
+            & (shape_body < bodies)
+        )
+        dev = self.device
+        return (
+            torch.as_tensor(shape_body[spheres], dtype=torch.long, device=dev),
+            torch.as_tensor(model.shape_transform.numpy()[spheres, :3], device=dev),
+            torch.as_tensor(model.shape_scale.numpy()[spheres, 0], device=dev),
+        )
+
+    def _in_flight(self) -> torch.Tensor:
+        """``(E,)`` bool: no toe sphere within :data:`FOOT_CONTACT_CLEARANCE` of the ground below it."""
+        pose = self._body_q[:, self._foot_body]  # (E, F, 7)
+        feet = pose[..., :3] + _rotate(pose[..., 3:7], self._foot_offset.expand_as(pose[..., :3]))
+        start = self._gap_start[:, None]
+        over_gap = (feet[..., 0] > start) & (feet[..., 0] < start + self._gap_size[:, None])
+        touching = ~over_gap & (feet[..., 2] - self._foot_radius <= FOOT_CONTACT_CLEARANCE)
+        return ~touching.any(dim=1)
+
+    def _reset_episode_statistics(self) -> None:
+        p, bins, dev = self.population, len(GAP_SIZE_BINS), self.device
+        self._tally = {
+            "episodes": torch.zeros(p, device=dev),
+            "cleared": torch.zeros(p, device=dev),
+            "bin_episodes": torch.zeros(p, bins, device=dev),
+            "bin_cleared": torch.zeros(p, bins, device=dev),
+            "collected": torch.zeros(p, device=dev),
+            "edge_count": torch.zeros(p, device=dev),
+            "edge_speed_sum": torch.zeros(p, device=dev),
+            "longest_flight": torch.zeros(p, device=dev),
+        }
+
+    def _tally_finished(
+        self, done: torch.Tensor, cleared: torch.Tensor, longest_flight: torch.Tensor
+    ) -> None:
+        """Add the episodes ending in this step to their members' tallies."""
+        t, p = self._tally, self.population
+        d = done.view(p, -1).float()
+        t["episodes"] += d.sum(1)
+        t["cleared"] += (d * cleared.view(p, -1)).sum(1)
+        bins = torch.bucketize(self._gap_size, self._bin_edges, right=True)
+        one_hot = (
+            torch.nn.functional.one_hot(bins, len(GAP_SIZE_BINS)).float().view(p, -1, len(GAP_SIZE_BINS))
+        )
+        t["bin_episodes"] += (d[..., None] * one_hot).sum(1)
+        t["bin_cleared"] += ((d * cleared.view(p, -1))[..., None] * one_hot).sum(1)
+        if self.task.use_mentor:
+            t["collected"] += (d * self.collected.view(p, -1)).sum(1)
+        reached = d * torch.isfinite(self._edge_speed).view(p, -1)
+        t["edge_count"] += reached.sum(1)
+        t["edge_speed_sum"] += (reached * torch.nan_to_num(self._edge_speed).view(p, -1)).sum(1)
+        t["longest_flight"] = torch.maximum(t["longest_flight"], (d * longest_flight.view(p, -1)).amax(1))
+
+    def episode_statistics(self) -> dict[str, np.ndarray]:
+        """Per-member figures of the episodes finished since the last call (then cleared).
+
+        Returns:
+            ``(P,)`` arrays (NaN where a member finished no episode): ``episodes``,
+            ``cleared_gap_rate`` (trunk :data:`CLEAR_MARGIN` past the far edge, no fall),
+            ``checkpoint_rate`` (mentor's checkpoint collected; NaN without a mentor),
+            ``edge_speed`` (mean forward trunk speed [m/s] when the trunk reached the near edge, over
+            the episodes that did) and ``longest_flight`` (the longest span without foot contact
+            of any of them [s]); and ``cleared_gap_rate_by_size``, ``(P, bins)`` over
+            :data:`GAP_SIZE_BINS`.
+        """
+        t = {key: value.cpu().numpy().astype(np.float64) for key, value in self._tally.items()}
+        self._reset_episode_statistics()
+        with np.errstate(invalid="ignore", divide="ignore"):
+            episodes = np.where(t["episodes"] > 0, t["episodes"], np.nan)
+            return {
+                "episodes": t["episodes"],
+                "cleared_gap_rate": t["cleared"] / episodes,
+                "cleared_gap_rate_by_size": np.where(
+                    t["bin_episodes"] > 0, t["bin_cleared"] / np.maximum(t["bin_episodes"], 1.0), np.nan
+                ),
+                "checkpoint_rate": t["collected"] / episodes
+                if self.task.use_mentor
+                else np.full_like(episodes, np.nan),
+                "edge_speed": np.where(
+                    t["edge_count"] > 0, t["edge_speed_sum"] / np.maximum(t["edge_count"], 1.0), np.nan
+                ),
+                "longest_flight": np.where(t["episodes"] > 0, t["longest_flight"], np.nan),
+            }
+
     # ------------------------------------------------------------------ episode control
     def reset(self, *, seed: int | None = None) -> torch.Tensor:
         """Reset every env and return the first observations ``(E, 437)``."""
@@ -229,7 +340,10 @@ class MentorEnv:
             ``fell_into_gap``, ``fell_over``, ``nonfinite``, ``checkpoint_reached``,
             ``episode_return`` and ``episode_length`` (valid where done),
             ``forward_velocity`` [m/s] and ``trunk_x`` [m] (trunk position along the course at
-            the end of the step, before an auto-reset).
+            the end of the step, before an auto-reset); and, valid where done, ``cleared_gap``
+            (the trunk got :data:`CLEAR_MARGIN` past the far edge and the episode did not end in a
+            fall), ``edge_speed`` (forward speed when the trunk first reached the near edge [m/s],
+            NaN if it did not) and ``longest_flight`` (longest span without foot contact [s]).
         """
         if actions.shape != (self.num_envs, ACTION_DIM):
             raise ValueError(
@@ -273,8 +387,24 @@ class MentorEnv:
         reward = torch.where(finite, reward, torch.zeros_like(reward))
         self.episode_return += reward
 
+        gap_start = self._gap_start
+        first_at_edge = (x >= gap_start) & torch.isnan(self._edge_speed)
+        self._edge_speed = torch.where(first_at_edge, torch.nan_to_num(qd[:, 0]), self._edge_speed)
+        torch.maximum(self._max_x, torch.where(finite, x, self._max_x), out=self._max_x)
+        airborne = self._in_flight()
+        self._landed |= ~airborne
+        flying = airborne & finite & self._landed  # the drop at the start of an episode is no flight
+        self._flight_steps = torch.where(
+            flying, self._flight_steps + 1.0, torch.zeros_like(self._flight_steps)
+        )
+        torch.maximum(self._longest_flight_steps, self._flight_steps, out=self._longest_flight_steps)
+        fell = fell_into_gap | fell_over | ~finite
+        cleared = ~fell & (self._max_x >= gap_start + self._gap_size + CLEAR_MARGIN)
+        longest_flight = self._longest_flight_steps * self.dt
+
         self._write_observations()
         done = terminated | truncated
+        self._tally_finished(done, cleared, longest_flight)
         info = {
             "final_obs": torch.nan_to_num(self.obs.clone(), nan=0.0, posinf=0.0, neginf=0.0),
             "success": success,
@@ -286,6 +416,9 @@ class MentorEnv:
             "episode_length": self.episode_step.clone(),
             "forward_velocity": torch.nan_to_num(qd[:, 0]),
             "trunk_x": x.clone(),
+            "cleared_gap": cleared,
+            "edge_speed": self._edge_speed.clone(),
+            "longest_flight": longest_flight,
         }
         self._mask.copy_(done)
         self._reset_masked()
@@ -308,6 +441,11 @@ class MentorEnv:
         self.sim.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
         self.pmtg.reset(mask)
         self.episode_step.masked_fill_(mask, 0)
+        self._max_x.masked_fill_(mask, -math.inf)
+        self._edge_speed.masked_fill_(mask, math.nan)
+        self._flight_steps.masked_fill_(mask, 0.0)
+        self._longest_flight_steps.masked_fill_(mask, 0.0)
+        self._landed.masked_fill_(mask, False)
         self.episode_return.masked_fill_(mask, 0.0)
         self.prev_action.masked_fill_(mask[:, None], 0.0)
         self.collected.masked_fill_(mask, not self.task.use_mentor)

@@ -84,6 +84,14 @@ DEFAULT_MENTOR = (0.5, 0.0, 0.1, 0.0, 0.3)
 """A mid-range mentor: the checkpoint above the middle of the gap, 0.39 m high for 0.9 m."""
 
 
+CLEAR_MARGIN = 0.5
+"""An episode has cleared the gap when its trunk got this far past the far edge [m] and it did
+not end in a fall."""
+GAP_SIZE_BINS: tuple[float, ...] = (0.3, 0.45, 0.6, 0.75)
+"""Lower edges of the gap-size bins of :meth:`agile_newton.env.MentorEnv.episode_statistics` [m]; the last bin
+is open above, smaller gaps count in the first."""
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class TaskConfig:
     """One training or evaluation task: course, curricula, mentor use and episode rules."""

@@ -120,6 +120,7 @@ def test_summary_counts_gap_progress_whatever_the_outcome():
     assert summary["success_rate"] == summary["fell_into_gap_rate"] == summary["timeout_rate"] == 0.25
     assert summary["reached_gap_rate"] == 0.75  # all but the early fall
     assert summary["crossed_gap_rate"] == 0.5  # the success and the timeout beyond the gap
+    assert summary["cleared_gap_rate"] == 0.25  # the success; the timeout got only 0.1 m past the edge
     assert summary["mean_max_x"] == pytest.approx(3.175)
 
 

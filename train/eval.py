@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 
+from agile_newton.task import CLEAR_MARGIN
 from train import checkpoint as ckpt
 from train.episode import (
     OUTCOMES,
@@ -54,7 +55,9 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
         ``nonfinite_rate``, ``timeout_rate`` (fractions that sum to 1), ``mean_return``,
         ``std_return``, ``mean_forward_speed`` [m/s], ``mean_length`` [policy steps],
         ``reached_gap_rate`` and ``crossed_gap_rate`` (episodes whose trunk got to the gap's
-        near edge, and past its far edge, whatever the outcome) and ``mean_max_x`` [m].
+        near edge, and past its far edge, whatever the outcome), ``cleared_gap_rate`` (the trunk
+        got :data:`~agile_newton.task.CLEAR_MARGIN` past the far edge and the episode did not end
+        in a fall: a success or a timeout) and ``mean_max_x`` [m].
     """
     n = len(results.outcome)
     summary: dict[str, float | int] = {"episodes": n}
@@ -66,6 +69,9 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
     summary["mean_length"] = float(np.mean(results.length))
     summary["reached_gap_rate"] = float(np.mean(results.max_x >= results.gap_start))
     summary["crossed_gap_rate"] = float(np.mean(results.max_x >= results.gap_start + results.gap_size))
+    fell = np.isin(results.outcome, [OUTCOMES.index(o) for o in ("fell_into_gap", "fell_over", "nonfinite")])
+    cleared = (results.max_x >= results.gap_start + results.gap_size + CLEAR_MARGIN) & ~fell
+    summary["cleared_gap_rate"] = float(np.mean(cleared))
     summary["mean_max_x"] = float(np.mean(results.max_x))
     return summary
 
@@ -161,6 +167,7 @@ def format_table(result: dict) -> str:
         ("mean fwd speed", f"{result['mean_forward_speed']:.3f} m/s"),
         ("reached gap", f"{100 * result['reached_gap_rate']:5.1f} % (trunk at the near edge)"),
         ("crossed gap", f"{100 * result['crossed_gap_rate']:5.1f} % (trunk past the far edge)"),
+        ("cleared gap", f"{100 * result['cleared_gap_rate']:5.1f} % (0.5 m past the far edge, no fall)"),
         ("mean max x", f"{result['mean_max_x']:.2f} m"),
     ]
     width = max(len(name) for name, _ in rows)

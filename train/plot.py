@@ -10,7 +10,10 @@ writes into ``RUN_DIR/plots/`` (or ``--out``):
 
 * ``returns.png``: the training return (top) and the evaluation return on the end state of each
   stage's curriculum (bottom);
-* ``success.png``: the same for the success rate.
+* ``success.png``: the same for the success rate;
+* ``diagnostics.png`` (runs whose ``metrics.csv`` has them): of the training episodes, the rate
+  of clearing the gap, that rate by gap size (stage 1), the checkpoint-collected rate, the speed
+  at the gap's near edge and the longest flight.
 
 The x axis is env steps per member, the stages one after another; each stage shows the mean over
 its population with a band from the worst to the best member. The baseline starts at zero on the
@@ -30,11 +33,24 @@ from matplotlib.figure import Figure
 
 STAGE_ORDER = ("1", "2", "3")
 """Stages placed one after another on the x axis."""
-STYLE = {"1": ("stage 1", "tab:blue"), "2": ("stage 2", "tab:orange"), "3": ("stage 3", "tab:green"),
-         "baseline": ("baseline", "tab:gray")}
+STYLE = {
+    "1": ("stage 1", "tab:blue"),
+    "2": ("stage 2", "tab:orange"),
+    "3": ("stage 3", "tab:green"),
+    "baseline": ("baseline", "tab:gray"),
+}
 """Legend label and colour of every stage."""
 COLUMNS = ("iteration", "env_steps", "member", "train_return", "train_success", "eval_return", "eval_success")
 """Columns of ``metrics.csv`` that the plots read."""
+DIAGNOSTICS = (
+    ("cleared_gap", "cleared the gap", (-0.05, 1.05)),
+    ("checkpoint_rate", "checkpoint collected", (-0.05, 1.05)),
+    ("edge_speed", "speed at the near edge [m/s]", None),
+    ("longest_flight", "longest flight [s]", None),
+)
+"""Episode diagnostics columns (read where present), their axis labels and limits."""
+GAP_SIZE_PREFIX = "cleared_0"
+"""Columns of the clearing rate by gap size start with this (``cleared_0.30``, ...)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,14 +118,17 @@ def read_metrics(path: Path) -> StageMetrics:
     """
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
-        missing = [name for name in COLUMNS if name not in (reader.fieldnames or ())]
+        fields = tuple(reader.fieldnames or ())
+        missing = [name for name in COLUMNS if name not in fields]
         if missing:
             raise ValueError(f"{path} lacks the columns {', '.join(missing)}")
         rows = list(reader)
     if not rows:
         raise ValueError(f"{path} holds no rows")
+    optional = [name for name, _, _ in DIAGNOSTICS if name in fields]
+    optional += [name for name in fields if name.startswith(GAP_SIZE_PREFIX)]
     try:
-        columns = {name: np.array([float(row[name]) for row in rows]) for name in COLUMNS}
+        columns = {name: np.array([float(row[name]) for row in rows]) for name in (*COLUMNS, *optional)}
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
     return StageMetrics(columns=columns, population=len(np.unique(columns["member"])))
@@ -135,15 +154,28 @@ def _draw(ax, curve: Curve, color: str, label: str, *, dashed: bool) -> None:
     if not curve.steps.size:
         return
     if curve.steps.size == 1:
-        ax.errorbar(curve.steps, curve.mean, yerr=[curve.mean - curve.low, curve.high - curve.mean],
-                    fmt="o", color=color, capsize=3, label=label)
+        ax.errorbar(
+            curve.steps,
+            curve.mean,
+            yerr=[curve.mean - curve.low, curve.high - curve.mean],
+            fmt="o",
+            color=color,
+            capsize=3,
+            label=label,
+        )
         return
     ax.plot(curve.steps, curve.mean, "--" if dashed else "-o", color=color, label=label, markersize=3)
     ax.fill_between(curve.steps, curve.low, curve.high, color=color, alpha=0.2, linewidth=0)
 
 
-def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, path: Path,
-                ylim: tuple[float, float] | None = None) -> Path:
+def plot_metric(
+    stages: dict[str, StageMetrics],
+    metric: str,
+    *,
+    ylabel: str,
+    path: Path,
+    ylim: tuple[float, float] | None = None,
+) -> Path:
     """Write one figure: training (top) and evaluation (bottom) values of ``metric`` per stage.
 
     Args:
@@ -158,13 +190,7 @@ def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, pa
     """
     fig = Figure(figsize=(8.0, 6.5), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
-    offset = 0.0
-    offsets = {}
-    for stage in STAGE_ORDER:
-        if stage in stages:
-            offsets[stage] = offset
-            offset += stages[stage].env_steps_per_member
-    offsets["baseline"] = 0.0
+    offsets = _stage_offsets(stages)
     for ax, split, title in zip(axes, ("train", "eval"), ("Train", "Eval"), strict=True):
         for stage, metrics in stages.items():
             label, color = STYLE[stage]
@@ -184,8 +210,9 @@ def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, pa
             order = sorted(range(len(labels)), key=lambda i: rank.index(labels[i]))
             ax.legend([handles[i] for i in order], [labels[i] for i in order], loc="best", fontsize="small")
         else:
-            ax.text(0.5, 0.5, "nothing measured", transform=ax.transAxes, ha="center", va="center",
-                    color="gray")
+            ax.text(
+                0.5, 0.5, "nothing measured", transform=ax.transAxes, ha="center", va="center", color="gray"
+            )
     axes[-1].set_xlabel("env steps per member")
     axes[-1].set_xlim(left=0.0)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -193,8 +220,69 @@ def plot_metric(stages: dict[str, StageMetrics], metric: str, *, ylabel: str, pa
     return path
 
 
+def _stage_offsets(stages: dict[str, StageMetrics]) -> dict[str, float]:
+    offsets, offset = {}, 0.0
+    for stage in STAGE_ORDER:
+        if stage in stages:
+            offsets[stage] = offset
+            offset += stages[stage].env_steps_per_member
+    offsets["baseline"] = 0.0
+    return offsets
+
+
+def plot_diagnostics(stages: dict[str, StageMetrics], *, path: Path) -> Path | None:
+    """Write the episode diagnostics of every stage (``None`` when no stage has them).
+
+    Args:
+        stages: Metrics by stage name, from :func:`read_run`.
+        path: PNG file to write.
+    """
+    if not any(name in m.columns for m in stages.values() for name, _, _ in DIAGNOSTICS):
+        return None
+    offsets = _stage_offsets(stages)
+    fig = Figure(figsize=(10.0, 8.0), layout="constrained")
+    axes = fig.subplots(3, 2, sharex=True).ravel()
+    for ax, (name, label, ylim) in zip(axes, DIAGNOSTICS, strict=False):
+        for stage, metrics in stages.items():
+            if name in metrics.columns:
+                stage_label, color = STYLE[stage]
+                _draw(ax, metrics.curve(name, offset=offsets[stage]), color, stage_label, dashed=False)
+        ax.set_ylabel(label)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize="small")
+    by_size = axes[len(DIAGNOSTICS)]
+    first = stages.get("1")
+    sizes = sorted(n for n in (first.columns if first else {}) if n.startswith(GAP_SIZE_PREFIX))
+    cmap = [f"C{i}" for i in range(len(sizes))]
+    for name, color in zip(sizes, cmap, strict=True):
+        curve = first.curve(name, offset=offsets["1"])
+        if curve.steps.size:
+            by_size.plot(
+                curve.steps,
+                curve.mean,
+                "-o",
+                color=color,
+                markersize=3,
+                label=f"gap >= {name.removeprefix('cleared_')} m",
+            )
+    by_size.set_ylabel("cleared, stage 1, by gap size")
+    by_size.set_ylim(-0.05, 1.05)
+    by_size.grid(alpha=0.3)
+    if sizes:
+        by_size.legend(loc="best", fontsize="small")
+    axes[-1].axis("off")
+    for ax in axes[-2:]:
+        ax.set_xlabel("env steps per member")
+    fig.suptitle("Training episodes: population mean, band from the worst to the best member")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
 def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
-    """Write ``returns.png`` and ``success.png`` of a run directory.
+    """Write ``returns.png``, ``success.png`` and (where measured) ``diagnostics.png`` of a run directory.
 
     Args:
         run_dir: Directory with ``stage_<s>/metrics.csv`` files.
@@ -208,10 +296,12 @@ def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
     """
     stages = read_run(run_dir)
     out = run_dir / "plots" if out is None else out
-    return [
+    paths = [
         plot_metric(stages, "return", ylabel="return", path=out / "returns.png"),
         plot_metric(stages, "success", ylabel="success rate", path=out / "success.png", ylim=(-0.05, 1.05)),
     ]
+    diagnostics = plot_diagnostics(stages, path=out / "diagnostics.png")
+    return paths if diagnostics is None else [*paths, diagnostics]
 
 
 @dataclasses.dataclass(kw_only=True)

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
-from agile_newton.task import MentorRanges, Stage, TaskConfig, TaskName, make_task
+from agile_newton.task import GAP_SIZE_BINS, MentorRanges, Stage, TaskConfig, TaskName, make_task
 from train import checkpoint
 from train.ars import ARSConfig
 from train.ppo import PPOConfig
@@ -52,7 +52,16 @@ METRIC_FIELDS = (
     "progress",
     "iteration_s",
     "update_s",
+    "cleared_gap",
+    *(f"cleared_{edge:.2f}" for edge in GAP_SIZE_BINS),
+    "checkpoint_rate",
+    "edge_speed",
+    "longest_flight",
 )
+"""Columns of ``metrics.csv``. The last ones describe the training episodes that ended in the
+iteration (:meth:`agile_newton.env.MentorEnv.episode_statistics`): the rate of clearing the gap,
+by gap size (``cleared_<lower edge of the bin>``), of collecting the mentor's checkpoint, the
+mean trunk speed at the gap's near edge [m/s] and the longest flight [s]."""
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -161,7 +170,7 @@ def _initial_mentors(args: StageArgs, previous: dict | None) -> np.ndarray:
 def _write_metrics(path: Path, rows: list[dict]) -> None:
     new = not path.exists()
     with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS, restval="nan")
         if new:
             writer.writeheader()
         writer.writerows(rows)
@@ -260,6 +269,18 @@ def _evaluate(group: WorkerGroup) -> dict[str, np.ndarray]:
     return {key: group.per_member(results, key) for key in ("return_mean", "success_rate")}
 
 
+def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarray]:
+    """The episode diagnostics columns of ``metrics.csv``, ``(population,)`` each."""
+    by_size = np.concatenate([np.atleast_2d(r["cleared_gap_rate_by_size"]) for r in results])
+    return {
+        "cleared_gap": group.per_member(results, "cleared_gap_rate"),
+        **{f"cleared_{edge:.2f}": by_size[:, i] for i, edge in enumerate(GAP_SIZE_BINS)},
+        "checkpoint_rate": group.per_member(results, "checkpoint_rate"),
+        "edge_speed": group.per_member(results, "edge_speed"),
+        "longest_flight": group.per_member(results, "longest_flight"),
+    }
+
+
 def _train(args: StageArgs, run: _StageRun) -> None:
     """The training loop: one iteration of every member, its metrics and ``last.pt`` after each."""
     group = run.group
@@ -281,6 +302,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
         run.env_steps += iteration_steps
         iteration_s = time.perf_counter() - t0
         train_return = group.per_member(results, "train_return")
+        diagnostics = _diagnostics(group, results)
         train_success = group.per_member(results, "train_success")
         update_s = np.concatenate(
             [
@@ -303,6 +325,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
                 "progress": iteration / args.iterations,
                 "iteration_s": iteration_s,
                 "update_s": _float(update_s[p]),
+                **{key: _float(values[p]) for key, values in diagnostics.items()},
             }
             for p in range(args.population)
         ]

@@ -174,11 +174,14 @@ class MemberWorker:
             seed: ARS resets its envs with this seed every iteration; PPO continues its episodes.
 
         Returns:
-            Per-member ``train_return`` and ``train_success`` (NaN where unknown), and the
-            worker's ``env_steps`` and ``update_s`` (PPO update wall time; NaN for ARS).
+            Per-member ``train_return`` and ``train_success`` (NaN where unknown), the
+            per-member figures of :meth:`~agile_newton.env.MentorEnv.episode_statistics` of the
+            episodes that ended in the iteration, and the worker's ``env_steps`` and ``update_s``
+            (PPO update wall time; NaN for ARS).
         """
         if self._obs is None:
             raise RuntimeError("call start() before train_iteration()")
+        self.env.episode_statistics()  # count only this iteration's episodes
         self.env.set_progress(progress)
         before = self.env.total_env_steps
         update_s = float("nan")
@@ -193,6 +196,7 @@ class MemberWorker:
             stats = self.trainer.train_iteration(self.env, seed=seed)
             success = stats.get("success_rate", torch.full((self.spec.member_count,), float("nan")))
         return {
+            **self.env.episode_statistics(),
             "train_return": stats["return_mean"].cpu().numpy(),
             "train_success": success.cpu().numpy(),
             "env_steps": np.array(self.env.total_env_steps - before),
@@ -270,8 +274,7 @@ class WorkerGroup:
             self._started_ray = True
         remote = ray.remote(num_cpus=1)(MemberWorker)
         self.workers = [
-            remote.remote(s, mentors[r.start : r.stop])
-            for s, r in zip(specs, self.ranges, strict=True)
+            remote.remote(s, mentors[r.start : r.stop]) for s, r in zip(specs, self.ranges, strict=True)
         ]
 
     def call(self, method: str, *args, **kwargs) -> list[Any]:
