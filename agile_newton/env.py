@@ -158,6 +158,9 @@ class MentorEnv:
 
         # zero-copy views of the simulation
         self._q = wp.to_torch(self.sim.joint_q)
+        self._initial_q = wp.to_torch(self.sim.initial_q)
+        self._initial_qd = wp.to_torch(self.sim.initial_qd)
+        self._standing_start_x = self._initial_q[:, 0].clone()
         self._qd = wp.to_torch(self.sim.joint_qd)
         self._target_q = wp.to_torch(self.sim.drive.target_q)
         self._depth = wp.to_torch(self.lidar.depth)
@@ -426,15 +429,23 @@ class MentorEnv:
         return self.obs, reward, terminated, truncated, info
 
     def _reset_masked(self) -> None:
-        """Reset the envs in ``self._mask``: robot, course layout, task state."""
+        """Reset the envs in ``self._mask``: course layout, robot, task state."""
         mask = self._mask
-        self.sim.reset_envs(self._mask_wp)
         cur = self.curriculum
-        u = self.streams.rand(2, self.num_envs // self.population).transpose(0, 1).reshape(2, self.num_envs)
+        task = self.task
+        draws = 5 if task.running_start > 0.0 else 2
+        u = self.streams.rand(draws, self.num_envs // self.population).transpose(0, 1).reshape(draws, -1)
         self._new_gap_start.copy_(
             cur["gap_start_low"] + u[0] * (cur["gap_start_high"] - cur["gap_start_low"])
         )
         self._new_gap_size.copy_(cur["gap_size_low"] + u[1] * (cur["gap_size_high"] - cur["gap_size_low"]))
+        if task.running_start > 0.0:
+            (d_lo, d_hi), (v_lo, v_hi) = task.running_start_distance, task.running_start_speed
+            running = mask & (u[2] < task.running_start)
+            start_x = self._new_gap_start - (d_lo + u[3] * (d_hi - d_lo))
+            self._initial_q[:, 0] = torch.where(running, start_x, self._standing_start_x)
+            self._initial_qd[:, 0] = torch.where(running, v_lo + u[4] * (v_hi - v_lo), 0.0)
+        self.sim.reset_envs(self._mask_wp)
         self.course.apply(
             self._new_gap_start_wp, self._new_gap_size_wp, env_mask=self._mask_wp, validate=False
         )

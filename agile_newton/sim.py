@@ -81,6 +81,7 @@ class SimConfig:
 def _reset_envs_kernel(
     mask: wp.array[bool],
     initial_q: wp.array2d[float],
+    initial_qd: wp.array2d[float],
     joint_q: wp.array2d[float],
     joint_qd: wp.array2d[float],
     joint_f: wp.array2d[float],
@@ -94,7 +95,7 @@ def _reset_envs_kernel(
     for i in range(joint_q.shape[1]):
         joint_q[env, i] = initial_q[env, i]
     for i in range(joint_qd.shape[1]):
-        joint_qd[env, i] = 0.0
+        joint_qd[env, i] = initial_qd[env, i]
         joint_f[env, i] = 0.0
     for m in range(current.shape[1]):
         current[env, m] = 0.0
@@ -203,6 +204,9 @@ class A1Sim:
         self.body_q = self.state.body_q.reshape((env_count, self.bodies_per_env))
         self.body_qd = self.state.body_qd.reshape((env_count, self.bodies_per_env))
         self.initial_q = wp.clone(self.model.joint_q).reshape((env_count, coords))
+        """Per-env joint coordinates that :meth:`reset_envs` restores (the standing pose by default)."""
+        self.initial_qd = wp.zeros((env_count, dofs), dtype=float, device=self.device)
+        """Per-env joint velocities that :meth:`reset_envs` restores (at rest by default)."""
         self._graph = None
         self.reset_envs(wp.full(env_count, True, dtype=bool, device=self.device))
 
@@ -244,7 +248,7 @@ class A1Sim:
         wp.capture_launch(self._graph)
 
     def reset_envs(self, mask: wp.array) -> None:
-        """Put the envs where ``mask`` is true back at their initial pose, at rest.
+        """Put the envs where ``mask`` is true back at :attr:`initial_q` and :attr:`initial_qd`.
 
         Joint coordinates and velocities, applied forces, actuator currents and PD targets of
         those envs are reset; other envs are untouched.
@@ -260,6 +264,7 @@ class A1Sim:
             inputs=[
                 mask,
                 self.initial_q,
+                self.initial_qd,
                 self.joint_q,
                 self.joint_qd,
                 self.joint_f,

@@ -116,6 +116,15 @@ class TaskConfig:
     """Fall-over threshold on the trunk height over the course surface [m] (outside the gap)."""
     fall_height: float = -0.05
     """The trunk below this height [m] (below the course surface) has fallen into the gap."""
+    running_start: float = 0.0
+    """Fraction of episodes that start near the gap and already moving, a start-state curriculum
+    (reference state initialisation without a reference): the trunk ``running_start_distance``
+    before the near edge, moving forward at ``running_start_speed``. 0, the paper's rule, starts
+    every episode at rest at x = 0."""
+    running_start_distance: tuple[float, float] = (0.3, 0.8)
+    """Range of the running start's distance to the near edge [m] (uniform)."""
+    running_start_speed: tuple[float, float] = (0.8, 1.5)
+    """Range of the running start's forward trunk speed [m/s] (uniform)."""
 
     def curriculum_at(self, progress: float) -> dict[str, float]:
         """The curriculum values at ``progress``: bounds of gap start and size, and dropout."""
@@ -171,10 +180,12 @@ def final_task(task: TaskConfig) -> TaskConfig:
     """The end state of a task's curriculum, held fixed: the paper's per-stage evaluation task.
 
     Dropout is 0 or 1 only: a stage evaluated with checkpoint observations keeps them all
-    (stages 1, 2), one evaluated without them drops them all (stage 3, baseline).
+    (stages 1, 2), one evaluated without them drops them all (stage 3, baseline). Every episode
+    starts at rest at x = 0 (no running start).
     """
     return dataclasses.replace(
         task,
+        running_start=0.0,
         gap_start=UniformCurriculum(low=task.gap_start.low, high=fixed(task.gap_start.high.end)),
         gap_size=UniformCurriculum(low=task.gap_size.high.end, high=fixed(task.gap_size.high.end)),
         dropout=fixed(1.0 if task.dropout.end >= 0.5 else 0.0),

@@ -1,13 +1,14 @@
 """Episode diagnostics of the training env: clearing the gap, edge speed, flight, and their plot."""
 
 import csv
+import dataclasses
 import math
 
 import numpy as np
 import torch
 
 from agile_newton.env import MentorEnv
-from agile_newton.task import GAP_SIZE_BINS, TaskConfig, UniformCurriculum, fixed
+from agile_newton.task import GAP_SIZE_BINS, TaskConfig, UniformCurriculum, final_task, fixed
 from train import plot
 
 
@@ -96,3 +97,16 @@ def test_diagnostics_figure_from_metrics(tmp_path):
     paths = plot.plot_run(tmp_path)
     assert [p.name for p in paths] == ["returns.png", "success.png", "diagnostics.png"]
     assert paths[-1].read_bytes().startswith(b"\x89PNG")
+
+
+def test_running_start_puts_episodes_before_the_gap_at_speed_and_evaluations_at_rest():
+    task = dataclasses.replace(_task(2.5, 0.5, 4.0), running_start=1.0)
+    env = MentorEnv(4, task=task)
+    env.reset(seed=0)
+    x, vx = env._q[:, 0], env._qd[:, 0]
+    assert ((x >= 2.5 - 0.8) & (x <= 2.5 - 0.3)).all()
+    assert ((vx >= 0.8) & (vx <= 1.5)).all()
+    assert final_task(task).running_start == 0.0
+    standing = MentorEnv(2, task=_task(2.5, 0.5, 4.0))
+    standing.reset(seed=0)
+    assert (standing._q[:, 0] == 0.0).all() and (standing._qd[:, 0] == 0.0).all()

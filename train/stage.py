@@ -92,6 +92,9 @@ class RunOptions:
     """Simulation settings (physics step, contacts, robot inertia, PD, actuator)."""
     pmtg: PMTGConfig = PMTGConfig()
     """Trajectory-generator ranges (the action map)."""
+    running_start: float = 0.0
+    """Fraction of training episodes that start 0.3-0.8 m before the gap at 0.8-1.5 m/s (a
+    start-state curriculum; 0 is the paper's rule). Evaluations always start at rest at x = 0."""
     workers: int = 1
     """Worker processes the population is split over; 1 trains in this process, more start a
     local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
@@ -136,6 +139,8 @@ def validate(args: StageArgs) -> None:
             f"ARS needs --num-envs = population x 2 x directions = "
             f"{args.population * 2 * args.ars.num_directions}, got {args.num_envs}"
         )
+    if not 0.0 <= args.running_start <= 1.0:
+        raise ValueError(f"--running-start must be in [0, 1], got {args.running_start}")
     if not 1 <= args.workers <= args.population:
         raise ValueError(
             f"--workers must be between 1 and --population {args.population}, got {args.workers}"
@@ -206,7 +211,7 @@ def _setup(args: StageArgs) -> _StageRun:
     """Check the options and the run dir, start the workers from scratch, a warm start or ``last.pt``."""
     validate(args)
     out = args.stage_dir
-    task = make_task(args.stage, args.task)
+    task = dataclasses.replace(make_task(args.stage, args.task), running_start=args.running_start)
     previous = _previous_result(args)
     last_path = out / "last.pt"
     resumed = None
