@@ -24,6 +24,7 @@ import dataclasses
 import math
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Literal
 
@@ -38,6 +39,7 @@ from agile_newton.task import GAP_SIZE_BINS, MentorRanges, Stage, TaskConfig, Ta
 from train import checkpoint
 from train.ars import ARSConfig
 from train.ppo import PPOConfig
+from train.search import SearchConfig, plan_exploits
 from train.worker import WorkerGroup, WorkerSpec
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
@@ -84,6 +86,8 @@ class RunOptions:
     """Also evaluate every N iterations for the learning curves (0: only at the end of a stage)."""
     mentor_ranges: MentorRanges = MentorRanges()
     """Stage-1 mentor sampling ranges."""
+    search: SearchConfig = SearchConfig()
+    """Stage-1 mentor search: the paper's random draw, or population-based training."""
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(num_steps_per_env=24))
     """PPO hyperparameters."""
     ars: ARSConfig = dataclasses.field(default_factory=ARSConfig)
@@ -139,6 +143,11 @@ def validate(args: StageArgs) -> None:
             f"ARS needs --num-envs = population x 2 x directions = "
             f"{args.population * 2 * args.ars.num_directions}, got {args.num_envs}"
         )
+    args.search.validate()
+    if args.search.kind == "pbt" and args.stage != "1":
+        raise ValueError(
+            "--search.kind pbt searches stage-1 mentors; stages 2, 3 and the baseline keep theirs"
+        )
     if not 0.0 <= args.running_start <= 1.0:
         raise ValueError(f"--running-start must be in [0, 1], got {args.running_start}")
     if not 1 <= args.workers <= args.population:
@@ -181,15 +190,18 @@ def _write_metrics(path: Path, rows: list[dict]) -> None:
         writer.writerows(rows)
 
 
-def _truncate_metrics(path: Path, iterations_done: int) -> None:
-    """Drop metric rows past the checkpoint (all rows on a fresh start), so no iteration is logged twice."""
+def _truncate_log(path: Path, iterations_done: int) -> None:
+    """Drop the rows of a CSV log past the checkpoint (all on a fresh start): no iteration twice."""
     if not path.exists():
         return
     with path.open(newline="") as f:
-        rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < iterations_done]
-    path.unlink()
-    if rows:
-        _write_metrics(path, rows)
+        reader = csv.DictReader(f)
+        fields = reader.fieldnames or []
+        rows = [r for r in reader if int(r["iteration"]) < iterations_done]
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def _float(x) -> float:
@@ -205,6 +217,8 @@ class _StageRun:
     group: WorkerGroup
     start_iteration: int
     env_steps: int
+    search_returns: list[np.ndarray] = dataclasses.field(default_factory=list)
+    """Training returns of the iterations since the last PBT step."""
 
 
 def _setup(args: StageArgs) -> _StageRun:
@@ -254,9 +268,11 @@ def _setup(args: StageArgs) -> _StageRun:
                     f"{last_path} does not match these options (population, network sizes, algorithm): {exc}"
                 ) from exc
             run.start_iteration, run.env_steps = resumed["iteration"], resumed["env_steps"]
+            run.search_returns = [np.asarray(r) for r in resumed.get("search_returns", [])]
         elif previous is not None:
             group.call("load_member_state_dict", previous["policy"])
-        _truncate_metrics(out / "metrics.csv", run.start_iteration)
+        for log in ("metrics.csv", "pbt.csv"):
+            _truncate_log(out / log, run.start_iteration)
         out.mkdir(parents=True, exist_ok=True)
         checkpoint.save_json(
             {"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
@@ -284,6 +300,49 @@ def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarra
         "edge_speed": group.per_member(results, "edge_speed"),
         "longest_flight": group.per_member(results, "longest_flight"),
     }
+
+
+def _search_step(args: StageArgs, run: _StageRun, iteration: int, train_return: np.ndarray) -> None:
+    """Population-based training: every ``search.interval`` iterations the worst members take the
+    policy and a perturbed mentor of the best; each exploit is a row of ``pbt.csv``."""
+    run.search_returns.append(train_return)
+    if (iteration + 1) % args.search.interval or iteration + 1 >= args.iterations:
+        return
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a member that finished no episode: NaN
+        returns = np.nanmean(np.stack(run.search_returns), axis=0)
+    run.search_returns = []
+    group = run.group
+    mentors = np.concatenate(group.call("mentors"))
+    exploits = plan_exploits(
+        returns, mentors, config=args.search, ranges=args.mentor_ranges, seed=args.seed, iteration=iteration
+    )
+    states = {e.source: group.call_member(e.source, "member_state_dict") for e in exploits}
+    for e in exploits:
+        group.call_member(e.target, "copy_member", states[e.source], e.mentor)
+    path = run.out / "pbt.csv"
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        writer = csv.writer(f)
+        if new:
+            writer.writerow(
+                [
+                    "iteration",
+                    "target",
+                    "source",
+                    "target_return",
+                    "source_return",
+                    "m1",
+                    "m2",
+                    "m3",
+                    "m4",
+                    "m5",
+                ]
+            )
+        for e in exploits:
+            writer.writerow(
+                [iteration, e.target, e.source, returns[e.target], returns[e.source], *e.mentor.tolist()]
+            )
 
 
 def _train(args: StageArgs, run: _StageRun) -> None:
@@ -335,12 +394,15 @@ def _train(args: StageArgs, run: _StageRun) -> None:
             for p in range(args.population)
         ]
         _write_metrics(run.out / "metrics.csv", rows)
+        if args.search.kind == "pbt":
+            _search_step(args, run, iteration, train_return)
         checkpoint.save(
             {
                 "trainer": group.state_dict(),
                 "iteration": iteration + 1,
                 "env_steps": run.env_steps,
                 "mentors": np.concatenate(group.call("mentors")),
+                "search_returns": [r.tolist() for r in run.search_returns],
             },
             run.out / "last.pt",
         )

@@ -157,6 +157,13 @@ class MemberWorker:
         """Policy of the worker's member ``index`` (local index)."""
         return self.trainer.member_state_dict(index)
 
+    def copy_member(self, index: int, state: Mapping[str, Any], mentor: np.ndarray) -> None:
+        """Give member ``index`` (local) another member's policy, fresh optimiser moments and ``mentor``."""
+        self.trainer.load_member_state_dict(state, [index])
+        mentors = self.mentors()
+        mentors[index] = mentor
+        self.env.set_mentors(mentors)
+
     def mentors(self) -> np.ndarray:
         """Mentor parameters of the worker's members, ``(member_count, 5)``."""
         return self.env.mentors.cpu().numpy()

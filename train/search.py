@@ -1,0 +1,95 @@
+"""Mentor search beside the paper's random search: population-based training (PBT).
+
+The paper draws every stage-1 mentor once at random and keeps the best member at the end
+(``random``, the default). With ``pbt`` (Jaderberg et al. 2017), every ``interval``
+iterations the members are ranked by their mean training return over those iterations; each of
+the worst ``fraction`` copies the policy (network and observation statistics, with fresh
+optimiser moments) and the mentor of one of the best ``fraction`` and perturbs the mentor: each
+parameter moves by a normal step of ``mentor_noise`` times its sampling range, clipped to the
+range. The draws come from the run's seed and the iteration, so a run is repeatable and does not
+depend on the worker count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+
+from agile_newton.task import MentorRanges
+
+__all__ = ["Exploit", "SearchConfig", "plan_exploits"]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class SearchConfig:
+    """How stage 1 searches for a mentor."""
+
+    kind: Literal["random", "pbt"] = "random"
+    """``random``: the paper's, mentors drawn once; ``pbt``: population-based training."""
+    interval: int = 20
+    """PBT: iterations between two exploit steps."""
+    fraction: float = 0.25
+    """PBT: share of the population that is replaced, and share it copies from."""
+    mentor_noise: float = 0.1
+    """PBT: standard deviation of a mentor parameter's step, as a fraction of its range."""
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` for settings that cannot work, naming the option."""
+        if self.interval < 1:
+            raise ValueError(f"--search.interval must be >= 1, got {self.interval}")
+        if not 0.0 < self.fraction <= 0.5:
+            raise ValueError(f"--search.fraction must be in (0, 0.5], got {self.fraction}")
+        if not self.mentor_noise >= 0.0:
+            raise ValueError(f"--search.mentor-noise must be >= 0, got {self.mentor_noise}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Exploit:
+    """Member ``target`` takes the policy of member ``source`` and the mentor ``mentor``."""
+
+    target: int
+    source: int
+    mentor: np.ndarray
+
+
+def plan_exploits(
+    returns: np.ndarray,
+    mentors: np.ndarray,
+    *,
+    config: SearchConfig,
+    ranges: MentorRanges,
+    seed: int,
+    iteration: int,
+) -> list[Exploit]:
+    """The exploit-and-explore step of PBT.
+
+    Args:
+        returns: Mean training return of every member over the last interval, ``(P,)``; NaN
+            (no finished episode) ranks last.
+        mentors: Current mentors, ``(P, 5)``.
+        config: PBT settings.
+        ranges: Mentor sampling ranges (the perturbation scale and bounds).
+        seed: The run's seed.
+        iteration: Iteration of the step (with ``seed``, seeds the draws).
+
+    Returns:
+        One :class:`Exploit` per replaced member (none for a population below 2).
+    """
+    population = len(returns)
+    count = int(np.floor(config.fraction * population))
+    if count < 1:
+        return []
+    order = np.argsort(np.nan_to_num(returns, nan=-np.inf), kind="stable")  # worst first
+    worst, best = order[:count], order[::-1][:count]
+    rng = np.random.default_rng((seed, iteration))
+    bounds = np.array([ranges.m1, ranges.m2, ranges.m3, ranges.m4, ranges.m5], dtype=np.float64)
+    width = bounds[:, 1] - bounds[:, 0]
+    exploits = []
+    for target in worst:
+        source = int(rng.choice(best))
+        step = rng.normal(0.0, config.mentor_noise, size=5) * width
+        mentor = np.clip(mentors[source] + step, bounds[:, 0], bounds[:, 1]).astype(np.float32)
+        exploits.append(Exploit(target=int(target), source=source, mentor=mentor))
+    return exploits
