@@ -37,6 +37,7 @@ import warp as wp
 
 from agile_newton.task import Stage
 from train import checkpoint
+from train.search import SearchConfig
 from train.stage import RunOptions, StageArgs, run_stage, validate
 
 STAGES: tuple[Stage, Stage, Stage] = ("1", "2", "3")
@@ -108,6 +109,8 @@ def _stage_args(
     shared = {f.name: getattr(args, f.name) for f in dataclasses.fields(RunOptions)}
     shared["resume"] = False
     shared["workers"] = min(args.workers, population)
+    if stage != "1":  # the mentor search is stage 1's; later stages keep its best mentor
+        shared["search"] = SearchConfig()
     return StageArgs(
         **shared,
         stage=stage,
