@@ -240,9 +240,9 @@ def run_pybullet(
     as ``SimConfig`` has it) or is clipped at 12 N m (``"clip"``); PyBullet applies the result.
     """
     import pybullet as p  # noqa: PLC0415
-    import pybullet_data  # noqa: PLC0415
 
     from agile_newton.actuator import AK80_6Config, PDGains, ak80_6_step  # noqa: PLC0415
+    from benchmarks.pybullet_a1 import PyBulletA1  # noqa: PLC0415
 
     if actuator not in ("ak80-6", "clip"):
         raise ValueError(f"unknown PyBullet actuator {actuator!r}; expected 'ak80-6' or 'clip'")
@@ -250,51 +250,28 @@ def run_pybullet(
     motor = AK80_6Config()
     current = np.zeros(robot.MOTOR_COUNT)  # winding currents, the actuator state
     repeat = round(POLICY_DT / PHYSICS_DT)
-    client = p.connect(p.DIRECT)
-    try:
-        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
-        p.setGravity(0, 0, -9.81, physicsClientId=client)
-        p.setTimeStep(PHYSICS_DT, physicsClientId=client)
-        p.loadURDF("plane.urdf", physicsClientId=client)
-        flags = p.URDF_USE_INERTIA_FROM_FILE if urdf_inertia else 0
-        a1 = p.loadURDF(
-            robot.urdf_path(), [0, 0, 0.30], _yaw_quat_xyzw(yaw), flags=flags, physicsClientId=client
-        )
-        by_name = {
-            p.getJointInfo(a1, j, physicsClientId=client)[1].decode(): j
-            for j in range(p.getNumJoints(a1, physicsClientId=client))
-        }
-        joints = [by_name[n] for n in robot.JOINT_NAMES]
-        for j, q in zip(joints, robot.STANDING_POSE, strict=True):
-            p.resetJointState(a1, j, q, physicsClientId=client)
-        p.setJointMotorControlArray(a1, joints, p.VELOCITY_CONTROL, forces=[0.0] * 12, physicsClientId=client)
+    flags = p.URDF_USE_INERTIA_FROM_FILE if urdf_inertia else 0
+    with PyBulletA1(yaw=yaw, flags=flags, physics_dt=PHYSICS_DT) as a1:
 
         def policy_step(target: np.ndarray) -> None:
             for _ in range(repeat):
-                states = p.getJointStates(a1, joints, physicsClientId=client)
-                q = np.array([s[0] for s in states])
-                qd = np.array([s[1] for s in states])
+                q, qd = a1.joint_state()
                 tau = kp * (target - q) - kd * qd
                 if actuator == "ak80-6":
                     tau, current[:], _, _ = ak80_6_step(tau, qd, current, motor, PHYSICS_DT)
                 else:
                     tau = np.clip(tau, -TORQUE_LIMIT, TORQUE_LIMIT)
-                p.setJointMotorControlArray(
-                    a1, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client
-                )
-                p.stepSimulation(physicsClientId=client)
+                a1.step(tau)
 
         stand = np.asarray(robot.STANDING_POSE, dtype=np.float64)
         for _ in range(settle_steps):
             policy_step(stand)
         positions = np.zeros((len(targets) + 1, 3))
-        positions[0] = p.getBasePositionAndOrientation(a1, physicsClientId=client)[0]
+        positions[0] = a1.base_position()
         for t, target in enumerate(targets):
             policy_step(target.astype(np.float64))
-            positions[t + 1] = p.getBasePositionAndOrientation(a1, physicsClientId=client)[0]
+            positions[t + 1] = a1.base_position()
         return positions
-    finally:
-        p.disconnect(client)
 
 
 def _figures(positions: np.ndarray, yaw: float) -> dict[str, float]:

@@ -137,41 +137,17 @@ def _pd_torque(q: np.ndarray, qd: np.ndarray, kp: np.ndarray, kd: np.ndarray) ->
 
 def measure_pybullet(steps: int) -> float:
     """One A1 on a plane in PyBullet (DIRECT), PD torques from Python, 1 ms steps [steps/s]."""
-    import pybullet as p  # noqa: PLC0415
-    import pybullet_data  # noqa: PLC0415
-
     from agile_newton.actuator import PDGains  # noqa: PLC0415
+    from benchmarks.pybullet_a1 import PyBulletA1  # noqa: PLC0415
 
     kp, kd = PDGains().per_motor()
-    client = p.connect(p.DIRECT)
-    try:
-        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
-        p.setGravity(0, 0, -9.81, physicsClientId=client)
-        p.setTimeStep(1e-3, physicsClientId=client)
-        p.loadURDF("plane.urdf", physicsClientId=client)
-        a1 = p.loadURDF(robot.urdf_path(), [0, 0, 0.30], physicsClientId=client)
-        name_to_index = {
-            p.getJointInfo(a1, j, physicsClientId=client)[1].decode(): j
-            for j in range(p.getNumJoints(a1, physicsClientId=client))
-        }
-        joints = [name_to_index[n] for n in robot.JOINT_NAMES]
-        for j, q in zip(joints, robot.STANDING_POSE, strict=True):
-            p.resetJointState(a1, j, q, physicsClientId=client)
-        p.setJointMotorControlArray(a1, joints, p.VELOCITY_CONTROL, forces=[0.0] * 12, physicsClientId=client)
+    with PyBulletA1() as a1:
 
         def step():
-            states = p.getJointStates(a1, joints, physicsClientId=client)
-            q = np.array([s[0] for s in states])
-            qd = np.array([s[1] for s in states])
-            tau = _pd_torque(q, qd, kp, kd)
-            p.setJointMotorControlArray(
-                a1, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client
-            )
-            p.stepSimulation(physicsClientId=client)
+            q, qd = a1.joint_state()
+            a1.step(_pd_torque(q, qd, kp, kd))
 
         return steps / _time(step, steps=steps, warmup=100)
-    finally:
-        p.disconnect(client)
 
 
 def measure_mujoco_c(steps: int) -> float:

@@ -8,7 +8,9 @@ import pybullet as p
 import pytest
 
 from agile_newton import robot
+from agile_newton.actuator import PDGains
 from agile_newton.sim import A1Sim, SimConfig
+from benchmarks.pybullet_a1 import PyBulletA1
 
 
 def _model(inertia: str) -> newton.Model:
@@ -132,38 +134,15 @@ def _free_fall_joint_angles(inertia: str | None, steps: int = 40) -> np.ndarray:
             sim.step()
             angles.append(sim.joint_q.numpy()[0, 7:].copy())
         return np.array(angles)
-    from agile_newton.actuator import PDGains  # noqa: PLC0415
-
     kp, kd = (g.astype(np.float64) for g in PDGains().per_motor())
-    client = p.connect(p.DIRECT)
-    try:
-        p.setGravity(0, 0, -9.81, physicsClientId=client)
-        p.setTimeStep(1e-3, physicsClientId=client)
-        body = p.loadURDF(robot.urdf_path(), [0, 0, 2.0], physicsClientId=client)
-        by_name = {
-            p.getJointInfo(body, j, physicsClientId=client)[1].decode(): j
-            for j in range(p.getNumJoints(body, physicsClientId=client))
-        }
-        joints = [by_name[n] for n in robot.JOINT_NAMES]
-        for j, q in zip(joints, robot.STANDING_POSE, strict=True):
-            p.resetJointState(body, j, q, physicsClientId=client)
-        p.setJointMotorControlArray(
-            body, joints, p.VELOCITY_CONTROL, forces=[0.0] * 12, physicsClientId=client
-        )
-        angles = []
+    angles = []
+    with PyBulletA1(base_position=(0.0, 0.0, 2.0), plane=False) as a1:
         for _ in range(steps):
             for _ in range(10):
-                states = p.getJointStates(body, joints, physicsClientId=client)
-                q, qd = np.array([s[0] for s in states]), np.array([s[1] for s in states])
-                tau = np.clip(kp * (target - q) - kd * qd, -12.0, 12.0)
-                p.setJointMotorControlArray(
-                    body, joints, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=client
-                )
-                p.stepSimulation(physicsClientId=client)
-            angles.append([s[0] for s in p.getJointStates(body, joints, physicsClientId=client)])
-        return np.array(angles)
-    finally:
-        p.disconnect(client)
+                q, qd = a1.joint_state()
+                a1.step(np.clip(kp * (target - q) - kd * qd, -12.0, 12.0))
+            angles.append(a1.joint_state()[0])
+    return np.array(angles)
 
 
 def test_pybullet_inertia_swings_the_legs_as_pybullet_does():
