@@ -9,7 +9,7 @@ import torch
 
 from agile_newton.env import MentorEnv
 from agile_newton.task import GAP_SIZE_BINS, TaskConfig, UniformCurriculum, final_task, fixed
-from train import plot
+from train import plot, stage
 
 
 def _task(gap_start: float, gap_size: float, seconds: float) -> TaskConfig:
@@ -66,20 +66,7 @@ def test_flight_is_no_foot_near_the_ground():
 def test_diagnostics_figure_from_metrics(tmp_path):
     out = tmp_path / "stage_1"
     out.mkdir()
-    fields = [
-        "iteration",
-        "env_steps",
-        "member",
-        "train_return",
-        "train_success",
-        "eval_return",
-        "eval_success",
-        "cleared_gap",
-        *(f"cleared_{e:.2f}" for e in GAP_SIZE_BINS),
-        "checkpoint_rate",
-        "edge_speed",
-        "longest_flight",
-    ]
+    fields = list(stage.METRIC_FIELDS)
     with (out / "metrics.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
