@@ -226,7 +226,8 @@ class MentorEnv:
         Returns:
             ``(obs, reward, terminated, truncated, info)``; ``info`` holds per-env tensors
             ``final_obs`` (last observation before an auto-reset), ``success``,
-            ``fell_into_gap``, ``fell_over``, ``nonfinite``, ``checkpoint_reached``,
+            ``fell_into_gap``, ``fell_over``, ``nonfinite``, ``nonfinite_action`` (the action
+            held a NaN or an infinity: NaNs act as 0, infinities as +-1), ``checkpoint_reached``,
             ``episode_return`` and ``episode_length`` (valid where done),
             ``forward_velocity`` [m/s] and ``trunk_x`` [m] (trunk position along the course at
             the end of the step, before an auto-reset).
@@ -235,7 +236,9 @@ class MentorEnv:
             raise ValueError(
                 f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {tuple(actions.shape)}"
             )
-        action = torch.nan_to_num(actions.to(self.device, torch.float32), nan=0.0).clamp_(-1.0, 1.0)
+        action = actions.to(self.device, torch.float32)
+        nonfinite_action = ~torch.isfinite(action).all(dim=1)
+        action = torch.nan_to_num(action, nan=0.0).clamp_(-1.0, 1.0)
         self.pmtg.step(action, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()
@@ -281,6 +284,7 @@ class MentorEnv:
             "fell_into_gap": fell_into_gap,
             "fell_over": fell_over,
             "nonfinite": ~finite,
+            "nonfinite_action": nonfinite_action,
             "checkpoint_reached": reached,
             "episode_return": self.episode_return.clone(),
             "episode_length": self.episode_step.clone(),

@@ -23,8 +23,10 @@ from typing import Any
 import torch
 
 from agile_newton.seeding import MemberStreams
+from train.errors import OptionError
 from train.networks import ARSPolicy, load_member_state_dict, member_state_dict
 from train.normalizer import RunningNormalizer
+from train.options import POSITIVE, POSITIVE_INT, WIDTHS, check_fields, flag
 from train.rollout import VecEnv, run_first_episodes
 
 __all__ = ["ARS", "ARSConfig"]
@@ -52,6 +54,27 @@ class ARSConfig:
     horizon: int = 1000
     hidden_dims: tuple[int, ...] = (32, 32)
     observation_clip: float = 10.0
+
+    def validate(self, prefix: str = "--ars.") -> None:
+        """Raise :class:`~train.errors.OptionError`, naming the option (``prefix`` + field), for a
+        value that cannot work."""
+        check_fields(self, _ARS_RULES, prefix)
+        if self.num_top_directions > self.num_directions:
+            raise OptionError(
+                f"{flag(prefix, 'num_top_directions')} {self.num_top_directions} is above "
+                f"{flag(prefix, 'num_directions')} {self.num_directions}"
+            )
+
+
+_ARS_RULES = {
+    "step_size": POSITIVE,
+    "noise_std": POSITIVE,
+    "num_directions": POSITIVE_INT,
+    "num_top_directions": POSITIVE_INT,
+    "horizon": POSITIVE_INT,
+    "hidden_dims": WIDTHS,
+    "observation_clip": POSITIVE,
+}
 
 
 class ARS:

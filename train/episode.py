@@ -22,15 +22,18 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import typing
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 import warp as wp
 from tqdm import tqdm
 
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import SimConfig
 from agile_newton.task import Stage, TaskConfig, TaskName, UniformCurriculum, final_task, fixed, make_task
 from train import checkpoint as ckpt
 from train.ars import ARS, ARSConfig
@@ -83,6 +86,9 @@ class PolicyCheckpoint:
         config: Hyperparameters of the trainer.
         policy: The member's state (:meth:`PPO.member_state_dict` or :meth:`ARS.member_state_dict`).
         eval_return: Mean evaluation return the stage measured.
+        sim: Simulation settings it was trained with; its envs are built with them.
+        pmtg: Trajectory-generator ranges (the action map) it was trained with.
+        note: What the checkpoint records about how faithfully these settings replay it, if anything.
     """
 
     path: Path
@@ -94,6 +100,24 @@ class PolicyCheckpoint:
     config: PPOConfig | ARSConfig
     policy: dict
     eval_return: float
+    sim: SimConfig
+    pmtg: PMTGConfig
+    note: str | None = None
+
+    def env(self, num_envs: int, *, task: TaskConfig, device: str = "cpu", seed: int = 0) -> MentorEnv:
+        """A :class:`~agile_newton.env.MentorEnv` of ``num_envs`` envs with the checkpoint's mentor,
+        simulation settings and action map."""
+        from agile_newton.env import MentorEnv  # noqa: PLC0415
+
+        return MentorEnv(
+            num_envs,
+            task=task,
+            device=device,
+            seed=seed,
+            mentors=self.mentor,
+            sim_config=self.sim,
+            pmtg_config=self.pmtg,
+        )
 
     def trainer(self, device: torch.device | str) -> PPO | ARS:
         """The policy as a one-member trainer on ``device``; act with ``act_deterministic``.
@@ -160,6 +184,57 @@ def _config(algo: str, values: dict, path: Path) -> PPOConfig | ARSConfig:
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
+def config_from_dict(cls, values: Any, *, where: str) -> Any:
+    """Rebuild the (nested) dataclass ``cls`` from its :func:`dataclasses.asdict` form.
+
+    Every field must be present and no other: a saved config that lacks a field was written by
+    code that did not have the option, so what it did instead is not known.
+
+    Args:
+        cls: The dataclass.
+        values: Its saved fields (lists stand for tuples).
+        where: Where the values come from, for the error message (e.g. ``"best.pt: sim"``).
+
+    Raises:
+        CheckpointError: Unknown or missing fields, a value outside a field's choices, or values
+            the dataclass rejects.
+    """
+    if not isinstance(values, dict):
+        raise ckpt.CheckpointError(
+            f"{where} must be a dict of {cls.__name__} fields, got {type(values).__name__}"
+        )
+    types = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(names))
+    missing = [n for n in names if n not in values]
+    if unknown or missing:
+        detail = "; ".join(
+            [f"unknown fields {unknown}"] * bool(unknown) + [f"missing fields {missing}"] * bool(missing)
+        )
+        raise ckpt.CheckpointError(f"{where}: this code cannot honour the saved {cls.__name__} ({detail})")
+    kwargs = {}
+    for name in names:
+        value, kind = values[name], types[name]
+        if dataclasses.is_dataclass(kind):
+            value = config_from_dict(kind, value, where=f"{where}.{name}")
+        elif isinstance(value, list):
+            value = tuple(value)
+        if typing.get_origin(kind) is typing.Literal and value not in typing.get_args(kind):
+            raise ckpt.CheckpointError(
+                f"{where}.{name}: this code cannot honour {value!r} (one of {list(typing.get_args(kind))})"
+            )
+        kwargs[name] = value
+    try:
+        config = cls(**kwargs)
+        if callable(getattr(config, "validate", None)):
+            config.validate()
+        return config
+    except (TypeError, ValueError) as exc:
+        raise ckpt.CheckpointError(
+            f"{where}: this code cannot honour the saved {cls.__name__} ({exc})"
+        ) from None
+
+
 def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> PolicyCheckpoint:
     """Read a stage result.
 
@@ -168,7 +243,9 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
         stage: Stage to take from a run directory.
 
     Raises:
-        CheckpointError: The file is missing, unreadable or not a stage result.
+        CheckpointError: The file is missing, unreadable, unsafe or not a stage result; its policy
+            holds non-finite values; or it lacks the simulation and PMTG settings it was trained
+            with (``"sim"``, ``"pmtg"``), or holds ones this code cannot honour.
     """
     path = resolve_checkpoint(Path(source), stage=stage)
     data = ckpt.load(path)
@@ -186,6 +263,16 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
     mentor = np.asarray(data["mentor"], dtype=np.float32)
     if mentor.shape != (5,):
         raise ckpt.CheckpointError(f"{path}: mentor must have 5 values, got shape {mentor.shape}")
+    nonfinite = ckpt.nonfinite_entries(data["policy"])
+    if nonfinite or not np.isfinite(mentor).all():
+        names = ", ".join(nonfinite[:3]) + (" ..." if len(nonfinite) > 3 else "") if nonfinite else "mentor"
+        raise ckpt.CheckpointError(f"{path}: non-finite parameters ({names}); refusing to use it")
+    absent = [k for k in ("sim", "pmtg") if k not in data]
+    if absent:
+        raise ckpt.CheckpointError(
+            f"{path} does not record the simulation and PMTG settings it was trained with "
+            f"(no {' or '.join(repr(k) for k in absent)}); it cannot be replayed faithfully"
+        )
     return PolicyCheckpoint(
         path=path,
         algo=data["algo"],
@@ -196,6 +283,9 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
         config=_config(data["algo"], dict(data["config"]), path),
         policy=data["policy"],
         eval_return=float(data.get("eval_return", float("nan"))),
+        sim=config_from_dict(SimConfig, data["sim"], where=f"{path}: sim"),
+        pmtg=config_from_dict(PMTGConfig, data["pmtg"], where=f"{path}: pmtg"),
+        note=data.get("note"),
     )
 
 
@@ -243,6 +333,7 @@ class EpisodeResults:
         max_x: Farthest trunk position along the course in the episode [m].
         gap_start: Gap start of the episode [m].
         gap_size: Gap size of the episode [m].
+        nonfinite_actions: Policy steps whose action held a NaN or an infinity.
     """
 
     outcome: np.ndarray
@@ -252,6 +343,7 @@ class EpisodeResults:
     max_x: np.ndarray
     gap_start: np.ndarray
     gap_size: np.ndarray
+    nonfinite_actions: np.ndarray
 
     @staticmethod
     def concatenate(parts: list[EpisodeResults]) -> EpisodeResults:
@@ -420,6 +512,7 @@ def run_episodes(
     outcome = torch.full((e,), OUTCOMES.index("timeout"), dtype=torch.long, device=dev)
     speed_sum = torch.zeros(e, device=dev)
     max_x = torch.full((e,), -math.inf, device=dev)
+    nonfinite_actions = torch.zeros(e, dtype=torch.long, device=dev)
     bar = tqdm(
         total=env.max_episode_steps,
         desc=desc,
@@ -441,6 +534,7 @@ def run_episodes(
             recorder.step(info)
         speed_sum.add_(torch.where(alive, info["forward_velocity"], 0.0))
         torch.maximum(max_x, torch.where(alive, info["trunk_x"], -math.inf), out=max_x)
+        nonfinite_actions.add_(alive & info["nonfinite_action"])
         ended = alive & done
         for name in OUTCOMES[:-1]:  # a timeout is the default
             outcome.masked_fill_(ended & info[name], OUTCOMES.index(name))
@@ -458,6 +552,7 @@ def run_episodes(
         max_x=max_x.cpu().numpy(),
         gap_start=layout["gap_start"].cpu().numpy(),
         gap_size=layout["gap_size"].cpu().numpy(),
+        nonfinite_actions=nonfinite_actions.cpu().numpy(),
     )
 
 
@@ -477,9 +572,7 @@ def record_episode(
         ``(record, env)``: the :class:`EpisodeRecord` and the env (its ``sim.model`` describes
         the bodies and shapes the poses refer to).
     """
-    from agile_newton.env import MentorEnv  # noqa: PLC0415
-
-    env = MentorEnv(1, task=task, device=device, seed=seed, mentors=policy.mentor)
+    env = policy.env(1, task=task, device=device, seed=seed)
     trainer = policy.trainer(env.device)
     recorder = EpisodeRecorder()
     results = run_episodes(env, trainer.act_deterministic, seed=seed, recorder=recorder, desc=desc)

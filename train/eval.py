@@ -54,7 +54,9 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
         ``nonfinite_rate``, ``timeout_rate`` (fractions that sum to 1), ``mean_return``,
         ``std_return``, ``mean_forward_speed`` [m/s], ``mean_length`` [policy steps],
         ``reached_gap_rate`` and ``crossed_gap_rate`` (episodes whose trunk got to the gap's
-        near edge, and past its far edge, whatever the outcome) and ``mean_max_x`` [m].
+        near edge, and past its far edge, whatever the outcome), ``mean_max_x`` [m], and
+        ``nonfinite_action_steps`` and ``nonfinite_action_episodes`` (policy steps, and episodes,
+        with a NaN or infinite action; the env acts on such an action as if it were finite).
     """
     n = len(results.outcome)
     summary: dict[str, float | int] = {"episodes": n}
@@ -67,6 +69,8 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
     summary["reached_gap_rate"] = float(np.mean(results.max_x >= results.gap_start))
     summary["crossed_gap_rate"] = float(np.mean(results.max_x >= results.gap_start + results.gap_size))
     summary["mean_max_x"] = float(np.mean(results.max_x))
+    summary["nonfinite_action_steps"] = int(np.sum(results.nonfinite_actions))
+    summary["nonfinite_action_episodes"] = int(np.count_nonzero(results.nonfinite_actions))
     return summary
 
 
@@ -84,19 +88,19 @@ def evaluate(args: EvalArgs) -> dict:
         ValueError: Bad options.
         CheckpointError: Missing or unreadable checkpoint.
     """
-    from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps --help fast)
-
     if args.episodes <= 0:
         raise ValueError(f"--episodes must be positive, got {args.episodes}")
     if args.num_envs <= 0:
         raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
     policy = load_checkpoint(args.checkpoint, stage=args.stage)
+    if args.json is not None:
+        ckpt.check_writable(args.json.parent, what="--json directory")
     stage = args.stage or policy.stage
     course = args.task or policy.task
     task = evaluation_task(stage, course, episode_seconds=args.episode_seconds)
     batch = min(args.episodes, args.num_envs)
     batches = math.ceil(args.episodes / batch)
-    env = MentorEnv(batch, task=task, device=args.device, seed=args.seed, mentors=policy.mentor)
+    env = policy.env(batch, task=task, device=args.device, seed=args.seed)
     trainer = policy.trainer(env.device)
     parts = [
         run_episodes(
@@ -162,6 +166,10 @@ def format_table(result: dict) -> str:
         ("reached gap", f"{100 * result['reached_gap_rate']:5.1f} % (trunk at the near edge)"),
         ("crossed gap", f"{100 * result['crossed_gap_rate']:5.1f} % (trunk past the far edge)"),
         ("mean max x", f"{result['mean_max_x']:.2f} m"),
+        (
+            "non-finite act",
+            f"{result['nonfinite_action_steps']} steps in {result['nonfinite_action_episodes']} episodes",
+        ),
     ]
     width = max(len(name) for name, _ in rows)
     return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
@@ -174,12 +182,16 @@ def main(argv: list[str] | None = None) -> None:
     wp.config.log_level = wp.LOG_WARNING
     try:
         result = evaluate(args)
-        if args.json is not None:
-            ckpt.save_json(result, args.json)
     except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    print(format_table(result))
+    print(format_table(result), flush=True)  # before the JSON: a failed write must not lose the results
+    if args.json is not None:
+        try:
+            ckpt.save_json(result, args.json)
+        except OSError as exc:
+            print(f"error: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
+            raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -8,8 +8,9 @@ Example::
 The graph maps ``obs`` (``batch x 437`` float32, the env's raw observation; layout in
 :mod:`agile_newton.env`) to ``action`` (``batch x 15`` float32): the deterministic action (the
 Gaussian mean for PPO, the unperturbed policy for ARS), clipped to [-1, 1] as the env applies
-it. After writing, the file is run with onnxruntime on random observations and compared with
-the torch policy; the export fails if they differ by more than ``--tolerance``. The model's
+it. The file is written to a temporary name, run with onnxruntime on random observations and
+compared with the torch policy; only if they differ by at most ``--tolerance`` is it renamed into
+place (a failed export leaves an existing file as it was). The model's
 metadata holds the algorithm, stage, task, mentor and observation layout (JSON).
 """
 
@@ -17,7 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +108,7 @@ def export_onnx(
         The largest absolute difference between onnxruntime and torch actions.
 
     Raises:
-        ValueError: The outputs differ by more than ``tolerance``.
+        ValueError: The outputs differ by more than ``tolerance`` (``path`` is left as it was).
     """
     import onnx  # noqa: PLC0415
     import onnxruntime  # noqa: PLC0415
@@ -126,15 +129,31 @@ def export_onnx(
         "action": "PMTG parameters and joint residuals in [-1, 1] (agile_newton.pmtg)",
     })
     path.parent.mkdir(parents=True, exist_ok=True)
-    onnx.save(model, str(path))
-
-    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    (actions,) = session.run(["action"], {"obs": obs.numpy()})
-    expected = trainer.act_deterministic(obs).clamp(-1.0, 1.0).numpy()
-    error = float(np.abs(actions - expected).max())
-    if not error <= tolerance:
-        raise ValueError(f"{path}: onnxruntime and torch actions differ by {error:.3g} > {tolerance:g}")
+    # checked in a temporary file, renamed into place only if it passes: a failed export keeps the old file
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        onnx.save(model, tmp)
+        session = onnxruntime.InferenceSession(tmp, providers=["CPUExecutionProvider"])
+        (actions,) = session.run(["action"], {"obs": obs.numpy()})
+        expected = trainer.act_deterministic(obs).clamp(-1.0, 1.0).numpy()
+        error = float(np.abs(actions - expected).max())
+        if not error <= tolerance:
+            raise ValueError(
+                f"{path}: onnxruntime and torch actions differ by {error:.3g} > {tolerance:g}; not written"
+            )
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return error
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def main(argv: list[str] | None = None) -> None:

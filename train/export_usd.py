@@ -34,6 +34,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from agile_newton.course import GAP_SIZE, GAP_START, check_gap
 from scenes.make_scenes import write_scene
+from train import checkpoint
 from train.episode import (
     EpisodeOptions,
     EpisodeRecord,
@@ -234,6 +235,7 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
     course = args.task or policy.task
     gap_size = GAP_SIZE[course] if args.gap_size is None else args.gap_size
     check_gap(args.gap_start, gap_size)
+    checkpoint.check_writable(args.out.parent, what="--out directory")  # before the episode runs
     task = evaluation_task(
         args.stage or policy.stage,
         course,

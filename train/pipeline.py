@@ -15,7 +15,9 @@ mentor) in ``RUN_DIR/stage_baseline/`` for at least as many env steps per member
 way through the three stages took (the x axis of the paper's learning curves).
 
 ``--resume`` keeps the stages that finished (they hold a ``summary.json``), continues an
-interrupted one from its ``last.pt`` and runs the rest. ``RUN_DIR/summary.json`` collects the
+interrupted one from its ``last.pt`` and runs the rest; it refuses options that differ from the
+ones the run's stages were trained with (``--workers`` and ``--ray-address`` may change, and the
+iterations of the stage that was interrupted may grow). ``RUN_DIR/summary.json`` collects the
 stage summaries.
 
 Presets (the first argument; every option can be overridden after it): ``cpu`` (the defaults)
@@ -37,7 +39,16 @@ import warp as wp
 
 from agile_newton.task import Stage
 from train import checkpoint
-from train.stage import RunOptions, StageArgs, run_stage, validate
+from train.errors import OptionError, UserError
+from train.stage import (
+    RunOptions,
+    StageArgs,
+    check_same_run,
+    close_progress_bars,
+    resume_hint,
+    run_stage,
+    validate,
+)
 
 STAGES: tuple[Stage, Stage, Stage] = ("1", "2", "3")
 """The stages of the pipeline, in order."""
@@ -149,18 +160,18 @@ def baseline_iterations(summaries: list[dict], *, steps_per_iteration: int) -> i
 
 
 def validate_pipeline(args: PipelineArgs) -> None:
-    """Raise ``ValueError`` for options that cannot work, before anything is trained."""
+    """Raise :class:`~train.errors.OptionError` for options that cannot work, before anything is trained."""
     for name, values in (("population", args.population), ("iterations", args.iterations)):
         if min(values) <= 0:
-            raise ValueError(f"--{name} must be positive for every stage, got {' '.join(map(str, values))}")
+            raise OptionError(f"--{name} must be positive for every stage, got {' '.join(map(str, values))}")
     for name, value in (
         ("envs-per-member", args.envs_per_member),
         ("baseline-population", args.baseline_population),
     ):
         if value <= 0:
-            raise ValueError(f"--{name} must be positive, got {value}")
+            raise OptionError(f"--{name} must be positive, got {value}")
     if args.algo == "ars" and args.envs_per_member != 2 * args.ars.num_directions:
-        raise ValueError(
+        raise OptionError(
             f"ARS needs --envs-per-member = 2 x directions = {2 * args.ars.num_directions}, "
             f"got {args.envs_per_member}"
         )
@@ -181,7 +192,13 @@ def _run_or_keep(stage: StageArgs, *, resume: bool) -> dict:
     """Run one stage, or with ``resume`` keep a finished one and continue an interrupted one."""
     summary_path = stage.stage_dir / "summary.json"
     if resume and summary_path.is_file():
-        return _load_summary(summary_path)
+        summary = _load_summary(summary_path)
+        config_path = stage.stage_dir / "config.json"
+        saved = _load_summary(config_path).get("args") if config_path.is_file() else None
+        if not isinstance(saved, dict):
+            raise checkpoint.CheckpointError(f"--resume: {config_path} records no readable options")
+        check_same_run(saved, stage, where=config_path, extend=False)
+        return summary
     return run_stage(dataclasses.replace(stage, resume=resume and (stage.stage_dir / "last.pt").is_file()))
 
 
@@ -215,9 +232,14 @@ def main(argv: list[str] | None = None) -> None:
     wp.config.log_level = wp.LOG_WARNING
     try:
         summaries = run_pipeline(args)
-    except (ValueError, checkpoint.CheckpointError) as exc:
+    except UserError as exc:
+        close_progress_bars()
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
+    except KeyboardInterrupt:
+        close_progress_bars()
+        print(resume_hint("train.pipeline", argv), file=sys.stderr)
+        raise SystemExit(130) from None
     for stage, summary in summaries.items():
         print(
             f"stage {stage}: best member {summary['best_member']} eval return "

@@ -31,8 +31,10 @@ from typing import Any, Literal
 import torch
 
 from agile_newton.seeding import MemberStreams
+from train.errors import OptionError
 from train.networks import PopulationActorCritic, load_member_state_dict, member_state_dict
 from train.normalizer import RunningNormalizer
+from train.options import NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT, WIDTHS, check_fields, flag
 from train.rollout import VecEnv, run_first_episodes
 
 __all__ = [
@@ -100,6 +102,40 @@ class PPOConfig:
     proprio_hidden_dims: tuple[int, ...] = (128, 64)
     policy_hidden_dims: tuple[int, ...] = (256, 128)
     value_hidden_dims: tuple[int, ...] = (512, 256)
+
+    def validate(self, prefix: str = "--ppo.") -> None:
+        """Raise :class:`~train.errors.OptionError`, naming the option (``prefix`` + field), for a
+        value that cannot work."""
+        check_fields(self, _PPO_RULES, prefix)
+        if self.min_learning_rate > self.max_learning_rate:
+            raise OptionError(
+                f"{flag(prefix, 'min_learning_rate')} {self.min_learning_rate:g} is above "
+                f"{flag(prefix, 'max_learning_rate')} {self.max_learning_rate:g}"
+            )
+
+
+_PPO_RULES = {
+    "num_steps_per_env": POSITIVE_INT,
+    "num_learning_epochs": POSITIVE_INT,
+    "num_mini_batches": POSITIVE_INT,
+    "clip_param": POSITIVE,
+    "gamma": UNIT,
+    "lam": UNIT,
+    "value_loss_coef": NON_NEGATIVE,
+    "entropy_coef": NON_NEGATIVE,
+    "learning_rate": POSITIVE,
+    "schedule": ("adaptive or fixed", lambda v: v in ("adaptive", "fixed")),
+    "desired_kl": POSITIVE,
+    "min_learning_rate": POSITIVE,
+    "max_learning_rate": POSITIVE,
+    "max_grad_norm": POSITIVE,
+    "observation_clip": POSITIVE,
+    "init_noise_std": POSITIVE,
+    "lidar_hidden_dims": WIDTHS,
+    "proprio_hidden_dims": WIDTHS,
+    "policy_hidden_dims": WIDTHS,
+    "value_hidden_dims": WIDTHS,
+}
 
 
 def _member_view(x: torch.Tensor, ndim: int) -> torch.Tensor:
@@ -339,6 +375,8 @@ class PPO:
         )
         self.streams = MemberStreams(seed, members, purpose="ppo", device=self.device)
         """Per-member streams of the action noise and the minibatch order."""
+        self.last_update: dict[str, torch.Tensor] | None = None
+        """The metrics :meth:`update` returned last (``None`` before the first update)."""
         self._episode_return = torch.zeros(self.num_envs, device=self.device)
         self._episode_length = torch.zeros(self.num_envs, device=self.device)
         self._reset_episode_statistics()
@@ -508,6 +546,7 @@ class PPO:
         result = {key: value / num_updates for key, value in totals.items()}
         result["learning_rate"] = self.learning_rate
         result["action_std"] = self.actor_critic.action_std.detach().mean(dim=1)
+        self.last_update = result
         return result
 
     def _learn_minibatch(self, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:

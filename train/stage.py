@@ -13,15 +13,23 @@ evaluated on the end state of the stage's curriculum; the best one becomes the s
 
 Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``metrics.csv``
 (per member and iteration, with the iteration's wall time and, for PPO, the update's share
-of it in seconds), ``last.pt`` (full trainer state, for ``--resume``), ``best.pt``
-(the best member's policy, normaliser, mentor and config) and ``summary.json``.
+of it in seconds), ``last.pt`` (full trainer state and the options, for ``--resume``), ``best.pt``
+(the best member's policy, normaliser, mentor, config and the simulation and PMTG settings) and
+``summary.json``.
+
+``--resume`` continues from ``last.pt`` with the options the run was started with: it refuses
+any other option that would change the results (naming it); ``--iterations`` may only grow, and
+``--workers`` and ``--ray-address`` may change. Training stops with an error when a member's
+loss or parameters become non-finite; ``last.pt`` then keeps the last finite iteration.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -37,10 +45,13 @@ from agile_newton.sim import SimConfig
 from agile_newton.task import MentorRanges, Stage, TaskConfig, TaskName, make_task
 from train import checkpoint
 from train.ars import ARSConfig
+from train.errors import OptionError, TrainingError, UserError
 from train.ppo import PPOConfig
 from train.worker import WorkerGroup, WorkerSpec
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
+RESUME_MAY_CHANGE = ("resume", "workers", "ray_address", "run_dir")
+"""Options a resumed run may give differently (they do not change its results)."""
 METRIC_FIELDS = (
     "iteration",
     "env_steps",
@@ -111,28 +122,132 @@ class StageArgs(RunOptions):
 
 
 def validate(args: StageArgs) -> None:
-    """Raise ``ValueError`` for options that cannot work."""
+    """Raise :class:`~train.errors.OptionError` (a ``ValueError``) for options that cannot work."""
     if args.num_envs <= 0:
-        raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
+        raise OptionError(f"--num-envs must be positive, got {args.num_envs}")
     if args.population <= 0:
-        raise ValueError(f"--population must be positive, got {args.population}")
+        raise OptionError(f"--population must be positive, got {args.population}")
     if args.num_envs % args.population:
-        raise ValueError(f"--population {args.population} does not divide --num-envs {args.num_envs}")
+        raise OptionError(f"--population {args.population} does not divide --num-envs {args.num_envs}")
     if args.iterations <= 0:
-        raise ValueError(f"--iterations must be positive, got {args.iterations}")
+        raise OptionError(f"--iterations must be positive, got {args.iterations}")
     if args.eval_envs_per_member <= 0:
-        raise ValueError(f"--eval-envs-per-member must be positive, got {args.eval_envs_per_member}")
+        raise OptionError(f"--eval-envs-per-member must be positive, got {args.eval_envs_per_member}")
+    if args.eval_every < 0:
+        raise OptionError(f"--eval-every must be >= 0, got {args.eval_every}")
+    if args.seed < 0:
+        raise OptionError(f"--seed must be >= 0, got {args.seed}")
+    args.ppo.validate()
+    args.ars.validate()
+    samples = args.ppo.num_steps_per_env * (args.num_envs // args.population)
+    if args.algo == "ppo" and args.ppo.num_mini_batches > samples:
+        raise OptionError(
+            f"--ppo.num-mini-batches {args.ppo.num_mini_batches} is more than the {samples} samples per "
+            "member and iteration (--ppo.num-steps-per-env x envs per member)"
+        )
+    _validate_sim(args.sim)
+    try:
+        wp.get_device(args.device)
+    except (RuntimeError, ValueError, KeyError):
+        available = ", ".join(str(d) for d in wp.get_devices())
+        raise OptionError(f"--device {args.device!r} is not available (available: {available})") from None
     if args.algo == "ars" and args.num_envs != args.population * 2 * args.ars.num_directions:
-        raise ValueError(
+        raise OptionError(
             f"ARS needs --num-envs = population x 2 x directions = "
             f"{args.population * 2 * args.ars.num_directions}, got {args.num_envs}"
         )
     if not 1 <= args.workers <= args.population:
-        raise ValueError(
+        raise OptionError(
             f"--workers must be between 1 and --population {args.population}, got {args.workers}"
         )
     if args.stage == "baseline" and args.algo != "ppo":
-        raise ValueError("the baseline trains with PPO (--algo ppo)")
+        raise OptionError("the baseline trains with PPO (--algo ppo)")
+
+
+def _validate_sim(sim: SimConfig) -> None:
+    """The simulation settings A1Sim would reject, as option errors before any world is built."""
+    if not (math.isfinite(sim.physics_dt) and sim.physics_dt > 0):
+        raise OptionError(f"--sim.physics-dt must be positive, got {sim.physics_dt}")
+    for name in ("action_repeat", "njmax", "nconmax"):
+        if getattr(sim, name) < 1:
+            raise OptionError(f"--sim.{name.replace('_', '-')} must be >= 1, got {getattr(sim, name)}")
+    if not (math.isfinite(sim.contact_gap) and sim.contact_gap >= 0):
+        raise OptionError(f"--sim.contact-gap must be >= 0, got {sim.contact_gap}")
+    for name in ("robot_contact", "course_contact", "actuator"):
+        try:
+            getattr(sim, name).validate()
+        except ValueError as exc:
+            raise OptionError(f"--sim.{name.replace('_', '-')}: {exc}") from None
+
+
+def _plain_args(args: RunOptions) -> dict:
+    """The options as ``config.json`` holds them (lists for tuples, strings for paths)."""
+    return json.loads(json.dumps(dataclasses.asdict(args), default=str))
+
+
+def _flatten(values: dict, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            flat |= _flatten(value, f"{prefix}{key}.")
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def check_same_run(saved: dict, args: StageArgs, *, where: Path, extend: bool = True) -> None:
+    """Refuse options that differ from the ``saved`` ones (``config.json``'s ``"args"``) of a run.
+
+    Args:
+        saved: The options the run was started with.
+        args: The options given now.
+        where: The file ``saved`` comes from, for the message.
+        extend: Allow a larger ``iterations`` (continuing a stage); otherwise it must be the same.
+
+    Raises:
+        CheckpointError: An option differs (the message names it), or ``iterations`` shrank.
+    """
+    old, new = _flatten(saved), _flatten(_plain_args(args))
+    for name in sorted(old.keys() | new.keys()):
+        if name in RESUME_MAY_CHANGE:
+            continue
+        before, now = old.get(name, "<not recorded>"), new.get(name, "<not recorded>")
+        if before == now:
+            continue
+        if name == "iterations" and extend and isinstance(before, int) and now > before:
+            continue
+        if name == "iterations" and extend:
+            raise checkpoint.CheckpointError(
+                f"--iterations {now} is below the {before} of the run in {where.parent}; "
+                "a resumed run may only extend it"
+            )
+        raise checkpoint.CheckpointError(
+            f"{_option(name)} {json.dumps(now)} differs from the run in {where.parent} "
+            f"({json.dumps(before)}, {where.name}); resume with the run's options or choose another --run-dir"
+        )
+
+
+def _saved_args(last: dict, out: Path) -> dict:
+    if isinstance(last.get("args"), dict):
+        return last["args"]
+    try:
+        config = json.loads((out / "config.json").read_text())
+        return config["args"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise checkpoint.CheckpointError(
+            f"--resume: {out} records no readable options (config.json) to check the new ones against"
+        ) from None
+
+
+def _check_finite(state, path: Path) -> None:
+    bad = checkpoint.nonfinite_entries(state)
+    if bad:
+        names = ", ".join(bad[:3]) + (" ..." if len(bad) > 3 else "")
+        raise checkpoint.CheckpointError(f"{path}: non-finite parameters ({names}); refusing to use it")
 
 
 def _previous_result(args: StageArgs) -> dict | None:
@@ -149,6 +264,12 @@ def _previous_result(args: StageArgs) -> dict | None:
         raise checkpoint.CheckpointError(
             f"{path} was trained with {best.get('algo')}, not --algo {args.algo}"
         )
+    for key in ("sim", "pmtg"):
+        if json.loads(json.dumps(best.get(key), default=str)) != _plain_args(args)[key]:
+            raise checkpoint.CheckpointError(
+                f"{path} was trained with other --{key} settings than these; warm-start it with its own"
+            )
+    _check_finite(best.get("policy"), path)
     return best
 
 
@@ -205,8 +326,16 @@ def _setup(args: StageArgs) -> _StageRun:
         if not last_path.is_file():
             raise checkpoint.CheckpointError(f"--resume: no checkpoint at {last_path}")
         resumed = checkpoint.load(last_path)
+        check_same_run(_saved_args(resumed, out), args, where=last_path)
+        if resumed.get("iteration", 0) > args.iterations:
+            raise checkpoint.CheckpointError(
+                f"--iterations {args.iterations} is below the {resumed['iteration']} done in {out}"
+            )
+        _check_finite(resumed.get("trainer"), last_path)
     elif last_path.exists() or (out / "best.pt").exists():
-        raise ValueError(f"{out} already holds a stage result; pass --resume or choose another --run-dir")
+        raise OptionError(f"{out} already holds a stage result; pass --resume or choose another --run-dir")
+    checkpoint.check_writable(out, what="run directory")  # before any world is built
+    checkpoint.remove_temporaries(out)  # left by a save that was killed
 
     mentors = resumed["mentors"] if resumed is not None else _initial_mentors(args, previous)
     spec = WorkerSpec(
@@ -277,6 +406,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
         results = group.call(
             "train_iteration", progress=iteration / args.iterations, seed=args.seed + iteration
         )
+        _stop_if_nonfinite(group, iteration, run.out)
         iteration_steps = int(sum(int(r["env_steps"]) for r in results))
         run.env_steps += iteration_steps
         iteration_s = time.perf_counter() - t0
@@ -313,6 +443,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
                 "iteration": iteration + 1,
                 "env_steps": run.env_steps,
                 "mentors": np.concatenate(group.call("mentors")),
+                "args": _plain_args(args),
             },
             run.out / "last.pt",
         )
@@ -323,6 +454,22 @@ def _train(args: StageArgs, run: _StageRun) -> None:
             sps=f"{iteration_steps / iteration_s:.0f}",
         )
     bar.close()
+
+
+def _stop_if_nonfinite(group: WorkerGroup, iteration: int, out: Path) -> None:
+    """Raise :class:`~train.errors.TrainingError` if a member's loss or state became non-finite
+    (before the iteration's metrics and ``last.pt`` are written)."""
+    flags = group.call("nonfinite")
+    loss, state = group.per_member(flags, "loss"), group.per_member(flags, "state")
+    if loss.any() or state.any():
+        what = {(True, False): "loss", (False, True): "parameters"}.get(
+            (bool(loss.any()), bool(state.any())), "loss and parameters"
+        )
+        members = [int(p) for p in np.flatnonzero(loss | state)]
+        kept = f"{out / 'last.pt'} keeps the {iteration} before it" if iteration else "nothing was saved"
+        raise TrainingError(
+            f"training stopped: non-finite {what} of member(s) {members} in iteration {iteration + 1}; {kept}"
+        )
 
 
 def _finish(args: StageArgs, run: _StageRun) -> dict:
@@ -357,7 +504,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
             "task": args.task,
             "member": best,
             "policy": group.call_member(best, "member_state_dict"),
-            "mentor": mentors[best],
+            "mentor": [float(v) for v in mentors[best]],
             "config": dataclasses.asdict(args.ppo if args.algo == "ppo" else args.ars),
             "sim": dataclasses.asdict(args.sim),
             "pmtg": dataclasses.asdict(args.pmtg),
@@ -394,14 +541,33 @@ def run_stage(args: StageArgs) -> dict:
         run.group.close()
 
 
+def resume_hint(module: str, argv: list[str] | None) -> str:
+    """The command line that resumes an interrupted run of ``python -m <module> <argv>``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--resume" not in argv:
+        argv.append("--resume")
+    return f"interrupted; resume with: python -m {module} {shlex.join(argv)}"
+
+
+def close_progress_bars() -> None:
+    """End the progress bars an error or Ctrl-C left open, so that its message gets a line of its own."""
+    for bar in list(getattr(tqdm, "_instances", ())):
+        bar.close()
+
+
 def main(argv: list[str] | None = None) -> None:
     args = tyro.cli(StageArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
     try:
         summary = run_stage(args)
-    except (ValueError, checkpoint.CheckpointError) as exc:
+    except UserError as exc:
+        close_progress_bars()
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
+    except KeyboardInterrupt:
+        close_progress_bars()
+        print(resume_hint("train.stage", argv), file=sys.stderr)
+        raise SystemExit(130) from None
     print(
         f"stage {summary['stage']}: best member {summary['best_member']} "
         f"eval return {summary['best_eval_return']:.3f}, {summary['env_steps']} env steps, "

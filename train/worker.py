@@ -199,6 +199,19 @@ class MemberWorker:
             "update_s": np.array(update_s),
         }
 
+    def nonfinite(self) -> dict[str, np.ndarray]:
+        """Per member: whether its learner state (parameters, normaliser, optimiser) and whether
+        its last PPO update's losses hold a NaN or an infinity (``(member_count,)`` bool each)."""
+        from train.checkpoint import nonfinite_members  # noqa: PLC0415
+
+        count = self.spec.member_count
+        loss = np.zeros(count, dtype=bool)
+        last = getattr(self.trainer, "last_update", None)
+        if last is not None:
+            for key in ("surrogate_loss", "value_loss"):
+                loss |= ~torch.isfinite(last[key]).cpu().numpy()
+        return {"state": nonfinite_members(self.trainer.state_dict(), count), "loss": loss}
+
     def evaluate(self) -> dict[str, np.ndarray]:
         """Deterministic first episodes of every member on the end state of the stage's curriculum.
 
