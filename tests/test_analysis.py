@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
-from agile_newton.sim import A1Sim
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import A1Sim, SimConfig
 from train import checkpoint
 from train.analyze import (
     AnalyzeArgs,
@@ -138,7 +139,8 @@ def test_analyze_writes_figures_and_summary(tmp_path, device):
     checkpoint.save({"algo": "ppo", "stage": "3", "task": "gap", "member": 0,
                      "policy": ppo.member_state_dict(0),
                      "mentor": np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32),
-                     "config": dataclasses.asdict(config), "eval_return": 0.0}, path)
+                     "config": dataclasses.asdict(config), "sim": dataclasses.asdict(SimConfig()),
+                     "pmtg": dataclasses.asdict(PMTGConfig()), "eval_return": 0.0}, path)
     out = tmp_path / "analysis"
     summary = analyze(AnalyzeArgs(checkpoint=path, out_dir=out, gap_starts=(2.15,), motors_gap_start=2.15,
                                   episode_seconds=0.2, device=device))

@@ -8,6 +8,8 @@ import pytest
 import torch
 
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import SimConfig
 from train import checkpoint
 from train.episode import OUTCOMES, EpisodeResults, evaluation_task, load_checkpoint, resolve_checkpoint
 from train.eval import EvalArgs, evaluate, main, summarize
@@ -25,6 +27,7 @@ def write_checkpoint(path, *, stage="1", task="gap", config=SMALL, lists=False):
     checkpoint.save({"algo": "ppo", "stage": stage, "task": task, "member": 0,
                      "policy": ppo.member_state_dict(0),
                      "mentor": np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32), "config": values,
+                     "sim": dataclasses.asdict(SimConfig()), "pmtg": dataclasses.asdict(PMTGConfig()),
                      "eval_return": 0.0}, path)
     return path
 
@@ -115,12 +118,14 @@ def test_summary_counts_gap_progress_whatever_the_outcome():
         max_x=np.array([6.0, 2.4, 3.5, 0.8]),
         gap_start=np.array([2.0, 2.2, 2.5, 2.0]),
         gap_size=np.full(4, 0.9),
+        nonfinite_actions=np.array([0, 0, 3, 0]),
     )
     summary = summarize(results)
     assert summary["success_rate"] == summary["fell_into_gap_rate"] == summary["timeout_rate"] == 0.25
     assert summary["reached_gap_rate"] == 0.75  # all but the early fall
     assert summary["crossed_gap_rate"] == 0.5  # the success and the timeout beyond the gap
     assert summary["mean_max_x"] == pytest.approx(3.175)
+    assert summary["nonfinite_action_steps"] == 3 and summary["nonfinite_action_episodes"] == 1
 
 
 def test_evaluate_overrides_stage_and_course(tmp_path, device):

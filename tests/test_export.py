@@ -11,6 +11,8 @@ from pxr import Usd, UsdGeom
 
 from agile_newton.course import ATTR_GAP_SIZE, ATTR_GAP_START, ATTR_HURDLE_HEIGHT, ATTR_ROLE, ATTR_TASK
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import SimConfig
 from train import checkpoint
 from train.ars import ARS, ARSConfig
 from train.episode import evaluation_task, load_checkpoint, record_episode
@@ -27,7 +29,9 @@ MENTOR = np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32)
 def save_result(path, algo, trainer, config, *, stage="1", task="gap"):
     checkpoint.save({"algo": algo, "stage": stage, "task": task, "member": 0,
                      "policy": trainer.member_state_dict(0),
-                     "mentor": MENTOR, "config": dataclasses.asdict(config), "eval_return": 0.0}, path)
+                     "mentor": MENTOR, "config": dataclasses.asdict(config),
+                     "sim": dataclasses.asdict(SimConfig()), "pmtg": dataclasses.asdict(PMTGConfig()),
+                     "eval_return": 0.0}, path)
     return path
 
 

@@ -82,8 +82,9 @@ def run(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(stage, "make_task", _short_task)
         interrupted = RolloutSpy(mp, interrupt_at=4)  # rollouts: stage 1, stage 2, stage 3 (twice)
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(SystemExit) as exc:  # Ctrl-C: a hint to resume, exit 130
             pipeline.main([*PIPELINE, "--run-dir", str(run_dir)])
+        assert exc.value.code == 130
         checkpoint_at_interrupt = torch.load(run_dir / "stage_3" / "last.pt", weights_only=False)
         stage_files_at_interrupt = sorted(p.name for p in (run_dir / "stage_3").iterdir())
         kept_mtimes = {s: (run_dir / f"stage_{s}" / "summary.json").stat().st_mtime_ns for s in ("1", "2")}
@@ -158,8 +159,9 @@ def test_stage_resume_after_interruption(tmp_path, monkeypatch):
     argv = ["--stage", "1", "--num-envs", "4", "--population", "2", "--iterations", "2", *TINY_PPO,
             "--run-dir", str(tmp_path)]
     RolloutSpy(monkeypatch, interrupt_at=2)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(SystemExit) as exc:
         stage.main(argv)
+    assert exc.value.code == 130
     saved = torch.load(tmp_path / "stage_1" / "last.pt", weights_only=False)
     assert saved["iteration"] == 1 and saved["env_steps"] == 16
     spy = RolloutSpy(monkeypatch)

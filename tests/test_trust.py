@@ -1,0 +1,335 @@
+"""What a new user can get wrong, or what can go wrong under them: unsafe or non-finite checkpoints,
+failed exports and writes, resumes with other options, bad hyperparameters, and replaying a
+policy under the env it was trained in.
+
+Stage runs are tiny (4 envs, 4-step rollouts, 5-step episodes) as in ``test_stage.py``.
+"""
+
+import builtins
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import agile_newton.env
+from agile_newton.contact import ContactMaterial
+from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT, MentorEnv
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import SimConfig
+from agile_newton.task import make_task
+from train import checkpoint, export_onnx, export_usd, stage
+from train import eval as evaluation
+from train.episode import load_checkpoint
+from train.ppo import PPO, PPOConfig
+
+SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
+TINY = ["--stage", "1", "--num-envs", "4", "--population", "2", "--ppo.num-steps-per-env", "4",
+        "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1", "--eval-envs-per-member", "1"]
+
+
+@pytest.fixture
+def short(monkeypatch):
+    """Stage tasks with 5-step episodes."""
+    def task(s, course="gap"):
+        return dataclasses.replace(make_task(s, course), episode_seconds=0.05)
+
+    monkeypatch.setattr(stage, "make_task", task)
+
+
+def write_result(path, *, sim=SimConfig(), pmtg=PMTGConfig(), nan=False, **extra):
+    """An untrained PPO stage result, as ``python -m train.stage`` writes it."""
+    ppo = PPO(OBS_LAYOUT, OBS_DIM, ACTION_DIM, 1, 1, config=SMALL, device="cpu", seed=0)
+    policy = ppo.member_state_dict(0)
+    if nan:
+        policy["actor_critic"]["policy.layers.0.weight"][0, 0] = float("nan")
+    data = {"algo": "ppo", "stage": "1", "task": "gap", "member": 0, "policy": policy,
+            "mentor": [0.5, 0.0, 0.1, 0.0, 0.3], "config": dataclasses.asdict(SMALL),
+            "sim": dataclasses.asdict(sim), "pmtg": dataclasses.asdict(pmtg), "eval_return": 0.0, **extra}
+    checkpoint.save({k: v for k, v in data.items() if v is not None}, path)
+    return path
+
+
+def error_line(capsys) -> str:
+    """The one ``error:`` line on stderr, its last line (after any progress bar)."""
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "it/s" not in line]
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    return err[0]
+
+
+def expect_exit(code, main, argv):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == code
+
+
+def no_simulation(monkeypatch, *modules):
+    """Make building an env fail the test: errors must come before any simulation."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("an env was built")
+
+    monkeypatch.setattr(agile_newton.env.MentorEnv, "__init__", refuse)
+    for module in modules:
+        monkeypatch.setattr(module, "WorkerGroup", refuse)
+
+
+# 1 -----------------------------------------------------------------------------------------------
+class Payload:
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return builtins.exec, (f"open({self.marker!r}, 'w').write('ran')",)
+
+
+def test_crafted_checkpoint_is_refused_without_running_it(tmp_path, capsys):
+    marker = tmp_path / "payload_ran"
+    path = tmp_path / "best.pt"
+    torch.save({"algo": "ppo", "stage": "1", "task": "gap", "policy": Payload(marker)}, path)
+    expect_exit(2, evaluation.main, ["--checkpoint", str(path), "--episodes", "1"])
+    assert "not plain data" in error_line(capsys)
+    assert not marker.exists()
+
+
+def test_numpy_values_are_saved_as_plain_data(tmp_path):
+    path = tmp_path / "x.pt"
+    checkpoint.save({"mentors": np.ones((2, 5), np.float32), "n": np.int64(3)}, path)
+    loaded = torch.load(path, weights_only=True)
+    assert torch.equal(loaded["mentors"], torch.ones(2, 5)) and loaded["n"] == 3
+
+
+# 2 -----------------------------------------------------------------------------------------------
+def test_env_counts_nonfinite_actions():
+    env = MentorEnv(2, task=make_task("1"))
+    env.reset(seed=0)
+    actions = torch.zeros(2, ACTION_DIM)
+    actions[0, 3] = float("nan")
+    info = env.step(actions)[4]
+    assert info["nonfinite_action"].tolist() == [True, False]
+
+
+def test_evaluation_counts_nonfinite_actions(tmp_path, monkeypatch):
+    path = write_result(tmp_path / "best.pt")
+    def nan_actions(self, obs):
+        return torch.full((len(obs), ACTION_DIM), np.nan)
+
+    monkeypatch.setattr(PPO, "act_deterministic", nan_actions)
+    args = evaluation.EvalArgs(checkpoint=path, episodes=2, num_envs=2, episode_seconds=0.03)
+    result = evaluation.evaluate(args)
+    assert result["nonfinite_action_steps"] == 6 and result["nonfinite_action_episodes"] == 2
+    assert "6 steps in 2 episodes" in evaluation.format_table(result)
+
+
+@pytest.mark.parametrize("tool", ["eval", "onnx", "usd"])
+def test_nonfinite_policy_is_refused(tmp_path, capsys, monkeypatch, tool):
+    path = write_result(tmp_path / "best.pt", nan=True)
+    no_simulation(monkeypatch)
+    main, extra = {"eval": (evaluation.main, ["--episodes", "1"]), "onnx": (export_onnx.main, []),
+                   "usd": (export_usd.main, ["--out", str(tmp_path / "e.usda")])}[tool]
+    expect_exit(2, main, ["--checkpoint", str(path), *extra])
+    assert "non-finite" in error_line(capsys)
+    assert not (tmp_path / "policy.onnx").exists() and not (tmp_path / "e.usda").exists()
+
+
+def test_resume_from_nonfinite_checkpoint_is_refused(tmp_path, capsys, short):
+    argv = [*TINY, "--iterations", "1", "--run-dir", str(tmp_path)]
+    stage.main(argv)
+    last = tmp_path / "stage_1" / "last.pt"
+    state = checkpoint.load(last)
+    state["trainer"]["actor_critic"]["log_std"][1, 0] = float("inf")
+    checkpoint.save(state, last)
+    capsys.readouterr()
+    expect_exit(2, stage.main, [*TINY, "--iterations", "2", "--run-dir", str(tmp_path), "--resume"])
+    assert "non-finite" in error_line(capsys)
+
+
+@pytest.mark.parametrize("what", ["parameters", "loss"])
+def test_training_stops_when_nonfinite_and_keeps_the_last_good_checkpoint(tmp_path, capsys, monkeypatch,
+                                                                         short, what):
+    original, calls = PPO.update, []
+
+    def update(self):
+        result = original(self)
+        calls.append(1)
+        if len(calls) == 2:  # the second iteration goes bad
+            if what == "parameters":
+                with torch.no_grad():
+                    self.actor_critic.log_std[1, 0] = float("nan")
+            else:
+                self.last_update["value_loss"][1] = float("nan")
+        return result
+
+    monkeypatch.setattr(PPO, "update", update)
+    expect_exit(2, stage.main, [*TINY, "--iterations", "3", "--run-dir", str(tmp_path)])
+    line = error_line(capsys)
+    assert f"non-finite {what} of member(s) [1] in iteration 2" in line and "keeps the 1 before" in line
+    out = tmp_path / "stage_1"
+    saved = checkpoint.load(out / "last.pt")
+    assert saved["iteration"] == 1 and not checkpoint.nonfinite_entries(saved["trainer"])
+    rows = (out / "metrics.csv").read_text().strip().splitlines()[1:]
+    assert len(rows) == 2 and all(r.startswith("0,") for r in rows)
+    assert not (out / "best.pt").exists()
+
+
+# 3 -----------------------------------------------------------------------------------------------
+def test_failed_onnx_export_keeps_the_old_file(tmp_path, capsys, monkeypatch):
+    import onnxruntime
+
+    path = write_result(tmp_path / "best.pt")
+    out = tmp_path / "policy.onnx"
+    out.write_bytes(b"a good export")
+
+    class Wrong(onnxruntime.InferenceSession):
+        def run(self, names, feeds):
+            return [a + 1.0 for a in super().run(names, feeds)]
+
+    monkeypatch.setattr(onnxruntime, "InferenceSession", Wrong)
+    expect_exit(2, export_onnx.main, ["--checkpoint", str(path)])
+    assert "differ" in error_line(capsys)
+    assert out.read_bytes() == b"a good export"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.pt", "policy.onnx"]
+
+
+# 4 -----------------------------------------------------------------------------------------------
+def test_eval_prints_the_table_before_a_failed_json_write(tmp_path, capsys, monkeypatch):
+    path = write_result(tmp_path / "best.pt")
+
+    def fail(obj, path):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(checkpoint, "save_json", fail)
+    argv = ["--checkpoint", str(path), "--episodes", "1", "--episode-seconds", "0.02"]
+    expect_exit(2, evaluation.main, [*argv, "--json", str(tmp_path / "eval.json")])
+    captured = capsys.readouterr()
+    assert "mean return" in captured.out
+    err = [line for line in captured.err.strip().splitlines() if line.strip() and "step/s" not in line]
+    assert len(err) == 1 and err[0].startswith("error: ") and "eval.json" in err[0]
+
+
+def test_unwritable_outputs_are_one_error_before_any_simulation(tmp_path, capsys, monkeypatch):
+    # running as root ignores directory permissions: a path under a regular file is unwritable for anyone
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    path = write_result(tmp_path / "best.pt")
+    no_simulation(monkeypatch, stage)
+    expect_exit(2, evaluation.main, ["--checkpoint", str(path), "--json", str(blocked / "eval.json")])
+    assert "cannot write" in error_line(capsys)
+    expect_exit(2, export_usd.main, ["--checkpoint", str(path), "--out", str(blocked / "episode.usda")])
+    assert "cannot write" in error_line(capsys)
+    expect_exit(2, stage.main, [*TINY, "--run-dir", str(blocked / "run")])
+    assert "cannot write" in error_line(capsys)
+
+
+# 5 -----------------------------------------------------------------------------------------------
+def test_resume_refuses_other_options_and_may_only_extend_iterations(tmp_path, capsys, short):
+    argv = [*TINY, "--run-dir", str(tmp_path)]
+    stage.main([*argv, "--iterations", "2"])
+    out = tmp_path / "stage_1"
+    files = {name: (out / name).read_bytes() for name in ("config.json", "metrics.csv", "last.pt", "best.pt")}
+    capsys.readouterr()
+    expect_exit(2, stage.main, [*argv, "--iterations", "2", "--resume", "--num-envs", "8"])
+    assert "--num-envs" in error_line(capsys)
+    expect_exit(2, stage.main, [*argv, "--iterations", "2", "--resume", "--ppo.clip-param", "0.3"])
+    assert "--ppo.clip-param" in error_line(capsys)
+    expect_exit(2, stage.main, [*argv, "--iterations", "1", "--resume"])
+    assert "--iterations 1" in error_line(capsys)
+    assert {name: (out / name).read_bytes() for name in files} == files
+    stage.main([*argv, "--iterations", "3", "--resume"])  # extending is fine
+    assert json.loads((out / "summary.json").read_text())["iterations"] == 3
+    assert json.loads((out / "config.json").read_text())["args"]["iterations"] == 3
+
+
+# 6 -----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("option, value", [
+    ("--ppo.num-mini-batches", "0"),
+    ("--ppo.num-steps-per-env", "0"),
+    ("--ppo.init-noise-std", "0"),
+    ("--ppo.gamma", "1.5"),
+    ("--ppo.num-mini-batches", "100"),  # more than the 4 x 2 samples of a member
+    ("--ars.num-top-directions", "0"),
+])
+def test_hyperparameters_are_checked_up_front(tmp_path, capsys, monkeypatch, option, value):
+    no_simulation(monkeypatch, stage)
+    expect_exit(2, stage.main, [*TINY, option, value, "--run-dir", str(tmp_path)])
+    line = error_line(capsys)
+    assert option in line and "math domain" not in line
+    assert not any(tmp_path.iterdir())
+
+
+def test_an_internal_error_is_not_reported_as_bad_input(tmp_path, monkeypatch):
+    def bug(*args, **kwargs):
+        raise ValueError("an internal bug")
+
+    monkeypatch.setattr(stage, "WorkerGroup", bug)
+    with pytest.raises(ValueError, match="an internal bug"):
+        stage.main([*TINY, "--run-dir", str(tmp_path)])
+
+
+# 7 -----------------------------------------------------------------------------------------------
+def test_replay_uses_the_saved_env_config(tmp_path, monkeypatch):
+    sim = SimConfig(robot_contact=ContactMaterial(mu=0.8), robot_inertia="urdf")
+    pmtg = PMTGConfig(frequency=(2.0, 5.0))
+    path = write_result(tmp_path / "best.pt", sim=sim, pmtg=pmtg)
+    policy = load_checkpoint(path)
+    assert policy.sim == sim and policy.pmtg == pmtg
+    built = []
+    original = MentorEnv.__init__
+
+    def spy(self, *args, **kwargs):
+        built.append((kwargs["sim_config"], kwargs["pmtg_config"]))
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(MentorEnv, "__init__", spy)
+    evaluation.evaluate(evaluation.EvalArgs(checkpoint=path, episodes=1, num_envs=1, episode_seconds=0.02))
+    assert built == [(sim, pmtg)]
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda d: d.pop("sim"), "does not record"),
+    (lambda d: d.pop("pmtg"), "does not record"),
+    (lambda d: d["pmtg"].update(gait="bound"), "unknown fields \\['gait'\\]"),
+    (lambda d: d["sim"].pop("contact_gap"), "missing fields \\['contact_gap'\\]"),
+    (lambda d: d["sim"].update(robot_inertia="cad"), "cannot honour 'cad'"),
+    (lambda d: d["sim"]["robot_contact"].update(mu=-1.0), "cannot honour"),
+])
+def test_checkpoint_env_config_this_code_cannot_honour_is_refused(tmp_path, change, match):
+    path = write_result(tmp_path / "best.pt")
+    data = checkpoint.load(path)
+    change(data)
+    checkpoint.save(data, path)
+    with pytest.raises(checkpoint.CheckpointError, match=match):
+        load_checkpoint(path)
+
+
+def test_stage_files_record_the_env_config(tmp_path, short):
+    stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path), "--sim.contact-gap", "0.02"])
+    out = tmp_path / "stage_1"
+    policy = load_checkpoint(tmp_path)
+    assert policy.sim == SimConfig(contact_gap=0.02) and policy.pmtg == PMTGConfig()
+    assert json.loads((out / "config.json").read_text())["args"]["sim"]["contact_gap"] == 0.02
+    assert checkpoint.load(out / "last.pt")["args"]["sim"]["contact_gap"] == 0.02
+
+
+def test_ctrl_c_prints_a_resume_hint(tmp_path, capsys, monkeypatch, short):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(PPO, "rollout", interrupt)
+    argv = [*TINY, "--run-dir", str(tmp_path)]
+    expect_exit(130, stage.main, argv)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (
+        "interrupted; resume with: python -m train.stage " + " ".join(argv) + " --resume"
+    )
+
+
+def test_files_of_a_killed_save_are_cleared(tmp_path, short):
+    out = tmp_path / "stage_1"
+    out.mkdir()
+    leftover = out / ".last.pt.k1ll3d.tmp"
+    leftover.write_bytes(b"half a checkpoint")
+    stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path)])
+    assert not leftover.exists() and not list(tmp_path.rglob("*.tmp"))
