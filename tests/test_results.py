@@ -1,5 +1,6 @@
 """The policies shipped in ``results/gap_cpu`` load, evaluate and export straight after a clone."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -7,6 +8,8 @@ import pytest
 from pxr import Usd
 
 from agile_newton.env import OBS_DIM
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.sim import SimConfig
 from train import eval as evaluation
 from train import export_usd
 from train.episode import load_checkpoint
@@ -22,6 +25,13 @@ def test_shipped_policy_is_a_ppo_stage_result(stage):
     assert summary["env_steps"] > 0
     trainer = policy.trainer("cpu")
     assert trainer.population == 1 and trainer.obs_dim == OBS_DIM  # fits the current env
+    # replayed under the settings it was trained with, not today's defaults
+    assert policy.sim.robot_inertia == "urdf" and policy.sim.robot_contact.mu == 1.0
+    assert policy.sim.course_contact.mu == 1.0 and policy.pmtg.frequency == (2.0, 5.0)
+    assert policy.sim != SimConfig() and policy.pmtg != PMTGConfig()
+    assert "no longer reproduces" in policy.note
+    config = json.loads((RESULTS / f"stage_{stage}" / "config.json").read_text())["args"]
+    assert config["sim"] == json.loads(json.dumps(dataclasses.asdict(policy.sim)))
 
 
 def test_shipped_run_dir_evaluates_and_exports(tmp_path):
