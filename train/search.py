@@ -18,6 +18,7 @@ from typing import Literal
 import numpy as np
 
 from agile_newton.task import MentorRanges
+from train.errors import OptionError
 
 __all__ = ["Exploit", "SearchConfig", "plan_exploits"]
 
@@ -36,13 +37,13 @@ class SearchConfig:
     """PBT: standard deviation of a mentor parameter's step, as a fraction of its range."""
 
     def validate(self) -> None:
-        """Raise ``ValueError`` for settings that cannot work, naming the option."""
+        """Raise :class:`~train.errors.OptionError` for settings that cannot work, naming the option."""
         if self.interval < 1:
-            raise ValueError(f"--search.interval must be >= 1, got {self.interval}")
+            raise OptionError(f"--search.interval must be >= 1, got {self.interval}")
         if not 0.0 < self.fraction <= 0.5:
-            raise ValueError(f"--search.fraction must be in (0, 0.5], got {self.fraction}")
+            raise OptionError(f"--search.fraction must be in (0, 0.5], got {self.fraction}")
         if not self.mentor_noise >= 0.0:
-            raise ValueError(f"--search.mentor-noise must be >= 0, got {self.mentor_noise}")
+            raise OptionError(f"--search.mentor-noise must be >= 0, got {self.mentor_noise}")
 
 
 @dataclasses.dataclass(frozen=True)
