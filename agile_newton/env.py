@@ -302,8 +302,8 @@ class MentorEnv:
             ``checkpoint_rate`` (mentor's checkpoint collected; NaN without a mentor),
             ``edge_speed`` (mean forward trunk speed [m/s] when the trunk reached the near edge, over
             the episodes that did) and ``longest_flight`` (the longest span without foot contact
-            of any of them [s]); and ``cleared_gap_rate_by_size``, ``(P, bins)`` over
-            :data:`GAP_SIZE_BINS`.
+            that ended on the ground, of any of them [s]); and ``cleared_gap_rate_by_size``,
+            ``(P, bins)`` over :data:`GAP_SIZE_BINS`.
         """
         t = {key: value.cpu().numpy().astype(np.float64) for key, value in self._tally.items()}
         self._reset_episode_statistics()
@@ -347,7 +347,8 @@ class MentorEnv:
             the end of the step, before an auto-reset); and, valid where done, ``cleared_gap``
             (the trunk got :data:`CLEAR_MARGIN` past the far edge and the episode did not end in a
             fall), ``edge_speed`` (forward speed when the trunk first reached the near edge [m/s],
-            NaN if it did not) and ``longest_flight`` (longest span without foot contact [s]).
+            NaN if it did not) and ``longest_flight`` (longest span without foot contact that
+            ended with a foot on the ground [s]).
         """
         if actions.shape != (self.num_envs, ACTION_DIM):
             raise ValueError(
@@ -400,10 +401,13 @@ class MentorEnv:
         airborne = self._in_flight()
         self._landed |= ~airborne
         flying = airborne & finite & self._landed  # the drop at the start of an episode is no flight
+        # a flight counts once it ends with a foot on the ground: a fall into the gap is no flight
+        landing = ~airborne & (self._flight_steps > 0)
+        landed = torch.where(landing, self._flight_steps, torch.zeros_like(self._flight_steps))
+        torch.maximum(self._longest_flight_steps, landed, out=self._longest_flight_steps)
         self._flight_steps = torch.where(
             flying, self._flight_steps + 1.0, torch.zeros_like(self._flight_steps)
         )
-        torch.maximum(self._longest_flight_steps, self._flight_steps, out=self._longest_flight_steps)
         fell = fell_into_gap | fell_over | ~finite
         cleared = ~fell & (self._max_x >= gap_start + self._gap_size + CLEAR_MARGIN)
         longest_flight = self._longest_flight_steps * self.dt
