@@ -319,7 +319,7 @@ def read_course(path: str | Path) -> CourseSpec:
     Raises:
         ValueError: The file is missing, or its content is not a valid course.
     """
-    from pxr import Usd, UsdGeom  # noqa: PLC0415
+    from pxr import Usd, UsdGeom
 
     path = Path(path)
     if not path.is_file():

@@ -34,7 +34,7 @@ import torch
 import warp as wp
 
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
-from .lidar import Lidar
+from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY
 from .seeding import MemberStreams
@@ -47,7 +47,7 @@ for _name, _size in (
     ("goal", 3),
     ("imu", 5),
     ("joints", MOTOR_COUNT),
-    ("lidar", 400),
+    ("lidar", AZIMUTH_COUNT * ELEVATION_COUNT),
     ("prev_action", ACTION_DIM),
     ("tg", TG_STATE_DIM),
 ):

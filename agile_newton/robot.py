@@ -45,7 +45,7 @@ InertiaSource = Literal["pybullet", "urdf"]
 
 def urdf_path() -> str:
     """Return the path of ``a1/a1.urdf`` inside the installed ``pybullet_data`` package."""
-    import pybullet_data  # noqa: PLC0415  (optional heavy import, only needed to locate the file)
+    import pybullet_data
 
     path = os.path.join(pybullet_data.getDataPath(), "a1", "a1.urdf")
     if not os.path.isfile(path):
@@ -63,7 +63,7 @@ def pybullet_inertials() -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
     frame, which with these flags is the URDF's ``<inertial><origin>``). Fixed-joint links (IMU,
     shoulders, toes) are kept on their own, as PyBullet keeps them.
     """
-    import pybullet as p  # noqa: PLC0415  (optional heavy import, only needed for this option)
+    import pybullet as p
 
     client = p.connect(p.DIRECT)
     try:

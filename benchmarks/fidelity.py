@@ -126,9 +126,9 @@ class Sequence:
 
 def tg_targets(grid: tuple[tuple[float, float, float], ...], steps: int) -> np.ndarray:
     """PMTG joint targets of zero-residual trots, shape ``(len(grid), steps, 12)``."""
-    import torch  # noqa: PLC0415
+    import torch
 
-    from agile_newton.pmtg import PMTG, PMTGConfig  # noqa: PLC0415
+    from agile_newton.pmtg import PMTG, PMTGConfig
 
     f, amplitude, h = (np.array(column, dtype=np.float64) for column in zip(*grid, strict=True))
     config = PMTGConfig(
@@ -196,7 +196,7 @@ def run_newton(
     Row 0 is the position when the sequence starts (after settling); row ``t`` after ``t``
     policy steps.
     """
-    from agile_newton.sim import A1Sim, SimConfig  # noqa: PLC0415
+    from agile_newton.sim import A1Sim, SimConfig
 
     config = SimConfig()
     if mu is not None:
@@ -239,10 +239,10 @@ def run_pybullet(
     AK80-6 model (``actuator="ak80-6"``; the default :class:`~agile_newton.actuator.AK80_6Config`,
     as ``SimConfig`` has it) or is clipped at 12 N m (``"clip"``); PyBullet applies the result.
     """
-    import pybullet as p  # noqa: PLC0415
+    import pybullet as p
 
-    from agile_newton.actuator import AK80_6Config, PDGains, ak80_6_step  # noqa: PLC0415
-    from benchmarks.pybullet_a1 import PyBulletA1  # noqa: PLC0415
+    from agile_newton.actuator import AK80_6Config, PDGains, ak80_6_step
+    from benchmarks.pybullet_a1 import PyBulletA1
 
     if actuator not in ("ak80-6", "clip"):
         raise ValueError(f"unknown PyBullet actuator {actuator!r}; expected 'ak80-6' or 'clip'")
@@ -333,7 +333,7 @@ def run(args: Args) -> dict:
         rows.append(row)
     tg = [r["relative_difference_2s"] for r in rows if r["kind"] == "tg"]
     standing = [r for r in rows if r["kind"] == "standing"]
-    from agile_newton.sim import SimConfig  # noqa: PLC0415
+    from agile_newton.sim import SimConfig
 
     config = SimConfig()
     mu = args.mu if args.mu is not None else max(config.robot_contact.mu, config.course_contact.mu)
@@ -357,8 +357,8 @@ def run(args: Args) -> dict:
 
 def _pybullet_foot_ground_mu() -> float:
     """Lateral friction of an A1 foot times that of PyBullet's plane (PyBullet's combination rule)."""
-    import pybullet as p  # noqa: PLC0415
-    import pybullet_data  # noqa: PLC0415
+    import pybullet as p
+    import pybullet_data
 
     client = p.connect(p.DIRECT)
     try:

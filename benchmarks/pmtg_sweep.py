@@ -47,9 +47,9 @@ def _action(value: float, bounds: tuple[float, float]) -> float:
 
 def sweep(args: Args) -> list[tuple[float, bool, tuple[float, float, float]]]:
     """``(mean forward speed [m/s], still upright at the end, (f, I, h))`` per grid point, fastest first."""
-    from agile_newton.env import MentorEnv  # noqa: PLC0415
-    from agile_newton.pmtg import PMTGConfig  # noqa: PLC0415
-    from agile_newton.task import TaskConfig, UniformCurriculum, fixed  # noqa: PLC0415
+    from agile_newton.env import MentorEnv
+    from agile_newton.pmtg import PMTGConfig
+    from agile_newton.task import TaskConfig, UniformCurriculum, fixed
 
     grid = list(itertools.product(args.frequencies, args.amplitudes, args.heights))
     # ranges wide enough for every grid point; the gap sits at the track end, out of reach

@@ -69,13 +69,13 @@ def _task(args: Args) -> TaskConfig:
 
 
 def _make_env(args: Args, task: TaskConfig, num_envs: int, seed: int):
-    from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps --help fast)
+    from agile_newton.env import MentorEnv
 
     return MentorEnv(num_envs, task=task, device=args.device, seed=seed)
 
 
 def _evaluate(args: Args, policy: Callable[[torch.Tensor], torch.Tensor]) -> dict[str, float]:
-    from train.rollout import run_first_episodes  # noqa: PLC0415
+    from train.rollout import run_first_episodes
 
     env = _make_env(args, final_task(_task(args)), args.eval_envs, args.seed + 1000)
     outcome = run_first_episodes(env, policy, horizon=env.max_episode_steps, seed=args.seed + 1000)
@@ -90,7 +90,7 @@ def _point(env_steps: int, stats: dict) -> dict:
 
 def train_ours(args: Args, iterations: int) -> dict:
     """Train :class:`train.ppo.PPO` (population 1) and evaluate it."""
-    from train.ppo import PPO  # noqa: PLC0415
+    from train.ppo import PPO
 
     env = _make_env(args, _task(args), args.num_envs, args.seed)
     trainer = PPO.for_env(env, config=args.ppo, seed=args.seed)
@@ -111,10 +111,10 @@ def train_ours(args: Args, iterations: int) -> dict:
 
 def train_rsl_rl(args: Args, iterations: int) -> dict:
     """Train rsl_rl's PPO through its ``OnPolicyRunner`` and evaluate it."""
-    from rsl_rl.runners import OnPolicyRunner  # noqa: PLC0415
-    from tensordict import TensorDict  # noqa: PLC0415
+    from rsl_rl.runners import OnPolicyRunner
+    from tensordict import TensorDict
 
-    from train.rsl_rl_env import RslRlMentorEnv, runner_config  # noqa: PLC0415
+    from train.rsl_rl_env import RslRlMentorEnv, runner_config
 
     torch.manual_seed(args.seed)
     env = RslRlMentorEnv(_make_env(args, _task(args), args.num_envs, args.seed), seed=args.seed)

@@ -78,7 +78,7 @@ def _time(fn, *, steps: int, warmup: int) -> float:
 
 def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
     """Time the full and the bare physics step of :class:`A1Sim` [env-steps/s]."""
-    from agile_newton.sim import A1Sim, SimConfig  # noqa: PLC0415
+    from agile_newton.sim import A1Sim, SimConfig
 
     sim = A1Sim(args.num_envs, device=args.device, config=SimConfig(use_mujoco_contacts=use_mujoco_contacts))
     repeat = sim.config.action_repeat
@@ -105,10 +105,10 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
 
 def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
     """Time :meth:`MentorEnv.step` with random actions, and the LiDAR scan alone."""
-    import torch  # noqa: PLC0415
+    import torch
 
-    from agile_newton.env import MentorEnv  # noqa: PLC0415
-    from agile_newton.sim import SimConfig  # noqa: PLC0415
+    from agile_newton.env import MentorEnv
+    from agile_newton.sim import SimConfig
 
     env = MentorEnv(
         args.num_envs, device=args.device, sim_config=SimConfig(use_mujoco_contacts=use_mujoco_contacts)
@@ -137,8 +137,8 @@ def _pd_torque(q: np.ndarray, qd: np.ndarray, kp: np.ndarray, kd: np.ndarray) ->
 
 def measure_pybullet(steps: int) -> float:
     """One A1 on a plane in PyBullet (DIRECT), PD torques from Python, 1 ms steps [steps/s]."""
-    from agile_newton.actuator import PDGains  # noqa: PLC0415
-    from benchmarks.pybullet_a1 import PyBulletA1  # noqa: PLC0415
+    from agile_newton.actuator import PDGains
+    from benchmarks.pybullet_a1 import PyBulletA1
 
     kp, kd = PDGains().per_motor()
     with PyBulletA1() as a1:
@@ -152,10 +152,10 @@ def measure_pybullet(steps: int) -> float:
 
 def measure_mujoco_c(steps: int) -> float:
     """One A1 in MuJoCo C (the model Newton hands to MuJoCo), PD torques from Python [steps/s]."""
-    import mujoco  # noqa: PLC0415
-    import newton  # noqa: PLC0415
+    import mujoco
+    import newton
 
-    from agile_newton.actuator import PDGains  # noqa: PLC0415
+    from agile_newton.actuator import PDGains
 
     kp, kd = PDGains().per_motor()
     builder = newton.ModelBuilder()

@@ -21,7 +21,13 @@ ACTION_DIM = 5
 
 def make_actor_critic(population: int, seed: int = 0, device: str = "cpu") -> PopulationActorCritic:
     return PopulationActorCritic(
-        LAYOUT, OBS_DIM, ACTION_DIM, population, streams=_streams(population, seed), device=device
+        LAYOUT,
+        OBS_DIM,
+        ACTION_DIM,
+        population,
+        init_noise_std=1.0,
+        streams=_streams(population, seed),
+        device=device,
     )
 
 

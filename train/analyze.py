@@ -130,7 +130,7 @@ class RobotGeometry:
         Raises:
             ValueError: A body has more than one sphere shape, or none has any.
         """
-        import newton  # noqa: PLC0415
+        import newton
 
         shape_body = model.shape_body.numpy()
         spheres = np.flatnonzero(
@@ -377,7 +377,7 @@ def _label(r: EpisodeRecord) -> str:
 
 
 def _draw_course(ax, r: EpisodeRecord) -> None:
-    from matplotlib.patches import Rectangle  # noqa: PLC0415
+    from matplotlib.patches import Rectangle
 
     depth = 0.15
     end = r.gap_start + r.gap_size
@@ -398,7 +398,7 @@ def _draw_course(ax, r: EpisodeRecord) -> None:
 
 def plot_trajectories(analyses: list[EpisodeAnalysis], robot: RobotGeometry, path: Path) -> None:
     """CoM and feet in the x-z plane, one row per episode, with the course drawn."""
-    from matplotlib.figure import Figure  # noqa: PLC0415  (no pyplot: renders with Agg, no global state)
+    from matplotlib.figure import Figure
 
     fig = Figure(figsize=(12, 1.9 * len(analyses) + 0.4))
     axes = fig.subplots(len(analyses), 1, squeeze=False)
@@ -425,9 +425,9 @@ def plot_trajectories(analyses: list[EpisodeAnalysis], robot: RobotGeometry, pat
 
 def plot_motors(a: EpisodeAnalysis, robot: RobotGeometry, path: Path) -> None:
     """Speed, CoM height, motor torque, joint speed, power and cost of transport over time."""
-    from matplotlib.figure import Figure  # noqa: PLC0415
+    from matplotlib.figure import Figure
 
-    from agile_newton.robot import JOINT_NAMES  # noqa: PLC0415
+    from agile_newton.robot import JOINT_NAMES
 
     r = a.record
     t = r.step_time
@@ -620,7 +620,7 @@ def format_summary(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import warp as wp  # noqa: PLC0415
+    import warp as wp
 
     args = tyro.cli(AnalyzeArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING

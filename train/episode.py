@@ -107,7 +107,7 @@ class PolicyCheckpoint:
     def env(self, num_envs: int, *, task: TaskConfig, device: str = "cpu", seed: int = 0) -> MentorEnv:
         """A :class:`~agile_newton.env.MentorEnv` of ``num_envs`` envs with the checkpoint's mentor,
         simulation settings and action map."""
-        from agile_newton.env import MentorEnv  # noqa: PLC0415
+        from agile_newton.env import MentorEnv
 
         return MentorEnv(
             num_envs,
@@ -125,7 +125,7 @@ class PolicyCheckpoint:
         Raises:
             CheckpointError: The stored policy does not fit the network its config describes.
         """
-        from agile_newton.env import MentorEnv  # noqa: PLC0415  (keeps CLI --help fast)
+        from agile_newton.env import MentorEnv
 
         if self.algo == "ppo":
             trainer = PPO(

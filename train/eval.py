@@ -183,7 +183,7 @@ def format_table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import warp as wp  # noqa: PLC0415
+    import warp as wp
 
     args = tyro.cli(EvalArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING

@@ -110,10 +110,10 @@ def export_onnx(
     Raises:
         ValueError: The outputs differ by more than ``tolerance`` (``path`` is left as it was).
     """
-    import onnx  # noqa: PLC0415
-    import onnxruntime  # noqa: PLC0415
+    import onnx
+    import onnxruntime
 
-    from agile_newton.env import OBS_LAYOUT  # noqa: PLC0415
+    from agile_newton.env import OBS_LAYOUT
 
     path = Path(path)
     trainer = policy.trainer("cpu")
@@ -157,7 +157,7 @@ def _umask() -> int:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import warp as wp  # noqa: PLC0415
+    import warp as wp
 
     args = tyro.cli(OnnxArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING

@@ -249,7 +249,7 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import warp as wp  # noqa: PLC0415
+    import warp as wp
 
     args = tyro.cli(ExportArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING

@@ -213,7 +213,7 @@ class PopulationActorCritic(nn.Module):
         proprio_hidden_dims: Sequence[int] = (128, 64),
         policy_hidden_dims: Sequence[int] = (256, 128),
         value_hidden_dims: Sequence[int] = (512, 256),
-        init_noise_std: float = 1.0,
+        init_noise_std: float,
         streams: MemberStreams,
         device: torch.device | str,
     ) -> None:

@@ -213,7 +213,7 @@ class MemberWorker:
     def nonfinite(self) -> dict[str, np.ndarray]:
         """Per member: whether its learner state (parameters, normaliser, optimiser) and whether
         its last PPO update's losses hold a NaN or an infinity (``(member_count,)`` bool each)."""
-        from train.checkpoint import nonfinite_members  # noqa: PLC0415
+        from train.checkpoint import nonfinite_members
 
         count = self.spec.member_count
         loss = np.zeros(count, dtype=bool)
