@@ -36,7 +36,7 @@ import warp as wp
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
-from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY
+from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
 from .task import CHECKPOINT_WALKING_HEIGHT, CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, TaskConfig
@@ -189,7 +189,10 @@ class MentorEnv:
         self.episode_return = torch.zeros(e, device=dev)
         self._track_end = torch.tensor([COURSE_LENGTH, 0.0, TRACK_END_HEIGHT], device=dev)
         self._body_q = wp.to_torch(self.sim.body_q)
-        self._foot_body, self._foot_offset, self._foot_radius = self._toe_spheres()
+        foot_body, foot_offset, foot_radius = toe_spheres(self.sim.model, self.sim.bodies_per_env)
+        self._foot_body = torch.as_tensor(foot_body, dtype=torch.long, device=dev)
+        self._foot_offset = torch.as_tensor(foot_offset, device=dev)
+        self._foot_radius = torch.as_tensor(foot_radius, device=dev)
         self._max_x = torch.zeros(e, device=dev)
         self._edge_speed = torch.full((e,), math.nan, device=dev)
         self._flight_steps = torch.zeros(e, device=dev)
@@ -232,23 +235,6 @@ class MentorEnv:
         cx = self._gap_start + self._gap_size * m[:, 0] + m[:, 1]
         cz = CHECKPOINT_WALKING_HEIGHT + self._gap_size * m[:, 2] + m[:, 3]
         return torch.stack((cx, torch.zeros_like(cx), cz), dim=1)
-
-    def _toe_spheres(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Bodies (robot-local indices), centre offsets [m] and radii [m] of the toe spheres."""
-        model = self.sim.model
-        bodies = self.sim.bodies_per_env
-        shape_body = model.shape_body.numpy()
-        spheres = np.flatnonzero(
-            (model.shape_type.numpy() == int(newton.GeoType.SPHERE))
-            & (shape_body >= 0)
-            & (shape_body < bodies)
-        )
-        dev = self.device
-        return (
-            torch.as_tensor(shape_body[spheres], dtype=torch.long, device=dev),
-            torch.as_tensor(model.shape_transform.numpy()[spheres, :3], device=dev),
-            torch.as_tensor(model.shape_scale.numpy()[spheres, 0], device=dev),
-        )
 
     def _in_flight(self) -> torch.Tensor:
         """``(E,)`` bool: no toe sphere within :data:`FOOT_CONTACT_CLEARANCE` of the ground below it."""

@@ -254,3 +254,25 @@ def add_a1(
         builder.joint_target_mode[dof] = int(newton.JointTargetMode.EFFORT)
         builder.joint_target_ke[dof] = 0.0
         builder.joint_target_kd[dof] = 0.0
+
+
+def toe_spheres(model: newton.Model, body_count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The toe spheres among the shapes of the first ``body_count`` bodies (one env's robot).
+
+    Returns:
+        Body index ``(F,)``, sphere centre in its body's frame ``(F, 3)`` [m] and radius ``(F,)``
+        [m] of each foot.
+
+    Raises:
+        ValueError: A body has more than one sphere shape, or none has any.
+    """
+    shape_body = model.shape_body.numpy()
+    spheres = np.flatnonzero(
+        (model.shape_type.numpy() == int(newton.GeoType.SPHERE))
+        & (shape_body >= 0)
+        & (shape_body < body_count)
+    )
+    bodies = shape_body[spheres]
+    if spheres.size == 0 or np.unique(bodies).size != spheres.size:
+        raise ValueError(f"expected one toe sphere per foot body, got spheres on bodies {bodies.tolist()}")
+    return bodies, model.shape_transform.numpy()[spheres, :3], model.shape_scale.numpy()[spheres, 0]

@@ -38,6 +38,7 @@ import numpy as np
 import tyro
 
 from agile_newton.course import GAP_SIZE, HURDLE_THICKNESS, check_gap
+from agile_newton.robot import toe_spheres
 from agile_newton.task import TaskName
 from train import checkpoint as ckpt
 from train.episode import (
@@ -130,27 +131,15 @@ class RobotGeometry:
         Raises:
             ValueError: A body has more than one sphere shape, or none has any.
         """
-        import newton
-
-        shape_body = model.shape_body.numpy()
-        spheres = np.flatnonzero(
-            (model.shape_type.numpy() == int(newton.GeoType.SPHERE))
-            & (shape_body >= 0)
-            & (shape_body < bodies)
-        )
-        feet_bodies = shape_body[spheres]
-        if spheres.size == 0 or np.unique(feet_bodies).size != spheres.size:
-            raise ValueError(
-                f"expected one toe sphere per foot body, got spheres on bodies {feet_bodies.tolist()}"
-            )
+        feet_bodies, offsets, radii = toe_spheres(model, bodies)
         labels = [model.body_label[b].rsplit("/", 1)[-1] for b in feet_bodies]
         return cls(
             body_mass=model.body_mass.numpy()[:bodies].astype(np.float64),
             body_com=model.body_com.numpy()[:bodies].astype(np.float64),
             foot_names=tuple(label.split("_", 1)[0] for label in labels),
             foot_body=feet_bodies,
-            foot_offset=model.shape_transform.numpy()[spheres, :3].astype(np.float64),
-            foot_radius=model.shape_scale.numpy()[spheres, 0].astype(np.float64),
+            foot_offset=offsets.astype(np.float64),
+            foot_radius=radii.astype(np.float64),
         )
 
     def feet(self, body_q: np.ndarray) -> np.ndarray:
