@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
-from agile_newton.task import GAP_SIZE_BINS, MentorRanges, Stage, TaskConfig, TaskName, make_task
+from agile_newton.task import GAP_SIZE_BINS, MentorRanges, Stage, TaskName, make_task
 from train import checkpoint
 from train.ars import ARSConfig
 from train.errors import OptionError, TrainingError, UserError
@@ -334,7 +334,6 @@ class _StageRun:
     """State of a stage between setup, the training loop and the finish."""
 
     out: Path
-    task: TaskConfig
     group: WorkerGroup
     start_iteration: int
     env_steps: int
@@ -387,7 +386,7 @@ def _setup(args: StageArgs) -> _StageRun:
         worker_count=args.workers,
         ray_address=args.ray_address,
     )
-    run = _StageRun(out=out, task=task, group=group, start_iteration=0, env_steps=0)
+    run = _StageRun(out=out, group=group, start_iteration=0, env_steps=0)
     try:
         if resumed is not None:
             try:
