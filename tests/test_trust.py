@@ -51,9 +51,14 @@ def write_result(path, *, sim=SimConfig(), pmtg=PMTGConfig(), nan=False, **extra
     return path
 
 
+def without_progress(err: str) -> list[str]:
+    """The non-blank lines of ``err`` that are not a progress bar's (tqdm draws ``NN%|``)."""
+    return [line for line in err.splitlines() if line.strip() and "%|" not in line]
+
+
 def error_line(capsys) -> str:
     """The one ``error:`` line on stderr, its last line (after any progress bar)."""
-    err = [line for line in capsys.readouterr().err.strip().splitlines() if "%|" not in line]  # tqdm bars
+    err = without_progress(capsys.readouterr().err)
     assert len(err) == 1 and err[0].startswith("error: "), err
     return err[0]
 
@@ -204,7 +209,7 @@ def test_eval_prints_the_table_before_a_failed_json_write(tmp_path, capsys, monk
     expect_exit(2, evaluation.main, [*argv, "--json", str(tmp_path / "eval.json")])
     captured = capsys.readouterr()
     assert "mean return" in captured.out
-    err = [line for line in captured.err.strip().splitlines() if line.strip() and "step/s" not in line]
+    err = without_progress(captured.err)
     assert len(err) == 1 and err[0].startswith("error: ") and "eval.json" in err[0]
 
 
