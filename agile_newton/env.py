@@ -317,7 +317,7 @@ class MentorEnv:
             self.streams.reseed(seed)
         self._mask.fill_(True)
         self._reset_masked()
-        self._write_observations()
+        self._write_observations(self._draw_dropout())
         return self.obs
 
     def step(self, actions: torch.Tensor):
@@ -340,6 +340,7 @@ class MentorEnv:
             raise ValueError(
                 f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {tuple(actions.shape)}"
             )
+        dropped = self._draw_dropout()
         action = actions.to(self.device, torch.float32)
         nonfinite_action = ~torch.isfinite(action).all(dim=1)
         action = torch.nan_to_num(action, nan=0.0).clamp_(-1.0, 1.0)
@@ -398,7 +399,7 @@ class MentorEnv:
         cleared = ~fell & (self._max_x >= gap_start + self._gap_size + CLEAR_MARGIN)
         longest_flight = self._longest_flight_steps * self.dt
 
-        self._write_observations()
+        self._write_observations(dropped)
         done = terminated | truncated
         self._tally_finished(done, cleared, longest_flight)
         info = {
@@ -419,7 +420,7 @@ class MentorEnv:
         }
         self._mask.copy_(done)
         self._reset_masked()
-        self._write_observations(scan_mask=self._mask_wp)
+        self._write_observations(dropped, reset_only=True)
         return self.obs, reward, terminated, truncated, info
 
     def _reset_masked(self) -> None:
@@ -461,9 +462,21 @@ class MentorEnv:
             mask, torch.linalg.vector_norm(self.target - pos, dim=1), self.prev_distance
         )
 
-    def _write_observations(self, *, scan_mask: wp.array | None = None) -> None:
-        """Fill :attr:`obs` from the current state; the LiDAR scans the ``scan_mask`` envs (default all)."""
-        self.lidar.compute(self.sim.state.body_q, env_mask=scan_mask)
+    def _draw_dropout(self) -> torch.Tensor:
+        """``(E,)`` bool: whose goal vector reads :data:`GOAL_DUMMY` in this step's observations,
+        one draw per env and step (with probability the curriculum's ``dropout``)."""
+        p_drop = self.curriculum["dropout"]
+        return self.streams.rand(self.num_envs // self.population).reshape(self.num_envs) < p_drop
+
+    def _write_observations(self, dropped: torch.Tensor, *, reset_only: bool = False) -> None:
+        """Fill :attr:`obs` from the current state, the goal vector dropped out where ``dropped``.
+
+        Every env's row, or with ``reset_only`` only those of the envs in ``self._mask`` (reset
+        after the step's observations were written; the LiDAR scans only them): an env's row is
+        written once per step, and twice only in the step that resets it (its episode's last and
+        its next episode's first observation, under the step's one dropout draw).
+        """
+        self.lidar.compute(self.sim.state.body_q, env_mask=self._mask_wp if reset_only else None)
         q, qd = self._q, self._qd
         pos, quat = q[:, :3], q[:, 3:7]
         roll, pitch, yaw = _quat_to_rpy(quat)
@@ -472,11 +485,9 @@ class MentorEnv:
         heading = torch.atan2(delta[:, 1], delta[:, 0]) - yaw
         heading = torch.remainder(heading + math.pi, 2.0 * math.pi) - math.pi
         goal = torch.stack((torch.linalg.vector_norm(delta, dim=1), heading, delta[:, 2]), dim=1)
-        p_drop = self.curriculum["dropout"]
-        dropped = self.streams.rand(self.num_envs // self.population).reshape(self.num_envs) < p_drop
         goal = torch.where(dropped[:, None], self._goal_dummy, goal)
 
-        obs, lay = self.obs, OBS_LAYOUT
+        obs, lay = (torch.empty_like(self.obs) if reset_only else self.obs), OBS_LAYOUT
         obs[:, slice(*lay["goal"])] = goal
         obs[:, slice(*lay["imu"])] = torch.stack(
             (roll, pitch, omega_body[:, 0], omega_body[:, 1], omega_body[:, 2]), 1
@@ -486,3 +497,5 @@ class MentorEnv:
         obs[:, slice(*lay["prev_action"])] = self.prev_action
         obs[:, slice(*lay["tg"])] = self.pmtg.observation()
         torch.nan_to_num_(obs, nan=0.0, posinf=0.0, neginf=0.0)
+        if reset_only:
+            self.obs.copy_(torch.where(self._mask[:, None], obs, self.obs))

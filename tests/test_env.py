@@ -105,6 +105,24 @@ def test_dropout_all_or_nothing():
         assert torch.all(obs[:, goal][:, 0] > 1.0)  # the true distance to the checkpoint
 
 
+
+def test_one_observation_and_one_dropout_draw_per_step():
+    env = MentorEnv(4, task=dataclasses.replace(make_task("1"), dropout=fixed(0.5)))
+    env.reset(seed=0)
+    draws = []
+    rand = env.streams.rand
+    env.streams.rand = lambda *shape: draws.append(shape) or rand(*shape)
+    env.step(standing_action(env))
+    assert draws == [(4,), (2, 4)]  # the dropout, then the course draws of the envs that reset
+    env._q[2, 0] = float("nan")  # env 2 ends this step and resets
+    draws.clear()
+    obs, _, terminated, _, info = env.step(standing_action(env))
+    assert terminated.tolist() == [False, False, True, False]
+    assert draws == [(4,), (2, 4)]  # still one dropout draw
+    # the envs that went on show the observation written once, with the step's dropout
+    torch.testing.assert_close(obs[[0, 1, 3]], info["final_obs"][[0, 1, 3]])
+    assert not torch.equal(obs[2], info["final_obs"][2])
+
 def test_only_done_envs_reset_and_nan_is_isolated(env):
     env.reset()
     for _ in range(3):
