@@ -2,7 +2,7 @@
 
 Prints one JSON object on stdout. Both learners train one policy on ``num_envs`` envs of the same
 task (same seed, same curriculum progress per iteration, the same PPO hyperparameters through
-:func:`train.rsl_rl_env.runner_config`) for the same number of iterations of
+:func:`benchmarks.rsl_rl_env.runner_config`) for the same number of iterations of
 ``num_envs x num_steps_per_env`` env steps. For each it reports, per iteration, the env steps so
 far and the mean return and success rate of the training episodes that ended in the iteration
 (``null`` when none ended), the wall time, and the return and success rate of the deterministic
@@ -32,8 +32,8 @@ import torch
 import tyro
 import warp as wp
 
+from agile_newton.learn import PPOConfig
 from agile_newton.task import Stage, TaskConfig, TaskName, final_task, make_task
-from train.ppo import PPOConfig
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -75,7 +75,7 @@ def _make_env(args: Args, task: TaskConfig, num_envs: int, seed: int):
 
 
 def _evaluate(args: Args, policy: Callable[[torch.Tensor], torch.Tensor]) -> dict[str, float]:
-    from train.rollout import run_first_episodes
+    from agile_newton.learn import run_first_episodes
 
     env = _make_env(args, final_task(_task(args)), args.eval_envs, args.seed + 1000)
     outcome = run_first_episodes(env, policy, horizon=env.max_episode_steps, seed=args.seed + 1000)
@@ -89,8 +89,8 @@ def _point(env_steps: int, stats: dict) -> dict:
 
 
 def train_ours(args: Args, iterations: int) -> dict:
-    """Train :class:`train.ppo.PPO` (population 1) and evaluate it."""
-    from train.ppo import PPO
+    """Train :class:`agile_newton.learn.ppo.PPO` (population 1) and evaluate it."""
+    from agile_newton.learn import PPO
 
     env = _make_env(args, _task(args), args.num_envs, args.seed)
     trainer = PPO.for_env(env, config=args.ppo, seed=args.seed)
@@ -99,8 +99,8 @@ def train_ours(args: Args, iterations: int) -> dict:
     start = time.perf_counter()
     for iteration in range(iterations):
         env.set_progress(iteration / iterations)
-        obs, _ = trainer.train_iteration(env, obs)
-        stats = {key: value[0] for key, value in trainer.episode_statistics().items()}
+        obs, metrics = trainer.train_iteration(env, obs)
+        stats = {key: value[0] for key, value in metrics.items()}
         curve.append(_point(env.total_env_steps, stats))
     wall_s = time.perf_counter() - start
     result = {"curve": curve, "wall_s": wall_s, "env_steps_per_s": env.total_env_steps / wall_s}
@@ -114,7 +114,7 @@ def train_rsl_rl(args: Args, iterations: int) -> dict:
     from rsl_rl.runners import OnPolicyRunner
     from tensordict import TensorDict
 
-    from train.rsl_rl_env import RslRlMentorEnv, runner_config
+    from benchmarks.rsl_rl_env import RslRlMentorEnv, runner_config
 
     torch.manual_seed(args.seed)
     env = RslRlMentorEnv(_make_env(args, _task(args), args.num_envs, args.seed), seed=args.seed)

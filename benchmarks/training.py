@@ -61,20 +61,18 @@ class Args:
 
 def measure(args: Args, worker_count: int) -> dict[str, float]:
     """Train and evaluate the population with ``worker_count`` workers; the timings."""
+    from agile_newton.learn import PPOConfig
     from agile_newton.pmtg import PMTGConfig
     from agile_newton.sim import SimConfig
     from agile_newton.task import MentorRanges, make_task
-    from train.ars import ARSConfig
-    from train.ppo import PPOConfig
     from train.worker import WorkerGroup, WorkerSpec
 
     spec = WorkerSpec(
         algo="ppo",
+        config=PPOConfig(num_steps_per_env=24),
         task=make_task("1", "gap"),
         sim=SimConfig(),
         pmtg=PMTGConfig(),
-        ppo=PPOConfig(num_steps_per_env=24),
-        ars=ARSConfig(),
         device=args.device,
         seed=args.seed,
         envs_per_member=args.envs_per_member,

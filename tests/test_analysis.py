@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
+from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import A1Sim, SimConfig
 from train import checkpoint
@@ -25,7 +26,6 @@ from train.analyze import (
     robot_com,
     transform_points,
 )
-from train.ppo import PPO, PPOConfig
 
 DT = 0.01
 RADIUS = np.full(4, 0.02)

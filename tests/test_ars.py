@@ -4,11 +4,11 @@ import io
 
 import numpy as np
 import torch
+from toy_env import PointMassEnv
 
+from agile_newton.learn.ars import ARS, ARSConfig
+from agile_newton.learn.first_episodes import run_first_episodes
 from agile_newton.seeding import MemberStreams
-from train.ars import ARS, ARSConfig
-from train.rollout import run_first_episodes
-from train.toy import PointMassEnv
 
 torch.set_num_threads(1)
 
@@ -98,7 +98,7 @@ def test_update_matches_reference_formula():
     replay.set_state(ars.streams.get_state())
     deltas = replay.randn(n, ars.policy.num_params)
 
-    metrics = ars.train_iteration(env)
+    _, metrics = ars.train_iteration(env)
 
     obs = env.obs.view(population, 2 * n, -1) / np.sqrt(1.0 + ars.normalizer.epsilon)
     expected = theta.copy()

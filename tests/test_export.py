@@ -11,16 +11,16 @@ from pxr import Usd, UsdGeom
 
 from agile_newton.course import ATTR_GAP_SIZE, ATTR_GAP_START, ATTR_HURDLE_HEIGHT, ATTR_ROLE, ATTR_TASK
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
+from agile_newton.learn.ars import ARS, ARSConfig
+from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from train import checkpoint
-from train.ars import ARS, ARSConfig
 from train.episode import evaluation_task, load_checkpoint, record_episode
 from train.export_onnx import export_onnx
 from train.export_onnx import main as onnx_main
 from train.export_usd import main as usd_main
 from train.export_usd import write_episode_usd
-from train.ppo import PPO, PPOConfig
 
 SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
 MENTOR = np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32)

@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 import torch
 
-from agile_newton.seeding import MemberStreams
-from train.networks import (
+from agile_newton.learn.networks import (
     ARSPolicy,
     PopulationActorCritic,
     PopulationLinear,
     load_member_state_dict,
     member_state_dict,
 )
-from train.normalizer import RunningNormalizer
+from agile_newton.learn.normalizer import RunningNormalizer
+from agile_newton.seeding import MemberStreams
 
 LAYOUT = {"goal": (0, 3), "lidar": (3, 23), "last_action": (23, 27)}
 OBS_DIM = 27

@@ -4,10 +4,11 @@ import io
 
 import pytest
 import torch
+from toy_env import PointMassEnv
 
-from train.ppo import PPO, PopulationAdam, PPOConfig, clip_grad_norm_per_member_
-from train.rollout import run_first_episodes
-from train.toy import PointMassEnv
+from agile_newton.learn.first_episodes import run_first_episodes
+from agile_newton.learn.optimizer import PopulationAdam, clip_grad_norm_per_member_
+from agile_newton.learn.ppo import PPO, PPOConfig
 
 torch.set_num_threads(1)
 
@@ -208,10 +209,12 @@ def test_update_returns_per_member_metrics(device):
         "grad_norm",
         "learning_rate",
         "action_std",
+        "update_s",
     }
-    assert set(metrics) == expected
-    for value in metrics.values():
-        assert value.shape == (2,) and torch.isfinite(value).all()
+    episodes = {"count", "return_mean", "return_max", "length_mean", "success_rate"}  # NaN: none ended
+    assert set(metrics) == expected | episodes
+    for key, value in metrics.items():
+        assert value.shape == (2,) and (key in episodes or torch.isfinite(value).all())
 
 
 def test_episode_statistics_per_member():

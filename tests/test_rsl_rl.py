@@ -7,10 +7,10 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 from agile_newton.env import OBS_DIM, MentorEnv
+from agile_newton.learn.ppo import PPOConfig
 from agile_newton.pmtg import ACTION_DIM
 from agile_newton.task import make_task
-from train.ppo import PPOConfig
-from train.rsl_rl_env import RslRlMentorEnv, runner_config
+from benchmarks.rsl_rl_env import RslRlMentorEnv, runner_config
 
 EPISODE_STEPS = 3
 TINY = PPOConfig(num_steps_per_env=4, num_learning_epochs=1, num_mini_batches=1, policy_hidden_dims=(16,),

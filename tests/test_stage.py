@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from agile_newton.learn.ppo import PPO
 from agile_newton.task import make_task
 from train import pipeline, stage
 from train.plot import read_metrics
-from train.ppo import PPO
 
 EPISODE_S = 0.05
 TINY_PPO = ["--ppo.num-steps-per-env", "4", "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1",

@@ -16,13 +16,13 @@ import torch
 import agile_newton.env
 from agile_newton.contact import ContactMaterial
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT, MentorEnv
+from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import make_task
 from train import checkpoint, export_onnx, export_usd, stage
 from train import eval as evaluation
 from train.episode import load_checkpoint
-from train.ppo import PPO, PPOConfig
 
 SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
 TINY = ["--stage", "1", "--num-envs", "4", "--population", "2", "--ppo.num-steps-per-env", "4",

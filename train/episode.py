@@ -4,7 +4,7 @@ Shared by the evaluation, analysis and export tools:
 
 * :func:`load_checkpoint` reads a stage result (``RUN_DIR/stage_<s>/best.pt``, written by
   ``python -m train.stage``) and :meth:`PolicyCheckpoint.trainer` rebuilds its policy as a
-  one-member PPO or ARS trainer on a device;
+  one-member trainer on a device;
 * :func:`evaluation_task` is the paper's per-stage evaluation task, optionally with the gap
   fixed at one start and size;
 * :func:`run_episodes` runs the deterministic policy for the first episode of every env and
@@ -32,13 +32,19 @@ import torch
 import warp as wp
 from tqdm import tqdm
 
+from agile_newton.learn import (
+    ALGORITHMS,
+    Algorithm,
+    EnvSpec,
+    Trainer,
+    TrainerConfig,
+    make_trainer,
+    run_first_episodes,
+)
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import Stage, TaskConfig, TaskName, UniformCurriculum, final_task, fixed, make_task
 from train import checkpoint as ckpt
-from train.ars import ARS, ARSConfig
-from train.ppo import PPO, PPOConfig
-from train.rollout import run_first_episodes
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -50,7 +56,6 @@ RUN_DIR_PREFERENCE: tuple[Stage, ...] = ("3", "2", "1", "baseline")
 OUTCOMES: tuple[str, ...] = ("success", "fell_into_gap", "fell_over", "nonfinite", "timeout")
 """How a first episode can end; :attr:`EpisodeResults.outcome` indexes this tuple."""
 _REQUIRED_KEYS = ("algo", "stage", "task", "policy", "mentor", "config")
-_CONFIGS = {"ppo": PPOConfig, "ars": ARSConfig}
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -84,7 +89,7 @@ class PolicyCheckpoint:
         member: Index of the member in its stage population.
         mentor: Mentor parameters ``M1..M5``, shape ``(5,)``.
         config: Hyperparameters of the trainer.
-        policy: The member's state (:meth:`PPO.member_state_dict` or :meth:`ARS.member_state_dict`).
+        policy: The member's state (:meth:`~agile_newton.learn.Trainer.member_state_dict`).
         eval_return: Mean evaluation return the stage measured.
         sim: Simulation settings it was trained with; its envs are built with them.
         pmtg: Trajectory-generator ranges (the action map) it was trained with.
@@ -92,12 +97,12 @@ class PolicyCheckpoint:
     """
 
     path: Path
-    algo: str
+    algo: Algorithm
     stage: Stage
     task: TaskName
     member: int
     mentor: np.ndarray
-    config: PPOConfig | ARSConfig
+    config: TrainerConfig
     policy: dict
     eval_return: float
     sim: SimConfig
@@ -119,7 +124,7 @@ class PolicyCheckpoint:
             pmtg_config=self.pmtg,
         )
 
-    def trainer(self, device: torch.device | str) -> PPO | ARS:
+    def trainer(self, device: torch.device | str) -> Trainer:
         """The policy as a one-member trainer on ``device``; act with ``act_deterministic``.
 
         Raises:
@@ -127,21 +132,15 @@ class PolicyCheckpoint:
         """
         from agile_newton.env import MentorEnv
 
-        if self.algo == "ppo":
-            trainer = PPO(
-                MentorEnv.obs_layout,
-                MentorEnv.obs_dim,
-                MentorEnv.action_dim,
-                1,
-                1,
-                config=self.config,
-                device=device,
-                seed=0,
-            )
-        else:
-            trainer = ARS(
-                MentorEnv.obs_dim, MentorEnv.action_dim, 1, config=self.config, device=device, seed=0
-            )
+        spec = EnvSpec(
+            obs_layout=MentorEnv.obs_layout,
+            obs_dim=MentorEnv.obs_dim,
+            action_dim=MentorEnv.action_dim,
+            population=1,
+            num_envs=1,
+            device=torch.device(device),
+        )
+        trainer = make_trainer(self.algo, spec, config=self.config, seed=0)
         try:
             trainer.load_member_state_dict(self.policy)
         except (KeyError, RuntimeError) as exc:
@@ -174,8 +173,8 @@ def resolve_checkpoint(source: Path, *, stage: Stage | None = None) -> Path:
     raise ckpt.CheckpointError(f"no stage result in {source} (looked for {looked})")
 
 
-def _config(algo: str, values: dict, path: Path) -> PPOConfig | ARSConfig:
-    cls = _CONFIGS[algo]
+def _config(algo: str, values: dict, path: Path) -> TrainerConfig:
+    cls, _ = ALGORITHMS[algo]
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
@@ -256,7 +255,7 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
     missing = [k for k in _REQUIRED_KEYS if k not in data]
     if missing:
         raise ckpt.CheckpointError(f"{path} is not a stage result (missing {missing})")
-    if data["algo"] not in _CONFIGS:
+    if data["algo"] not in ALGORITHMS:
         raise ckpt.CheckpointError(f"{path}: unknown algo {data['algo']!r}")
     if str(data["stage"]) not in STAGES or data["task"] not in ("gap", "hurdle"):
         raise ckpt.CheckpointError(f"{path}: unknown stage {data['stage']!r} or task {data['task']!r}")

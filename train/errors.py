@@ -1,4 +1,5 @@
-"""Errors the command-line tools report as one ``error:`` line and exit status 2.
+"""Errors the command-line tools report as one ``error:`` line and exit status 2, and the one
+place that reports them (:func:`exit_on_error`).
 
 Only these are reported that way: anything else (a bug, an unexpected library error) keeps its
 traceback.
@@ -6,13 +7,19 @@ traceback.
 
 from __future__ import annotations
 
+import contextlib
+import shlex
+import sys
+from collections.abc import Iterator
 
-class UserError(Exception):
-    """A problem with the options or files given, or with the run they describe."""
+from tqdm import tqdm
 
+from agile_newton.errors import UserError
 
-class OptionError(UserError, ValueError):
-    """An option (or a combination of options) that cannot work."""
+INPUT_ERRORS: tuple[type[Exception], ...] = (ValueError, OSError)
+"""What the tools that run a stage result report as one line: a ``ValueError`` (a
+:class:`CheckpointError` is one, and the library raises them for values it cannot use) or an
+``OSError`` (a file that cannot be read or written)."""
 
 
 class CheckpointError(UserError, ValueError):
@@ -25,3 +32,50 @@ class OutputError(UserError, OSError):
 
 class TrainingError(UserError, RuntimeError):
     """Training cannot go on (its loss or parameters became non-finite)."""
+
+
+def resume_hint(module: str, argv: list[str] | None) -> str:
+    """The command line that resumes an interrupted run of ``python -m <module> <argv>``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--resume" not in argv:
+        argv.append("--resume")
+    return f"interrupted; resume with: python -m {module} {shlex.join(argv)}"
+
+
+def close_progress_bars() -> None:
+    """End the progress bars an error or Ctrl-C left open, so that its message gets a line of its own."""
+    for bar in list(getattr(tqdm, "_instances", ())):
+        bar.close()
+
+
+@contextlib.contextmanager
+def exit_on_error(
+    *,
+    catch: tuple[type[Exception], ...] = (UserError,),
+    resume: str | None = None,
+    argv: list[str] | None = None,
+) -> Iterator[None]:
+    """Report what the ``with`` block raises the way every command-line tool does.
+
+    Args:
+        catch: Errors reported as one ``error: <message>`` line on stderr, exit status 2.
+        resume: Module of a tool that can resume an interrupted run (``"train.stage"``): Ctrl-C
+            then prints the command line that resumes it (:func:`resume_hint`) instead of a
+            traceback, exit status 130. ``None`` leaves Ctrl-C as it is.
+        argv: The tool's arguments for the resume hint (``None``: ``sys.argv[1:]``).
+
+    Raises:
+        SystemExit: With status 2 or 130, as above.
+    """
+    try:
+        yield
+    except catch as exc:
+        close_progress_bars()
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except KeyboardInterrupt:
+        if resume is None:
+            raise
+        close_progress_bars()
+        print(resume_hint(resume, argv), file=sys.stderr)
+        raise SystemExit(130) from None

@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import sys
 import tempfile
 from pathlib import Path
 
@@ -27,10 +26,10 @@ import numpy as np
 import torch
 import tyro
 
+from agile_newton.learn import Trainer
 from agile_newton.task import Stage
-from train.ars import ARS
 from train.episode import PolicyCheckpoint, load_checkpoint
-from train.ppo import PPO
+from train.errors import INPUT_ERRORS, exit_on_error
 
 CHECK_SAMPLES = 256
 """Random observations the onnxruntime check runs."""
@@ -43,30 +42,18 @@ class DeterministicPolicy(torch.nn.Module):
     are in one graph.
 
     Args:
-        trainer: A :class:`~train.ppo.PPO` or :class:`~train.ars.ARS` with population 1.
+        trainer: A trainer with population 1.
     """
 
-    def __init__(self, trainer: PPO | ARS):
+    def __init__(self, trainer: Trainer):
         super().__init__()
         if trainer.population != 1:
             raise ValueError(f"export needs a one-member trainer, got population {trainer.population}")
-        self.normalizer = trainer.normalizer
-        ppo = isinstance(trainer, PPO)
-        self.normalize = trainer.config.normalize_observations if ppo else True  # ARS always normalises
-        self.actor_critic = trainer.actor_critic if ppo else None
-        self.ars_policy = None if ppo else trainer.policy
-        self.register_buffer("ars_params", None if ppo else trainer.params.clone())
+        self.policy = trainer.inference_policy()
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Actions for raw observations ``obs`` of shape ``(B, obs_dim)``."""
-        x = obs.unsqueeze(0)
-        if self.normalize:
-            x = self.normalizer(x)
-        if self.actor_critic is not None:
-            mean = self.actor_critic.action_mean(x)
-        else:
-            mean = self.ars_policy(self.ars_params, x)
-        return mean.squeeze(0).clamp(-1.0, 1.0)
+        return self.policy(obs).clamp(-1.0, 1.0)
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -85,7 +72,7 @@ class OnnxArgs:
     """Seed of the check's random observations."""
 
 
-def check_observations(trainer: PPO | ARS, count: int, *, seed: int) -> torch.Tensor:
+def check_observations(trainer: Trainer, count: int, *, seed: int) -> torch.Tensor:
     """Random raw observations around the policy's normaliser statistics (mean +- 3 std)."""
     g = torch.Generator().manual_seed(seed)
     mean = trainer.normalizer.mean[0].cpu()
@@ -161,13 +148,10 @@ def main(argv: list[str] | None = None) -> None:
 
     args = tyro.cli(OnnxArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
-    try:
+    with exit_on_error(catch=INPUT_ERRORS):
         policy = load_checkpoint(args.checkpoint, stage=args.stage)
         out = args.out or policy.path.with_name("policy.onnx")
         error = export_onnx(policy, out, tolerance=args.tolerance, seed=args.seed)
-    except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
     print(f"wrote {out} ({policy.algo}, stage {policy.stage}, {policy.task}); onnxruntime vs torch: "
           f"max |difference| {error:.2e} over {CHECK_SAMPLES} observations (tolerance {args.tolerance:g})")
 

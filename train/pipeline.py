@@ -30,23 +30,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import sys
 from pathlib import Path
-from typing import Literal
 
 import tyro
 import warp as wp
 
+from agile_newton.errors import OptionError
+from agile_newton.learn import Algorithm
 from agile_newton.task import Stage
 from train import checkpoint
-from train.errors import OptionError, UserError
+from train.errors import exit_on_error
 from train.search import SearchConfig
 from train.stage import (
     RunOptions,
     StageArgs,
     check_same_run,
-    close_progress_bars,
-    resume_hint,
     run_stage,
     validate,
 )
@@ -61,7 +59,7 @@ class PipelineArgs(RunOptions):
 
     run_dir: Path = Path("runs/pipeline")
     """Directory of this run; stage s writes RUN_DIR/stage_<s>/."""
-    algo: Literal["ppo", "ars"] = "ppo"
+    algo: Algorithm = "ppo"
     """Learning algorithm of stages 1 to 3 (the baseline always trains with PPO)."""
     population: tuple[int, int, int] = (4, 2, 2)
     """Members of stages 1, 2 and 3 (paper: 90, 30, 30)."""
@@ -115,7 +113,7 @@ PRESETS: dict[str, tuple[str, PipelineArgs]] = {
 
 
 def _stage_args(
-    args: PipelineArgs, stage: Stage, *, algo: Literal["ppo", "ars"], population: int, iterations: int
+    args: PipelineArgs, stage: Stage, *, algo: Algorithm, population: int, iterations: int
 ) -> StageArgs:
     shared = {f.name: getattr(args, f.name) for f in dataclasses.fields(RunOptions)}
     shared["resume"] = False
@@ -163,7 +161,8 @@ def baseline_iterations(summaries: list[dict], *, steps_per_iteration: int) -> i
 
 
 def validate_pipeline(args: PipelineArgs) -> None:
-    """Raise :class:`~train.errors.OptionError` for options that cannot work, before anything is trained."""
+    """Raise :class:`~agile_newton.errors.OptionError` for options that cannot work, before anything
+    is trained."""
     for name, values in (("population", args.population), ("iterations", args.iterations)):
         if min(values) <= 0:
             raise OptionError(f"--{name} must be positive for every stage, got {' '.join(map(str, values))}")
@@ -173,11 +172,6 @@ def validate_pipeline(args: PipelineArgs) -> None:
     ):
         if value <= 0:
             raise OptionError(f"--{name} must be positive, got {value}")
-    if args.algo == "ars" and args.envs_per_member != 2 * args.ars.num_directions:
-        raise OptionError(
-            f"ARS needs --envs-per-member = 2 x directions = {2 * args.ars.num_directions}, "
-            f"got {args.envs_per_member}"
-        )
     for stage in STAGES:
         validate(stage_args(args, stage))
     if args.baseline:
@@ -233,16 +227,8 @@ def run_pipeline(args: PipelineArgs) -> dict[str, dict]:
 def main(argv: list[str] | None = None) -> None:
     args = tyro.extras.overridable_config_cli(PRESETS, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
-    try:
+    with exit_on_error(resume="train.pipeline", argv=argv):
         summaries = run_pipeline(args)
-    except UserError as exc:
-        close_progress_bars()
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except KeyboardInterrupt:
-        close_progress_bars()
-        print(resume_hint("train.pipeline", argv), file=sys.stderr)
-        raise SystemExit(130) from None
     for stage, summary in summaries.items():
         print(
             f"stage {stage}: best member {summary['best_member']} eval return "

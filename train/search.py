@@ -17,8 +17,8 @@ from typing import Literal
 
 import numpy as np
 
+from agile_newton.errors import OptionError
 from agile_newton.task import MentorRanges
-from train.errors import OptionError
 
 __all__ = ["Exploit", "SearchConfig", "plan_exploits"]
 
@@ -37,7 +37,8 @@ class SearchConfig:
     """PBT: standard deviation of a mentor parameter's step, as a fraction of its range."""
 
     def validate(self) -> None:
-        """Raise :class:`~train.errors.OptionError` for settings that cannot work, naming the option."""
+        """Raise :class:`~agile_newton.errors.OptionError` for settings that cannot work, naming the
+        option."""
         if self.interval < 1:
             raise OptionError(f"--search.interval must be >= 1, got {self.interval}")
         if not 0.0 < self.fraction <= 0.5:

@@ -29,25 +29,23 @@ import csv
 import dataclasses
 import json
 import math
-import shlex
 import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import tyro
 import warp as wp
 from tqdm import tqdm
 
+from agile_newton.errors import OptionError
+from agile_newton.learn import Algorithm, ARSConfig, PPOConfig, TrainerConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import GAP_SIZE_BINS, MentorRanges, Stage, TaskName, make_task
 from train import checkpoint
-from train.ars import ARSConfig
-from train.errors import OptionError, TrainingError, UserError
-from train.ppo import PPOConfig
+from train.errors import TrainingError, exit_on_error
 from train.search import SearchConfig, plan_exploits
 from train.worker import WorkerGroup, WorkerSpec
 
@@ -123,7 +121,7 @@ class StageArgs(RunOptions):
 
     stage: Stage = "1"
     """Stage: 1 (find the mentor), 2 (random gap start), 3 (mentor dropout) or baseline (no mentor)."""
-    algo: Literal["ppo", "ars"] = "ppo"
+    algo: Algorithm = "ppo"
     """Learning algorithm."""
     num_envs: int = 64
     """Parallel envs in the batched world (for ARS: population x 2 x directions)."""
@@ -136,9 +134,14 @@ class StageArgs(RunOptions):
     def stage_dir(self) -> Path:
         return self.run_dir / f"stage_{self.stage}"
 
+    @property
+    def trainer_config(self) -> TrainerConfig:
+        """The hyperparameters of ``algo``: its option group (``--ppo.*`` or ``--ars.*``)."""
+        return getattr(self, self.algo)
+
 
 def validate(args: StageArgs) -> None:
-    """Raise :class:`~train.errors.OptionError` (a ``ValueError``) for options that cannot work."""
+    """Raise :class:`~agile_newton.errors.OptionError` (a ``ValueError``) for options that cannot work."""
     if args.num_envs <= 0:
         raise OptionError(f"--num-envs must be positive, got {args.num_envs}")
     if args.population <= 0:
@@ -155,23 +158,13 @@ def validate(args: StageArgs) -> None:
         raise OptionError(f"--seed must be >= 0, got {args.seed}")
     args.ppo.validate()
     args.ars.validate()
-    samples = args.ppo.num_steps_per_env * (args.num_envs // args.population)
-    if args.algo == "ppo" and args.ppo.num_mini_batches > samples:
-        raise OptionError(
-            f"--ppo.num-mini-batches {args.ppo.num_mini_batches} is more than the {samples} samples per "
-            "member and iteration (--ppo.num-steps-per-env x envs per member)"
-        )
+    args.trainer_config.validate_envs_per_member(args.num_envs // args.population)
     _validate_sim(args.sim)
     try:
         wp.get_device(args.device)
     except (RuntimeError, ValueError, KeyError):
         available = ", ".join(str(d) for d in wp.get_devices())
         raise OptionError(f"--device {args.device!r} is not available (available: {available})") from None
-    if args.algo == "ars" and args.num_envs != args.population * 2 * args.ars.num_directions:
-        raise OptionError(
-            f"ARS needs --num-envs = population x 2 x directions = "
-            f"{args.population * 2 * args.ars.num_directions}, got {args.num_envs}"
-        )
     args.search.validate()
     if args.search.kind == "pbt" and args.stage != "1":
         raise OptionError(
@@ -367,11 +360,10 @@ def _setup(args: StageArgs) -> _StageRun:
     mentors = resumed["mentors"] if resumed is not None else _initial_mentors(args, previous)
     spec = WorkerSpec(
         algo=args.algo,
+        config=args.trainer_config,
         task=task,
         sim=args.sim,
         pmtg=args.pmtg,
-        ppo=args.ppo,
-        ars=args.ars,
         device=args.device,
         seed=args.seed,
         envs_per_member=args.num_envs // args.population,
@@ -594,7 +586,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
             "member": best,
             "policy": group.call_member(best, "member_state_dict"),
             "mentor": [float(v) for v in mentors[best]],
-            "config": dataclasses.asdict(args.ppo if args.algo == "ppo" else args.ars),
+            "config": dataclasses.asdict(args.trainer_config),
             "sim": dataclasses.asdict(args.sim),
             "pmtg": dataclasses.asdict(args.pmtg),
             "eval_return": float(eval_return[best]),
@@ -630,33 +622,11 @@ def run_stage(args: StageArgs) -> dict:
         run.group.close()
 
 
-def resume_hint(module: str, argv: list[str] | None) -> str:
-    """The command line that resumes an interrupted run of ``python -m <module> <argv>``."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--resume" not in argv:
-        argv.append("--resume")
-    return f"interrupted; resume with: python -m {module} {shlex.join(argv)}"
-
-
-def close_progress_bars() -> None:
-    """End the progress bars an error or Ctrl-C left open, so that its message gets a line of its own."""
-    for bar in list(getattr(tqdm, "_instances", ())):
-        bar.close()
-
-
 def main(argv: list[str] | None = None) -> None:
     args = tyro.cli(StageArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
-    try:
+    with exit_on_error(resume="train.stage", argv=argv):
         summary = run_stage(args)
-    except UserError as exc:
-        close_progress_bars()
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except KeyboardInterrupt:
-        close_progress_bars()
-        print(resume_hint("train.stage", argv), file=sys.stderr)
-        raise SystemExit(130) from None
     print(
         f"stage {summary['stage']}: best member {summary['best_member']} "
         f"eval return {summary['best_eval_return']:.3f}, {summary['env_steps']} env steps, "

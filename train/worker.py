@@ -21,18 +21,16 @@ not depend on how many workers wrote it.
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
 
+from agile_newton.learn import Algorithm, Trainer, TrainerConfig, make_trainer
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import TaskConfig, final_task
-from train.ars import ARS, ARSConfig
-from train.ppo import PPO, PPOConfig
 
 __all__ = [
     "MemberWorker",
@@ -51,12 +49,12 @@ EVAL_SEED_OFFSET = 1000
 class WorkerSpec:
     """Everything a worker needs to build its envs and learner (plain, picklable values)."""
 
-    algo: Literal["ppo", "ars"]
+    algo: Algorithm
+    config: TrainerConfig
+    """Hyperparameters of the learner, of ``algo``'s config class."""
     task: TaskConfig
     sim: SimConfig
     pmtg: PMTGConfig
-    ppo: PPOConfig
-    ars: ARSConfig
     device: str
     seed: int
     envs_per_member: int
@@ -133,10 +131,7 @@ class MemberWorker:
             sim_config=spec.sim,
             pmtg_config=spec.pmtg,
         )
-        if spec.algo == "ppo":
-            self.trainer: PPO | ARS = PPO.for_env(self.env, config=spec.ppo, seed=spec.seed)
-        else:
-            self.trainer = ARS.for_env(self.env, config=spec.ars, seed=spec.seed)
+        self.trainer: Trainer = make_trainer(spec.algo, self.env, config=spec.config, seed=spec.seed)
         self._eval_env = None
         self._obs: torch.Tensor | None = None
 
@@ -178,50 +173,39 @@ class MemberWorker:
 
         Args:
             progress: Training progress in [0, 1] (drives the curricula).
-            seed: ARS resets its envs with this seed every iteration; PPO continues its episodes.
+            seed: Seed of the env reset of a learner that resets every iteration (ARS); PPO
+                continues its episodes.
 
         Returns:
             Per-member ``train_return`` and ``train_success`` (NaN where unknown), the
             per-member figures of :meth:`~agile_newton.env.MentorEnv.episode_statistics` of the
             episodes that ended in the iteration, and the worker's ``env_steps`` and ``update_s``
-            (PPO update wall time; NaN for ARS).
+            (the learner's update wall time [s]; NaN where it has no separate update, ARS).
         """
         if self._obs is None:
             raise RuntimeError("call start() before train_iteration()")
         self.env.episode_statistics()  # count only this iteration's episodes
         self.env.set_progress(progress)
         before = self.env.total_env_steps
-        update_s = float("nan")
-        if isinstance(self.trainer, PPO):
-            self._obs = self.trainer.rollout(self.env, self._obs)
-            t0 = time.perf_counter()
-            self.trainer.update()
-            update_s = time.perf_counter() - t0
-            stats = self.trainer.episode_statistics()
-            success = stats["success_rate"]
-        else:
-            stats = self.trainer.train_iteration(self.env, seed=seed)
-            success = stats.get("success_rate", torch.full((self.spec.member_count,), float("nan")))
+        self._obs, metrics = self.trainer.train_iteration(self.env, self._obs, seed=seed)
+        update_s = metrics["update_s"][0].item() if "update_s" in metrics else float("nan")
         return {
             **self.env.episode_statistics(),
-            "train_return": stats["return_mean"].cpu().numpy(),
-            "train_success": success.cpu().numpy(),
+            "train_return": metrics["return_mean"].cpu().numpy(),
+            "train_success": metrics["success_rate"].cpu().numpy(),
             "env_steps": np.array(self.env.total_env_steps - before),
             "update_s": np.array(update_s),
         }
 
     def nonfinite(self) -> dict[str, np.ndarray]:
         """Per member: whether its learner state (parameters, normaliser, optimiser) and whether
-        its last PPO update's losses hold a NaN or an infinity (``(member_count,)`` bool each)."""
+        its last iteration's loss held a NaN or an infinity (``(member_count,)`` bool each)."""
         from train.checkpoint import nonfinite_members
 
-        count = self.spec.member_count
-        loss = np.zeros(count, dtype=bool)
-        last = getattr(self.trainer, "last_update", None)
-        if last is not None:
-            for key in ("surrogate_loss", "value_loss"):
-                loss |= ~torch.isfinite(last[key]).cpu().numpy()
-        return {"state": nonfinite_members(self.trainer.state_dict(), count), "loss": loss}
+        return {
+            "state": nonfinite_members(self.trainer.state_dict(), self.spec.member_count),
+            "loss": self.trainer.nonfinite_loss().cpu().numpy(),
+        }
 
     def evaluate(self) -> dict[str, np.ndarray]:
         """Deterministic first episodes of every member on the end state of the stage's curriculum.

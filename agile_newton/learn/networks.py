@@ -410,7 +410,8 @@ def member_state_dict(module: nn.Module, index: int) -> dict[str, torch.Tensor]:
     """Copies one member's slice of every persistent tensor of a population module.
 
     Works for any module whose parameters and persistent buffers all have the population as their
-    leading dimension (:class:`PopulationActorCritic`, :class:`~train.normalizer.RunningNormalizer`).
+    leading dimension (:class:`PopulationActorCritic`,
+    :class:`~agile_newton.learn.normalizer.RunningNormalizer`).
 
     Args:
         module: Population module.

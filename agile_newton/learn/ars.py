@@ -21,13 +21,15 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
+from torch import nn
 
+from agile_newton.errors import OptionError
+from agile_newton.learn.first_episodes import run_first_episodes
+from agile_newton.learn.networks import ARSPolicy, load_member_state_dict, member_state_dict
+from agile_newton.learn.normalizer import RunningNormalizer
+from agile_newton.learn.options import POSITIVE, POSITIVE_INT, WIDTHS, check_fields, flag
+from agile_newton.learn.vec_env import VecEnv
 from agile_newton.seeding import MemberStreams
-from train.errors import OptionError
-from train.networks import ARSPolicy, load_member_state_dict, member_state_dict
-from train.normalizer import RunningNormalizer
-from train.options import POSITIVE, POSITIVE_INT, WIDTHS, check_fields, flag
-from train.rollout import VecEnv, run_first_episodes
 
 __all__ = ["ARS", "ARSConfig"]
 
@@ -56,13 +58,27 @@ class ARSConfig:
     observation_clip: float = 10.0
 
     def validate(self, prefix: str = "--ars.") -> None:
-        """Raise :class:`~train.errors.OptionError`, naming the option (``prefix`` + field), for a
+        """Raise :class:`~agile_newton.errors.OptionError`, naming the option (``prefix`` + field), for a
         value that cannot work."""
         check_fields(self, _ARS_RULES, prefix)
         if self.num_top_directions > self.num_directions:
             raise OptionError(
                 f"{flag(prefix, 'num_top_directions')} {self.num_top_directions} is above "
                 f"{flag(prefix, 'num_directions')} {self.num_directions}"
+            )
+
+    @property
+    def envs_per_member(self) -> int:
+        """Envs a member's rollouts run in: ``2 x num_directions``."""
+        return 2 * self.num_directions
+
+    def validate_envs_per_member(self, envs_per_member: int, prefix: str = "--ars.") -> None:
+        """Raise :class:`~agile_newton.errors.OptionError` unless ``envs_per_member`` is
+        :attr:`envs_per_member`."""
+        if envs_per_member != self.envs_per_member:
+            raise OptionError(
+                f"ARS needs 2 x {flag(prefix, 'num_directions')} = {self.envs_per_member} envs per member, "
+                f"got {envs_per_member}"
             )
 
 
@@ -139,7 +155,7 @@ class ARS:
     @property
     def num_envs(self) -> int:
         """Envs the training env must have: ``P * 2N``."""
-        return self.population * 2 * self.config.num_directions
+        return self.population * self.config.envs_per_member
 
     def _policy_actions(self, params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         """Actions of ``M`` parameter sets, each driving ``E / M`` consecutive envs.
@@ -167,16 +183,19 @@ class ARS:
         return self._policy_actions(self.params, obs)
 
     @torch.no_grad()
-    def train_iteration(self, env: VecEnv, *, seed: int | None = None) -> dict[str, torch.Tensor]:
+    def train_iteration(
+        self, env: VecEnv, obs: torch.Tensor | None = None, *, seed: int | None = None
+    ) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
         """Runs the 2N perturbed rollouts of every member and updates every member.
 
         Args:
             env: Batched environment with exactly :attr:`num_envs` envs and ``population == P``.
+            obs: Unused and returned as given: every iteration starts from ``env.reset(seed=seed)``.
             seed: Passed to ``env.reset``.
 
         Returns:
-            Per-member metrics of shape ``(P,)``: ``return_mean`` / ``return_max`` over the 2N
-            perturbed rollouts, ``length_mean``, ``success_rate``, ``env_steps`` (policy steps
+            ``obs`` and per-member metrics of shape ``(P,)``: ``return_mean`` / ``return_max`` over
+            the 2N perturbed rollouts, ``length_mean``, ``success_rate``, ``env_steps`` (policy steps
             taken inside first episodes), ``reward_std`` (sigma_R) and ``update_norm`` (norm of the
             parameter change).
         """
@@ -220,7 +239,18 @@ class ARS:
         metrics["env_steps"] = outcome.lengths.view(p, -1).sum(dim=1).float()
         metrics["reward_std"] = reward_std
         metrics["update_norm"] = step.norm(dim=1)
-        return metrics
+        return obs, metrics
+
+    def nonfinite_loss(self) -> torch.Tensor:
+        """``(P,)`` bool, all false: random search has no loss."""
+        return torch.zeros(self.population, dtype=torch.bool, device=self.device)
+
+    def inference_policy(self) -> nn.Module:
+        """The unperturbed policy of a one-member trainer as a module: raw observations
+        ``(B, obs_dim)`` to actions ``(B, action_dim)``, normalisation included."""
+        if self.population != 1:
+            raise ValueError(f"needs a one-member trainer, got population {self.population}")
+        return _InferencePolicy(self)
 
     def evaluate(
         self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None
@@ -284,3 +314,16 @@ class ARS:
             index = torch.as_tensor(members, dtype=torch.long, device=self.device)
             self.params.index_copy_(0, index, params.expand(len(index), -1).contiguous())
         load_member_state_dict(self.normalizer, state["normalizer"], members)
+
+
+class _InferencePolicy(nn.Module):
+    """One member's unperturbed policy of :meth:`ARS.inference_policy`."""
+
+    def __init__(self, ars: ARS):
+        super().__init__()
+        self.normalizer = ars.normalizer
+        self.policy = ars.policy
+        self.register_buffer("params", ars.params.clone())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.policy(self.params, self.normalizer(obs.unsqueeze(0))).squeeze(0)

@@ -27,7 +27,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from agile_newton.env import MentorEnv
-from train.ppo import PPOConfig
+from agile_newton.learn import PPOConfig
 
 __all__ = ["RslRlMentorEnv", "runner_config"]
 

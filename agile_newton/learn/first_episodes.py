@@ -1,44 +1,19 @@
-"""First-episode rollouts of a batched environment, shared by ARS training and policy evaluation."""
+"""First-episode rollouts of a batched environment, shared by ARS training and policy evaluation.
+
+Not PPO's rollout: PPO collects fixed-length rollouts across episode boundaries
+(:meth:`~agile_newton.learn.ppo.PPO.rollout`); these run every env until its first episode ends.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Protocol
 
 import torch
 
-__all__ = ["EpisodeOutcome", "VecEnv", "run_first_episodes"]
+from agile_newton.learn.vec_env import VecEnv
 
-
-class VecEnv(Protocol):
-    """Batched environment interface the trainers expect.
-
-    Envs are grouped contiguously per population member: member ``p`` owns envs
-    ``[p * num_envs / population, (p + 1) * num_envs / population)``. Done envs are reset
-    automatically; ``info["final_obs"]`` holds the last observation before the reset (valid where
-    done), and ``info`` may hold per-env tensors such as ``info["success"]`` (bool).
-    ``first_member`` is the index of the env's member 0 in the whole population (non-zero when
-    a population is split over several envs).
-    """
-
-    num_envs: int
-    population: int
-    first_member: int
-    obs_dim: int
-    action_dim: int
-    obs_layout: dict[str, tuple[int, int]]
-    device: torch.device
-
-    def reset(self, *, seed: int | None = None) -> torch.Tensor:
-        """Resets every env; returns observations of shape ``(num_envs, obs_dim)``."""
-        ...
-
-    def step(
-        self, actions: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
-        """Steps every env; returns ``(obs, reward, terminated, truncated, info)``."""
-        ...
+__all__ = ["EpisodeOutcome", "run_first_episodes"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Up-front checks of option values, with messages that name the command-line option."""
+"""Up-front checks of the learners' option values, with messages that name the command-line option."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from train.errors import OptionError
+from agile_newton.errors import OptionError
 
 Rule = tuple[str, Callable[[Any], bool]]
 """What a value must be (for the message) and the test it must pass."""
@@ -36,7 +36,8 @@ def flag(prefix: str, name: str) -> str:
 
 
 def check_fields(config: Any, rules: Mapping[str, Rule], prefix: str) -> None:
-    """Raise :class:`~train.errors.OptionError` for the first field of ``config`` that breaks its rule."""
+    """Raise :class:`~agile_newton.errors.OptionError` for the first field of ``config`` that breaks its
+    rule."""
     for name, (what, ok) in rules.items():
         value = getattr(config, name)
         if not ok(value):

@@ -2,7 +2,7 @@
 
 P members share one batched environment: member ``p`` owns envs
 ``[p * envs_per_member, (p + 1) * envs_per_member)`` and learns only from them. All members'
-networks are stacked (:class:`~train.networks.PopulationActorCritic`), so acting and learning are
+networks are stacked (:class:`~agile_newton.learn.networks.PopulationActorCritic`), so acting and learning are
 batched over the population. Nothing couples members:
 
 * the loss is the sum over members of each member's own mean loss, so a member's gradient depends
@@ -17,33 +17,31 @@ Typical loop::
     ppo = PPO.for_env(env, config=PPOConfig(), seed=0)
     obs = env.reset(seed=0)
     for _ in range(iterations):
-        obs, losses = ppo.train_iteration(env, obs)
-        episodes = ppo.episode_statistics()   # per-member returns of finished episodes
+        obs, metrics = ppo.train_iteration(env, obs)   # losses and the finished episodes' returns
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping, Sequence
+import time
+from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import torch
+from torch import nn
 
+from agile_newton.errors import OptionError
+from agile_newton.learn.first_episodes import run_first_episodes
+from agile_newton.learn.networks import PopulationActorCritic, load_member_state_dict, member_state_dict
+from agile_newton.learn.normalizer import RunningNormalizer
+from agile_newton.learn.optimizer import PopulationAdam, clip_grad_norm_per_member_
+from agile_newton.learn.options import NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT, WIDTHS, check_fields, flag
+from agile_newton.learn.storage import RolloutStorage
+from agile_newton.learn.vec_env import VecEnv
 from agile_newton.seeding import MemberStreams
-from train.errors import OptionError
-from train.networks import PopulationActorCritic, load_member_state_dict, member_state_dict
-from train.normalizer import RunningNormalizer
-from train.options import NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT, WIDTHS, check_fields, flag
-from train.rollout import VecEnv, run_first_episodes
 
-__all__ = [
-    "PPO",
-    "PPOConfig",
-    "PopulationAdam",
-    "RolloutStorage",
-    "clip_grad_norm_per_member_",
-]
+__all__ = ["PPO", "PPOConfig"]
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -104,13 +102,23 @@ class PPOConfig:
     value_hidden_dims: tuple[int, ...] = (512, 256)
 
     def validate(self, prefix: str = "--ppo.") -> None:
-        """Raise :class:`~train.errors.OptionError`, naming the option (``prefix`` + field), for a
+        """Raise :class:`~agile_newton.errors.OptionError`, naming the option (``prefix`` + field), for a
         value that cannot work."""
         check_fields(self, _PPO_RULES, prefix)
         if self.min_learning_rate > self.max_learning_rate:
             raise OptionError(
                 f"{flag(prefix, 'min_learning_rate')} {self.min_learning_rate:g} is above "
                 f"{flag(prefix, 'max_learning_rate')} {self.max_learning_rate:g}"
+            )
+
+    def validate_envs_per_member(self, envs_per_member: int, prefix: str = "--ppo.") -> None:
+        """Raise :class:`~agile_newton.errors.OptionError` if a member's rollout of
+        ``num_steps_per_env x envs_per_member`` samples cannot fill ``num_mini_batches`` minibatches."""
+        samples = self.num_steps_per_env * envs_per_member
+        if self.num_mini_batches > samples:
+            raise OptionError(
+                f"{flag(prefix, 'num_mini_batches')} {self.num_mini_batches} is more than the {samples} "
+                f"samples per member and iteration ({flag(prefix, 'num_steps_per_env')} x envs per member)"
             )
 
 
@@ -138,177 +146,10 @@ _PPO_RULES = {
 }
 
 
-def _member_view(x: torch.Tensor, ndim: int) -> torch.Tensor:
-    """Reshapes a ``(P,)`` tensor to broadcast against a tensor of ``ndim`` dims led by P."""
-    return x.view(-1, *([1] * (ndim - 1)))
-
-
 def _gather_samples(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """Selects samples ``index`` (shape ``(P, B)``) from ``x`` (shape ``(P, N, ...)``) per member."""
     index = index.view(*index.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
     return x.gather(1, index)
-
-
-@torch.no_grad()
-def clip_grad_norm_per_member_(parameters: Iterable[torch.Tensor], max_norm: float) -> torch.Tensor:
-    """Scales each member's gradient so that its own norm is at most ``max_norm``.
-
-    Every parameter must have the population as its leading dimension. The norm of member ``p``
-    is taken over the slices ``[p]`` of all gradients; members never share a scale factor.
-
-    Args:
-        parameters: Population parameters with gradients.
-        max_norm: Bound on each member's gradient norm.
-
-    Returns:
-        The per-member gradient norms before clipping, shape ``(P,)``.
-    """
-    grads = [p.grad for p in parameters if p.grad is not None]
-    norm = torch.stack([g.flatten(1).square().sum(dim=1) for g in grads]).sum(dim=0).sqrt()
-    scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
-    for g in grads:
-        g.mul_(_member_view(scale, g.dim()))
-    return norm
-
-
-class PopulationAdam:
-    """Adam (Kingma and Ba) over population parameters with one learning rate per member.
-
-    The update is elementwise and identical to ``torch.optim.Adam`` (no weight decay, no amsgrad)
-    except that member ``p``'s slice uses ``lr[p]`` and its own step count, so members can be
-    reset or rescheduled independently.
-    """
-
-    def __init__(
-        self,
-        params: Sequence[torch.nn.Parameter],
-        lr: torch.Tensor,
-        *,
-        betas: tuple[float, float] = (0.9, 0.999),
-        eps: float = 1e-8,
-    ) -> None:
-        """Creates the optimiser.
-
-        Args:
-            params: Parameters, each with the population as leading dimension.
-            lr: Learning rates of shape ``(P,)`` (kept and may be reassigned via :attr:`lr`).
-            betas: Decay rates of the first and second moment estimates.
-            eps: Term added to the denominator.
-        """
-        self.params = list(params)
-        self.lr = lr.clone()
-        self.betas = betas
-        self.eps = eps
-        self.exp_avg = [torch.zeros_like(p) for p in self.params]
-        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
-        self.steps = torch.zeros_like(self.lr)
-
-    def zero_grad(self) -> None:
-        """Drops all gradients."""
-        for p in self.params:
-            p.grad = None
-
-    @torch.no_grad()
-    def step(self) -> None:
-        """Applies one Adam step to every member."""
-        beta1, beta2 = self.betas
-        self.steps += 1.0
-        step_size = self.lr / (1.0 - beta1**self.steps)
-        bias_correction2_sqrt = (1.0 - beta2**self.steps).sqrt()
-        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
-            if p.grad is None:
-                continue
-            m.lerp_(p.grad, 1.0 - beta1)
-            v.mul_(beta2).addcmul_(p.grad, p.grad, value=1.0 - beta2)
-            denom = (v.sqrt() / _member_view(bias_correction2_sqrt, p.dim())).add_(self.eps)
-            p.sub_(_member_view(step_size, p.dim()) * m / denom)
-
-    @torch.no_grad()
-    def reset_members(self, members: torch.Tensor, lr: float) -> None:
-        """Clears the moment estimates and step count of some members and sets their rate.
-
-        Args:
-            members: Indices of the members to reset.
-            lr: Their new learning rate.
-        """
-        for state in (*self.exp_avg, *self.exp_avg_sq):
-            state.index_fill_(0, members, 0.0)
-        self.steps.index_fill_(0, members, 0.0)
-        self.lr.index_fill_(0, members, lr)
-
-    def state_dict(self) -> dict[str, Any]:
-        """Returns the optimiser state (moments, step counts and learning rates)."""
-        return {
-            "lr": self.lr.clone(),
-            "steps": self.steps.clone(),
-            "exp_avg": [m.clone() for m in self.exp_avg],
-            "exp_avg_sq": [v.clone() for v in self.exp_avg_sq],
-        }
-
-    @torch.no_grad()
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restores a state returned by :meth:`state_dict`."""
-        self.lr.copy_(state["lr"])
-        self.steps.copy_(state["steps"])
-        for own, saved in zip(
-            (*self.exp_avg, *self.exp_avg_sq), (*state["exp_avg"], *state["exp_avg_sq"]), strict=True
-        ):
-            own.copy_(saved)
-
-
-class RolloutStorage:
-    """Fixed-size buffer of one rollout, every field shaped ``(T, E, ...)``.
-
-    Observations are stored normalised (with the statistics in effect when they were acted on),
-    so the first PPO epoch reproduces the behaviour policy exactly.
-    """
-
-    def __init__(
-        self, num_steps: int, num_envs: int, obs_dim: int, action_dim: int, *, device: torch.device
-    ) -> None:
-        """Allocates the buffer.
-
-        Args:
-            num_steps: Rollout length T.
-            num_envs: Number of envs E.
-            obs_dim: Observation width.
-            action_dim: Action width.
-            device: Device of the buffer.
-        """
-        shape = (num_steps, num_envs)
-        self.num_steps = num_steps
-        self.observations = torch.zeros(*shape, obs_dim, device=device)
-        self.actions = torch.zeros(*shape, action_dim, device=device)
-        self.action_mean = torch.zeros(*shape, action_dim, device=device)
-        self.action_std = torch.zeros(*shape, action_dim, device=device)
-        self.log_probs = torch.zeros(shape, device=device)
-        self.values = torch.zeros(shape, device=device)
-        self.rewards = torch.zeros(shape, device=device)
-        self.dones = torch.zeros(shape, dtype=torch.bool, device=device)
-        self.returns = torch.zeros(shape, device=device)
-        self.advantages = torch.zeros(shape, device=device)
-        self.step = 0
-
-    def compute_returns(self, last_values: torch.Tensor, *, gamma: float, lam: float) -> None:
-        """Fills ``advantages`` (GAE) and ``returns`` (advantage + value).
-
-        ``rewards`` must already include the bootstrap ``gamma * V(final_obs)`` at truncations;
-        ``dones`` (terminated or truncated) stop bootstrapping from the next observation.
-
-        Args:
-            last_values: Values of the observations after the last step, shape ``(E,)``.
-            gamma: Discount factor.
-            lam: GAE lambda.
-        """
-        advantage = torch.zeros_like(last_values)
-        next_values = last_values
-        for t in reversed(range(self.num_steps)):
-            not_done = (~self.dones[t]).float()
-            delta = self.rewards[t] + gamma * not_done * next_values - self.values[t]
-            advantage = delta + gamma * lam * not_done * advantage
-            self.advantages[t] = advantage
-            next_values = self.values[t]
-        self.returns.copy_(self.advantages + self.values)
 
 
 class PPO:
@@ -618,18 +459,46 @@ class PPO:
         self.compute_returns(obs)
         return obs
 
-    def train_iteration(self, env: VecEnv, obs: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """One rollout followed by one update.
+    def train_iteration(
+        self, env: VecEnv, obs: torch.Tensor, *, seed: int | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """One rollout followed by one update (:class:`~agile_newton.learn.trainer.Trainer`).
 
         Args:
             env: Batched environment.
-            obs: Current observations of shape ``(E, obs_dim)``.
+            obs: Current observations of shape ``(E, obs_dim)``; the rollout continues the
+                episodes under way.
+            seed: Unused: PPO never resets the env itself.
 
         Returns:
-            The observations after the rollout and the metrics of :meth:`update`.
+            The observations after the rollout and per-member metrics ``(P,)``: those of
+            :meth:`update`, those of :meth:`episode_statistics` (the training episodes that
+            ended in the rollout) and ``update_s``, the update's wall time [s].
         """
         obs = self.rollout(env, obs)
-        return obs, self.update()
+        start = time.perf_counter()
+        metrics = self.update()
+        update_s = time.perf_counter() - start
+        return obs, {
+            **metrics,
+            **self.episode_statistics(),
+            "update_s": torch.full((self.population,), update_s, device=self.device),
+        }
+
+    def nonfinite_loss(self) -> torch.Tensor:
+        """``(P,)`` bool: whether each member's surrogate or value loss of the last update held a
+        NaN or an infinity (all false before the first update)."""
+        last = self.last_update
+        if last is None:
+            return torch.zeros(self.population, dtype=torch.bool, device=self.device)
+        return ~(torch.isfinite(last["surrogate_loss"]) & torch.isfinite(last["value_loss"]))
+
+    def inference_policy(self) -> nn.Module:
+        """The deterministic policy (the Gaussian mean) of a one-member trainer as a module:
+        raw observations ``(B, obs_dim)`` to actions ``(B, action_dim)``, normalisation included."""
+        if self.population != 1:
+            raise ValueError(f"needs a one-member trainer, got population {self.population}")
+        return _InferencePolicy(self)
 
     def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
         """Runs the deterministic policies for one episode per env (resets ``env``).
@@ -745,3 +614,19 @@ class PPO:
         self.optimizer.reset_members(
             torch.as_tensor(index, dtype=torch.long, device=self.device), self.config.learning_rate
         )
+
+
+class _InferencePolicy(nn.Module):
+    """One member's Gaussian mean of :meth:`PPO.inference_policy`."""
+
+    def __init__(self, ppo: PPO):
+        super().__init__()
+        self.normalize = ppo.config.normalize_observations
+        self.normalizer = ppo.normalizer
+        self.actor_critic = ppo.actor_critic
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = obs.unsqueeze(0)
+        if self.normalize:
+            x = self.normalizer(x)
+        return self.actor_critic.action_mean(x).squeeze(0)

@@ -1,0 +1,39 @@
+"""Population-batched learners: P independent policies trained in one batched environment.
+
+One concern per module, as rsl_rl splits algorithm, storage and runner:
+
+* :mod:`~agile_newton.learn.ppo` and :mod:`~agile_newton.learn.ars`, the algorithms;
+* :mod:`~agile_newton.learn.storage`, PPO's rollout storage;
+* :mod:`~agile_newton.learn.optimizer`, Adam and gradient clipping per member;
+* :mod:`~agile_newton.learn.networks` and :mod:`~agile_newton.learn.normalizer`, the stacked
+  networks and observation statistics;
+* :mod:`~agile_newton.learn.first_episodes`, the first episode of every env (ARS's rollouts and
+  every evaluation);
+* :mod:`~agile_newton.learn.trainer`, the interface all learners share and :func:`make_trainer`;
+* :mod:`~agile_newton.learn.vec_env`, the environment interface they expect;
+* :mod:`~agile_newton.learn.options`, the checks of their options.
+
+The runner (workers, stages, the pipeline) is in ``train/``.
+"""
+
+from agile_newton.learn.ars import ARS, ARSConfig
+from agile_newton.learn.first_episodes import EpisodeOutcome, run_first_episodes
+from agile_newton.learn.ppo import PPO, PPOConfig
+from agile_newton.learn.trainer import ALGORITHMS, Algorithm, Trainer, TrainerConfig, make_trainer
+from agile_newton.learn.vec_env import EnvSpec, VecEnv
+
+__all__ = [
+    "ALGORITHMS",
+    "ARS",
+    "ARSConfig",
+    "Algorithm",
+    "EnvSpec",
+    "EpisodeOutcome",
+    "PPO",
+    "PPOConfig",
+    "Trainer",
+    "TrainerConfig",
+    "VecEnv",
+    "make_trainer",
+    "run_first_episodes",
+]

@@ -1,0 +1,114 @@
+"""What every learner offers its callers (:class:`Trainer`), and the one place that maps an
+algorithm's name to its config and trainer classes (:func:`make_trainer`)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal, Protocol
+
+import torch
+
+from agile_newton.learn.ars import ARS, ARSConfig
+from agile_newton.learn.normalizer import RunningNormalizer
+from agile_newton.learn.ppo import PPO, PPOConfig
+from agile_newton.learn.vec_env import EnvSpec, VecEnv
+
+__all__ = ["ALGORITHMS", "Algorithm", "Trainer", "TrainerConfig", "make_trainer"]
+
+Algorithm = Literal["ppo", "ars"]
+"""Name of a learning algorithm."""
+TrainerConfig = PPOConfig | ARSConfig
+"""Hyperparameters of any trainer."""
+ALGORITHMS: dict[str, tuple[type[TrainerConfig], type[Trainer]]] = {
+    "ppo": (PPOConfig, PPO),
+    "ars": (ARSConfig, ARS),
+}
+"""Config and trainer class of each algorithm name."""
+
+
+class Trainer(Protocol):
+    """A learner of P independent policies trained in one batched environment.
+
+    Its state is member-first: every tensor of :meth:`state_dict` has the member as its leading
+    dimension, so the states of trainers of consecutive member blocks concatenate into the state
+    of one trainer of the whole population.
+    """
+
+    config: TrainerConfig
+    population: int
+    normalizer: RunningNormalizer
+    """Per-member observation statistics."""
+
+    def train_iteration(
+        self, env: VecEnv, obs: torch.Tensor, *, seed: int | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """One training iteration of every member.
+
+        Args:
+            env: The training env (``population`` equals P).
+            obs: The env's current observations, ``(E, obs_dim)``.
+            seed: Seed of an env reset, for a learner that resets the env every iteration.
+
+        Returns:
+            The observations to pass to the next call and per-member metrics of shape ``(P,)``;
+            among them ``return_mean`` and ``success_rate`` of the iteration's training episodes
+            (NaN where a member finished none) and, where the learner has a separate update,
+            ``update_s``, its wall time [s].
+        """
+        ...
+
+    def nonfinite_loss(self) -> torch.Tensor:
+        """``(P,)`` bool: whether each member's loss in the last iteration held a NaN or an infinity."""
+        ...
+
+    def act_deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        """Deterministic actions ``(E, action_dim)`` for observations ``(E, obs_dim)``, E a multiple of P."""
+        ...
+
+    def inference_policy(self) -> torch.nn.Module:
+        """The policy of a one-member trainer as a module, raw observations ``(B, obs_dim)`` to
+        deterministic actions ``(B, action_dim)``, normalisation included (for export)."""
+        ...
+
+    def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
+        """Deterministic first episodes of every env; per-member ``return_mean``, ``return_max``,
+        ``length_mean`` and ``success_rate``."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]:
+        """Full trainer state (member-first)."""
+        ...
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore a state of :meth:`state_dict`."""
+        ...
+
+    def member_state_dict(self, index: int) -> dict[str, Any]:
+        """One member's policy and observation statistics (no population axis)."""
+        ...
+
+    def load_member_state_dict(
+        self, state: Mapping[str, Any], members: Sequence[int] | torch.Tensor | None = None
+    ) -> None:
+        """Copy one member's state into some (default: all) members."""
+        ...
+
+
+def make_trainer(algo: Algorithm, env: VecEnv | EnvSpec, *, config: TrainerConfig, seed: int) -> Trainer:
+    """A trainer of ``algo`` sized for ``env`` (its layout, widths, population and device).
+
+    Args:
+        algo: ``"ppo"`` or ``"ars"``.
+        env: The env, or its :class:`~agile_newton.learn.vec_env.EnvSpec`.
+        config: Hyperparameters, of the algorithm's config class.
+        seed: Seed of the run.
+
+    Raises:
+        ValueError: Unknown ``algo``, or a ``config`` of another algorithm.
+    """
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose from {sorted(ALGORITHMS)}")
+    config_class, trainer_class = ALGORITHMS[algo]
+    if not isinstance(config, config_class):
+        raise ValueError(f"{algo} needs a {config_class.__name__}, got a {type(config).__name__}")
+    return trainer_class.for_env(env, config=config, seed=seed)
