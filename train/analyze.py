@@ -30,7 +30,6 @@ Definitions:
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -49,6 +48,7 @@ from train.episode import (
     load_checkpoint,
     record_episode,
 )
+from train.errors import INPUT_ERRORS, exit_on_error
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -613,11 +613,8 @@ def main(argv: list[str] | None = None) -> None:
 
     args = tyro.cli(AnalyzeArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
-    try:
+    with exit_on_error(catch=INPUT_ERRORS):
         summary = analyze(args)
-    except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
     print(format_summary(summary))
     written = (args.out_dir / name for name in ("trajectories.png", "motors.png", "summary.json"))
     print("wrote " + ", ".join(str(path) for path in written))

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from train.episode import (
     load_checkpoint,
     run_episodes,
 )
+from train.errors import INPUT_ERRORS, OutputError, exit_on_error
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -187,18 +187,15 @@ def main(argv: list[str] | None = None) -> None:
 
     args = tyro.cli(EvalArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
-    try:
+    with exit_on_error(catch=INPUT_ERRORS):
         result = evaluate(args)
-    except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
     print(format_table(result), flush=True)  # before the JSON: a failed write must not lose the results
     if args.json is not None:
-        try:
-            ckpt.save_json(result, args.json)
-        except OSError as exc:
-            print(f"error: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
-            raise SystemExit(2) from None
+        with exit_on_error(catch=INPUT_ERRORS):
+            try:
+                ckpt.save_json(result, args.json)
+            except OSError as exc:
+                raise OutputError(f"cannot write {args.json}: {exc.strerror or exc}") from None
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ The layer's ``customLayerData`` records the checkpoint file, stage, mentor and o
 from __future__ import annotations
 
 import dataclasses
-import sys
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -43,6 +42,7 @@ from train.episode import (
     load_checkpoint,
     record_episode,
 )
+from train.errors import INPUT_ERRORS, exit_on_error
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -253,11 +253,8 @@ def main(argv: list[str] | None = None) -> None:
 
     args = tyro.cli(ExportArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
-    try:
+    with exit_on_error(catch=INPUT_ERRORS):
         record, out = export(args)
-    except (ValueError, OSError) as exc:  # CheckpointError is a ValueError
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
     seconds = record.length * record.dt
     print(
         f"wrote {out}: {record.length} frames at {1.0 / record.dt:g} Hz ({seconds:.2f} s), "

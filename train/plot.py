@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import sys
 from pathlib import Path
 
 import numpy as np
 import tyro
 from matplotlib.figure import Figure
+
+from train.errors import INPUT_ERRORS, exit_on_error
 
 STAGE_ORDER = ("1", "2", "3")
 """Stages placed one after another on the x axis."""
@@ -316,11 +317,8 @@ class PlotArgs:
 
 def main(argv: list[str] | None = None) -> None:
     args = tyro.cli(PlotArgs, args=argv, description=__doc__.split("\n\n")[0])
-    try:
+    with exit_on_error(catch=INPUT_ERRORS):
         paths = plot_run(args.run_dir, args.out)
-    except (OSError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
     for path in paths:
         print(path)
 
