@@ -158,13 +158,13 @@ def ak80_6_step(
 
 
 class MotorDrive:
-    """PD controller plus AK80-6 actuators for ``env_count`` robots of 12 motors.
+    """PD controller plus AK80-6 actuators for ``num_envs`` robots of 12 motors.
 
     Owns the PD targets, the actuator state (winding currents) and the per-motor records of
-    the last physics step, all Warp arrays of shape ``(env_count, 12)`` on ``device``.
+    the last physics step, all Warp arrays of shape ``(num_envs, 12)`` on ``device``.
 
     Args:
-        env_count: Number of robots.
+        num_envs: Number of robots.
         device: Warp device.
         gains: PD gains; a :class:`PDGains` or a pair of arrays ``(kp, kd)`` of shape ``(12,)``.
         actuator: Actuator parameters.
@@ -173,15 +173,15 @@ class MotorDrive:
 
     def __init__(
         self,
-        env_count: int,
+        num_envs: int,
         *,
         device: wp.context.Devicelike,
         gains: PDGains | tuple[np.ndarray, np.ndarray] = PDGains(),
         actuator: AK80_6Config = AK80_6Config(),
         physics_dt: float = 1e-3,
     ):
-        if env_count <= 0:
-            raise ValueError(f"env_count must be positive, got {env_count}")
+        if num_envs <= 0:
+            raise ValueError(f"num_envs must be positive, got {num_envs}")
         if not physics_dt > 0.0:
             raise ValueError(f"physics_dt must be positive, got {physics_dt}")
         actuator.validate()
@@ -191,11 +191,11 @@ class MotorDrive:
         if kp.shape != (MOTOR_COUNT,) or kd.shape != (MOTOR_COUNT,):
             raise ValueError(f"gains must have shape ({MOTOR_COUNT},) each, got {kp.shape} and {kd.shape}")
 
-        self.env_count = env_count
+        self.num_envs = num_envs
         self.device = wp.get_device(device)
         self.actuator = actuator
         self.substep_dt = physics_dt / actuator.substep_count
-        shape = (env_count, MOTOR_COUNT)
+        shape = (num_envs, MOTOR_COUNT)
         self.kp = wp.array(kp, dtype=float, device=self.device)
         self.kd = wp.array(kd, dtype=float, device=self.device)
         self.target_q = wp.zeros(shape, dtype=float, device=self.device)
@@ -217,7 +217,7 @@ class MotorDrive:
         """Fill :attr:`tau_demand` from the joint state (the 1 kHz PD)."""
         wp.launch(
             pd_torque_kernel,
-            dim=(self.env_count, MOTOR_COUNT),
+            dim=(self.num_envs, MOTOR_COUNT),
             inputs=[joint_q, joint_qd, q_offset, qd_offset, self.target_q, self.kp, self.kd],
             outputs=[self.tau_demand],
             device=self.device,
@@ -228,7 +228,7 @@ class MotorDrive:
         a = self.actuator
         wp.launch(
             ak80_6_actuator_kernel,
-            dim=(self.env_count, MOTOR_COUNT),
+            dim=(self.num_envs, MOTOR_COUNT),
             inputs=[
                 self.tau_demand,
                 joint_qd,

@@ -439,19 +439,19 @@ class CourseState:
             raise ValueError(
                 f"shape_ids must hold {len(spec.boxes)} indices (one per box), got {list(shape_ids)}"
             )
-        world_count = model.world_count
-        if world_count < 1:
+        num_envs = model.world_count
+        if num_envs < 1:
             raise ValueError("model must have at least one world")
         starts = model.shape_world_start.numpy()
-        ids = starts[:world_count, None] + local[None, :]
-        counts = starts[1 : world_count + 1] - starts[:world_count]
+        ids = starts[:num_envs, None] + local[None, :]
+        counts = starts[1 : num_envs + 1] - starts[:num_envs]
         if np.any(local < 0) or np.any(local[None, :] >= counts[:, None]):
             raise ValueError(
                 f"shape_ids {list(shape_ids)} out of range of the per-world shape counts {counts}"
             )
         half = np.array([box.half_extents for box in spec.boxes])
         if (
-            np.any(model.shape_world.numpy()[ids] != np.arange(world_count)[:, None])
+            np.any(model.shape_world.numpy()[ids] != np.arange(num_envs)[:, None])
             or np.any(model.shape_body.numpy()[ids] != -1)
             or np.any(model.shape_type.numpy()[ids] != int(newton.GeoType.BOX))
             or not np.allclose(model.shape_scale.numpy()[ids], half[None], atol=1.0e-5)
@@ -463,27 +463,27 @@ class CourseState:
         """The model whose shapes this state moves."""
         self.spec = spec
         """The course as built."""
-        self.world_count = world_count
+        self.num_envs = num_envs
         """Number of worlds (envs)."""
         self.roles = tuple(box.role for box in spec.boxes)
         """Role of each column of :attr:`shape_ids`."""
         self.shape_ids = wp.array(ids, dtype=wp.int32, device=device)
-        """Global shape index of each world's course boxes, shape [world_count, box_count]."""
-        self.gap_start = wp.full(world_count, spec.gap_start, dtype=wp.float32, device=device)
-        """Per-world gap start x in the course frame [m], shape [world_count]."""
-        self.gap_size = wp.full(world_count, spec.gap_size, dtype=wp.float32, device=device)
-        """Per-world gap size [m], shape [world_count]."""
-        self.hurdle_height = wp.full(world_count, spec.hurdle_height, dtype=wp.float32, device=device)
-        """Per-world hurdle height [m], 0 without a hurdle, shape [world_count]."""
+        """Global shape index of each world's course boxes, shape [num_envs, box_count]."""
+        self.gap_start = wp.full(num_envs, spec.gap_start, dtype=wp.float32, device=device)
+        """Per-world gap start x in the course frame [m], shape [num_envs]."""
+        self.gap_size = wp.full(num_envs, spec.gap_size, dtype=wp.float32, device=device)
+        """Per-world gap size [m], shape [num_envs]."""
+        self.hurdle_height = wp.full(num_envs, spec.hurdle_height, dtype=wp.float32, device=device)
+        """Per-world hurdle height [m], 0 without a hurdle, shape [num_envs]."""
 
         self._box_role = wp.array([_ROLE_ID[r] for r in self.roles], dtype=wp.int32, device=device)
         self._box_center = wp.array([box.center for box in spec.boxes], dtype=wp.vec3, device=device)
         self._box_half = wp.array([box.half_extents for box in spec.boxes], dtype=wp.vec3, device=device)
-        self._all_worlds = wp.full(world_count, True, dtype=wp.bool, device=device)
-        self._world_frame = wp.empty(world_count, dtype=wp.transform, device=device)
+        self._all_worlds = wp.full(num_envs, True, dtype=wp.bool, device=device)
+        self._world_frame = wp.empty(num_envs, dtype=wp.transform, device=device)
         wp.launch(
             course_world_frames,
-            dim=world_count,
+            dim=num_envs,
             inputs=[model.shape_transform, self.shape_ids, self._box_center],
             outputs=[self._world_frame],
             device=device,
@@ -501,7 +501,7 @@ class CourseState:
         """Lay out the course of the masked worlds for new gap parameters.
 
         Values are scalars (the same for every world) or per-world arrays of shape
-        [world_count]: NumPy arrays or Warp ``float32`` arrays on the model's device
+        [num_envs]: NumPy arrays or Warp ``float32`` arrays on the model's device
         (torch tensors via :func:`warp.from_torch`). Entries of unmasked worlds are
         ignored. One kernel launch; with Warp inputs and ``validate=False`` there is no
         host transfer.
@@ -511,7 +511,7 @@ class CourseState:
             gap_size: Gap length along x [m].
             hurdle_height: Hurdle top height [m]; ``None`` keeps each world's current one.
                 Only for the hurdle task.
-            env_mask: Which worlds change, boolean, shape [world_count]; ``None`` changes all.
+            env_mask: Which worlds change, boolean, shape [num_envs]; ``None`` changes all.
             validate: Check the masked values with :func:`check_gap` (copies Warp inputs
                 to the host).
 
@@ -541,7 +541,7 @@ class CourseState:
         model = self.model
         wp.launch(
             layout_course,
-            dim=(self.world_count, len(self.roles)),
+            dim=(self.num_envs, len(self.roles)),
             inputs=[
                 mask,
                 g_x,
@@ -586,7 +586,7 @@ class CourseState:
 
     def _per_world(self, value, name: str, dtype) -> wp.array:
         """A per-world Warp array on the model's device from a scalar or an array."""
-        n = self.world_count
+        n = self.num_envs
         device = self.model.device
         if isinstance(value, wp.array):
             if value.shape != (n,) or value.dtype != dtype:

@@ -80,7 +80,7 @@ class Lidar:
     Args:
         model: Finalized model, one world per env.
         course_shape_ids: Global shape index of each env's course boxes, ``int32``,
-            shape [world_count, box_count] (:attr:`agile_newton.course.CourseState.shape_ids`).
+            shape [num_envs, box_count] (:attr:`agile_newton.course.CourseState.shape_ids`).
         sensor_body: Index of the sensor-carrying body (the trunk) in the per-world
             builder; world ``w``'s is body ``model.body_world_start[w] + sensor_body``.
         mount_offset: Sensor position in that body's frame [m].
@@ -100,14 +100,14 @@ class Lidar:
         azimuth_count: int = AZIMUTH_COUNT,
         elevation_count: int = ELEVATION_COUNT,
     ):
-        world_count = model.world_count
+        num_envs = model.world_count
         if (
             course_shape_ids.ndim != 2
-            or course_shape_ids.shape[0] != world_count
+            or course_shape_ids.shape[0] != num_envs
             or course_shape_ids.dtype != wp.int32
         ):
             raise ValueError(
-                f"course_shape_ids must be an int32 array of shape ({world_count}, box_count), "
+                f"course_shape_ids must be an int32 array of shape ({num_envs}, box_count), "
                 f"got {course_shape_ids.dtype.__name__} {course_shape_ids.shape}"
             )
         if course_shape_ids.device != model.device:
@@ -115,7 +115,7 @@ class Lidar:
                 f"course_shape_ids must be on device {model.device}, got {course_shape_ids.device}"
             )
         starts = model.body_world_start.numpy()
-        body_counts = starts[1 : world_count + 1] - starts[:world_count]
+        body_counts = starts[1 : num_envs + 1] - starts[:num_envs]
         if sensor_body < 0 or np.any(sensor_body >= body_counts):
             raise ValueError(
                 f"sensor_body must index a body of every world (counts {body_counts}), got {sensor_body}"
@@ -129,9 +129,9 @@ class Lidar:
         self.model = model
         """The model whose shapes are scanned."""
         self.course_shape_ids = course_shape_ids
-        """Global shape index of each env's course boxes, shape [world_count, box_count]."""
-        self.sensor_bodies = wp.array(starts[:world_count] + sensor_body, dtype=wp.int32, device=device)
-        """Global index of each env's sensor body, shape [world_count]."""
+        """Global shape index of each env's course boxes, shape [num_envs, box_count]."""
+        self.sensor_bodies = wp.array(starts[:num_envs] + sensor_body, dtype=wp.int32, device=device)
+        """Global index of each env's sensor body, shape [num_envs]."""
         self.mount = wp.transform(wp.vec3(*(float(v) for v in mount_offset)), wp.quat_identity())
         """Sensor pose in the sensor body's frame [m, unitless quaternion]."""
         self.max_range = float(max_range)
@@ -142,9 +142,9 @@ class Lidar:
             device=device,
         )
         """Unit ray directions in the sensor frame, shape [ray_count]."""
-        self.depth = wp.ones((world_count, self.ray_directions.shape[0]), dtype=wp.float32, device=device)
-        """Latest scans, normalised depth in [0, 1], shape [world_count, ray_count]; torch-viewable."""
-        self._all_envs = wp.full(world_count, True, dtype=wp.bool, device=device)
+        self.depth = wp.ones((num_envs, self.ray_directions.shape[0]), dtype=wp.float32, device=device)
+        """Latest scans, normalised depth in [0, 1], shape [num_envs, ray_count]; torch-viewable."""
+        self._all_envs = wp.full(num_envs, True, dtype=wp.bool, device=device)
 
     @property
     def ray_count(self) -> int:
@@ -156,7 +156,7 @@ class Lidar:
 
         Args:
             body_q: Body poses in the world frame (``state.body_q``), shape [body_count].
-            env_mask: Boolean array of shape [world_count]: scan only these envs, the
+            env_mask: Boolean array of shape [num_envs]: scan only these envs, the
                 others keep their last depths. ``None`` scans every env.
 
         Returns:

@@ -71,15 +71,15 @@ class PMTG:
     """Batched trajectory generator state and the action-to-joint-target map.
 
     Args:
-        env_count: Number of envs.
+        num_envs: Number of envs.
         device: Torch device.
         config: Parameter ranges.
     """
 
-    def __init__(self, env_count: int, *, device: torch.device, config: PMTGConfig = PMTGConfig()):
+    def __init__(self, num_envs: int, *, device: torch.device, config: PMTGConfig = PMTGConfig()):
         self.config = config
         self.device = device
-        self.phase = torch.zeros(env_count, device=device)
+        self.phase = torch.zeros(num_envs, device=device)
         """Phase phi per env [rad]."""
         lower, upper = joint_limits()
         self._lower = torch.as_tensor(lower, device=device)
@@ -104,9 +104,9 @@ class PMTG:
         """Advance the phase by ``dt`` [s] and write the joint targets into ``out`` (envs x 12).
 
         Args:
-            action: Actions, clipped to [-1, 1], shape ``(env_count, 15)``.
+            action: Actions, clipped to [-1, 1], shape ``(num_envs, 15)``.
             dt: Time step of the policy [s].
-            out: Joint-target tensor to fill, shape ``(env_count, 12)`` [rad].
+            out: Joint-target tensor to fill, shape ``(num_envs, 12)`` [rad].
         """
         frequency, amplitude, height = self.tg_parameters(action)
         r = self.config.swing_stance_ratio
@@ -124,5 +124,5 @@ class PMTG:
         torch.clamp(targets, self._lower, self._upper, out=out)
 
     def observation(self) -> torch.Tensor:
-        """TG state ``((cos phi + 1)/2, (sin phi + 1)/2)``, shape ``(env_count, 2)``."""
+        """TG state ``((cos phi + 1)/2, (sin phi + 1)/2)``, shape ``(num_envs, 2)``."""
         return torch.stack(((torch.cos(self.phase) + 1.0) * 0.5, (torch.sin(self.phase) + 1.0) * 0.5), dim=1)

@@ -1,4 +1,4 @@
-"""Batched A1 simulation: ``env_count`` worlds in one Newton model, stepped by SolverMuJoCo.
+"""Batched A1 simulation: ``num_envs`` worlds in one Newton model, stepped by SolverMuJoCo.
 
 One policy step is ``action_repeat`` physics steps of ``physics_dt``; each physics step runs
 the PD kernel, the actuator kernel (its internal substeps included) and one Newton step. The
@@ -111,21 +111,21 @@ def _check_device(device: wp.context.Devicelike) -> wp.context.Device:
 
 
 class A1Sim:
-    """``env_count`` A1 robots, each in its own Newton world, on one device.
+    """``num_envs`` A1 robots, each in its own Newton world, on one device.
 
     Attributes of interest (all live on ``device`` and are updated in place):
 
-    * :attr:`joint_q`, :attr:`joint_qd` -- per-env views ``(env_count, 19)`` / ``(env_count, 18)``
+    * :attr:`joint_q`, :attr:`joint_qd` -- per-env views ``(num_envs, 19)`` / ``(num_envs, 18)``
       of the state's joint coordinates [m, quaternion, rad] and velocities [m/s, rad/s];
       the motors start at :data:`~agile_newton.robot.BASE_COORD_COUNT` /
       :data:`~agile_newton.robot.BASE_DOF_COUNT`.
-    * :attr:`body_q` -- per-env view ``(env_count, bodies_per_env)`` of body poses; body 0 is
+    * :attr:`body_q` -- per-env view ``(num_envs, bodies_per_env)`` of body poses; body 0 is
       the trunk.
     * :attr:`drive` -- the :class:`~agile_newton.actuator.MotorDrive` with the PD targets
       (:attr:`MotorDrive.target_q`) and the per-motor records of the last physics step.
 
     Args:
-        env_count: Number of envs (worlds); must be positive.
+        num_envs: Number of envs (worlds); must be positive.
         device: Warp device name, e.g. ``"cpu"`` or ``"cuda:0"``.
         config: Simulation settings.
         course: Course to add to every world. ``None`` gives every world a flat ground box
@@ -134,23 +134,23 @@ class A1Sim:
 
     def __init__(
         self,
-        env_count: int,
+        num_envs: int,
         *,
         device: wp.context.Devicelike = "cpu",
         config: SimConfig = SimConfig(),
         course: CourseSpec | None = None,
     ):
-        if not isinstance(env_count, int) or env_count <= 0:
-            raise ValueError(f"env_count must be a positive integer, got {env_count!r}")
+        if not isinstance(num_envs, int) or num_envs <= 0:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if config.action_repeat < 1:
             raise ValueError(f"config.action_repeat must be >= 1, got {config.action_repeat}")
         if not config.contact_gap >= 0.0:
             raise ValueError(f"config.contact_gap must be >= 0, got {config.contact_gap}")
         self.device = _check_device(device)
-        self.env_count = env_count
+        self.num_envs = num_envs
         self.config = config
         self.drive = MotorDrive(
-            env_count,
+            num_envs,
             device=self.device,
             gains=config.pd,
             actuator=config.actuator,
@@ -177,7 +177,7 @@ class A1Sim:
         self.bodies_per_env = world.body_count
 
         scene = newton.ModelBuilder()
-        scene.replicate(world, env_count)
+        scene.replicate(world, num_envs)
         self.model = scene.finalize(device=self.device)
         self.solver = newton.solvers.SolverMuJoCo(
             self.model,
@@ -196,19 +196,19 @@ class A1Sim:
             self._collision = newton.CollisionPipeline(self.model)
             self.contacts = self._collision.contacts()
 
-        coords = self.model.joint_coord_count // env_count
-        dofs = self.model.joint_dof_count // env_count
-        self.joint_q = self.state.joint_q.reshape((env_count, coords))
-        self.joint_qd = self.state.joint_qd.reshape((env_count, dofs))
-        self.joint_f = self.control.joint_f.reshape((env_count, dofs))
-        self.body_q = self.state.body_q.reshape((env_count, self.bodies_per_env))
-        self.body_qd = self.state.body_qd.reshape((env_count, self.bodies_per_env))
-        self.initial_q = wp.clone(self.model.joint_q).reshape((env_count, coords))
+        coords = self.model.joint_coord_count // num_envs
+        dofs = self.model.joint_dof_count // num_envs
+        self.joint_q = self.state.joint_q.reshape((num_envs, coords))
+        self.joint_qd = self.state.joint_qd.reshape((num_envs, dofs))
+        self.joint_f = self.control.joint_f.reshape((num_envs, dofs))
+        self.body_q = self.state.body_q.reshape((num_envs, self.bodies_per_env))
+        self.body_qd = self.state.body_qd.reshape((num_envs, self.bodies_per_env))
+        self.initial_q = wp.clone(self.model.joint_q).reshape((num_envs, coords))
         """Per-env joint coordinates that :meth:`reset_envs` restores (the standing pose by default)."""
-        self.initial_qd = wp.zeros((env_count, dofs), dtype=float, device=self.device)
+        self.initial_qd = wp.zeros((num_envs, dofs), dtype=float, device=self.device)
         """Per-env joint velocities that :meth:`reset_envs` restores (at rest by default)."""
         self._graph = None
-        self.reset_envs(wp.full(env_count, True, dtype=bool, device=self.device))
+        self.reset_envs(wp.full(num_envs, True, dtype=bool, device=self.device))
 
     @property
     def policy_dt(self) -> float:
@@ -254,13 +254,13 @@ class A1Sim:
         those envs are reset; other envs are untouched.
 
         Args:
-            mask: Boolean array of shape ``(env_count,)`` on the sim's device.
+            mask: Boolean array of shape ``(num_envs,)`` on the sim's device.
         """
-        if mask.shape != (self.env_count,):
-            raise ValueError(f"mask must have shape ({self.env_count},), got {mask.shape}")
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"mask must have shape ({self.num_envs},), got {mask.shape}")
         wp.launch(
             _reset_envs_kernel,
-            dim=self.env_count,
+            dim=self.num_envs,
             inputs=[
                 mask,
                 self.initial_q,

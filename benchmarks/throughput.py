@@ -91,13 +91,13 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
             )
             wp.launch(
                 _pd_into_joint_f,
-                dim=(sim.env_count, robot.MOTOR_COUNT),
+                dim=(sim.num_envs, robot.MOTOR_COUNT),
                 inputs=[sim.drive.tau_demand, sim.joint_f, robot.BASE_DOF_COUNT],
                 device=sim.device,
             )
             sim.newton_step()
 
-    sim.reset_envs(wp.full(sim.env_count, True, dtype=bool, device=sim.device))
+    sim.reset_envs(wp.full(sim.num_envs, True, dtype=bool, device=sim.device))
     bare_s = _time(bare_policy_step, steps=args.policy_steps, warmup=args.warmup_steps)
     env_steps = args.num_envs * repeat * args.policy_steps
     return {"physics_steps_per_s": env_steps / full_s, "bare_physics_steps_per_s": env_steps / bare_s}

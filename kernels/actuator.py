@@ -1,8 +1,8 @@
 """Joint PD controller (1 kHz) and T-Motor AK80-6 actuator model (10 kHz) as Warp kernels.
 
-Both kernels run over a 2-D launch grid ``(env_count, motor_count)``. Joint coordinates are
+Both kernels run over a 2-D launch grid ``(num_envs, motor_count)``. Joint coordinates are
 read from Newton's per-env views of ``State.joint_q`` / ``State.joint_qd`` (shapes
-``(env_count, coord_count)`` and ``(env_count, dof_count)``); the motors are the
+``(num_envs, coord_count)`` and ``(num_envs, dof_count)``); the motors are the
 ``motor_count`` consecutive entries starting at ``q_offset`` / ``qd_offset`` (after the
 floating base).
 
@@ -56,14 +56,14 @@ def pd_torque_kernel(
     """Desired motor torque ``Kp (q* - q) - Kd qd`` [N m] per env and motor.
 
     Args:
-        joint_q: Joint coordinates per env, shape ``(env_count, coord_count)`` [rad].
-        joint_qd: Joint velocities per env, shape ``(env_count, dof_count)`` [rad/s].
+        joint_q: Joint coordinates per env, shape ``(num_envs, coord_count)`` [rad].
+        joint_qd: Joint velocities per env, shape ``(num_envs, dof_count)`` [rad/s].
         q_offset: Index of the first motor coordinate in ``joint_q``.
         qd_offset: Index of the first motor velocity in ``joint_qd``.
-        target_q: PD position targets, shape ``(env_count, motor_count)`` [rad].
+        target_q: PD position targets, shape ``(num_envs, motor_count)`` [rad].
         kp: Proportional gain per motor, shape ``(motor_count,)`` [N m / rad].
         kd: Derivative gain per motor, shape ``(motor_count,)`` [N m s / rad].
-        tau_demand: Output, desired torque, shape ``(env_count, motor_count)`` [N m].
+        tau_demand: Output, desired torque, shape ``(num_envs, motor_count)`` [N m].
     """
     env, m = wp.tid()
     q = joint_q[env, q_offset + m]
@@ -100,8 +100,8 @@ def ak80_6_actuator_kernel(
     [V s / rad].
 
     Args:
-        tau_demand: Desired torque from the PD controller, ``(env_count, motor_count)`` [N m].
-        joint_qd: Joint velocities per env, ``(env_count, dof_count)`` [rad/s].
+        tau_demand: Desired torque from the PD controller, ``(num_envs, motor_count)`` [N m].
+        joint_qd: Joint velocities per env, ``(num_envs, dof_count)`` [rad/s].
         qd_offset: Index of the first motor velocity in ``joint_qd`` and ``joint_f``.
         substep_count: Internal substeps per physics step (10 for 10 kHz in a 1 ms step).
         substep_dt: Internal substep [s].
@@ -113,8 +113,8 @@ def ak80_6_actuator_kernel(
         current_loop_gain: Proportional gain of the drive's current loop [V / A].
         rated_speed: Speed where the torque constant starts to fall [rad/s].
         zero_torque_speed: Speed where the torque constant reaches zero [rad/s].
-        current: Winding current per motor, read and updated, ``(env_count, motor_count)`` [A].
-        joint_f: Output, generalized joint forces per env, ``(env_count, dof_count)`` [N m].
+        current: Winding current per motor, read and updated, ``(num_envs, motor_count)`` [A].
+        joint_f: Output, generalized joint forces per env, ``(num_envs, dof_count)`` [N m].
         out_torque: Output, effective torque of this step [N m].
         out_speed: Output, joint speed of this step [rad/s].
         out_electrical_power: Output, mean electrical input power of this step [W].

@@ -26,16 +26,16 @@ def course_world_frames(
 ):
     """Recover each world's course frame from the pose of its first course box.
 
-    Launch with ``dim = world_count``.
+    Launch with ``dim = num_envs``.
 
     Args:
         shape_transform: Model shape transforms; course boxes are static, so these are
             world-frame poses [m, unitless quaternion], shape [shape_count].
         course_shape: Global shape index of each world's course boxes, shape
-            [world_count, box_count].
+            [num_envs, box_count].
         box_center: Centre of each box in the course frame as built [m], shape [box_count].
         world_frame: Output pose of each world's course frame [m, unitless quaternion],
-            shape [world_count].
+            shape [num_envs].
     """
     w = wp.tid()
     built = shape_transform[course_shape[w, 0]]
@@ -67,26 +67,26 @@ def layout_course(
 ):
     """Move and resize the course boxes of the masked worlds.
 
-    Launch with ``dim = (world_count, box_count)``. A box keeps the y and z extents it
+    Launch with ``dim = (num_envs, box_count)``. A box keeps the y and z extents it
     was built with, except the hurdle, whose top follows the hurdle height; its x extent
     follows the gap (see ``ROLE_*``). Worlds whose mask entry is ``False`` are left as
     they are.
 
     Args:
-        env_mask: Which worlds to change, shape [world_count].
-        new_gap_start: Gap start x in the course frame [m], shape [world_count].
-        new_gap_size: Gap length along x [m], shape [world_count].
+        env_mask: Which worlds to change, shape [num_envs].
+        new_gap_start: Gap start x in the course frame [m], shape [num_envs].
+        new_gap_size: Gap length along x [m], shape [num_envs].
         new_hurdle_height: Hurdle top height above the course surface [m], shape
-            [world_count]; read only for hurdle boxes.
+            [num_envs]; read only for hurdle boxes.
         course_shape: Global shape index of each world's course boxes, shape
-            [world_count, box_count].
+            [num_envs, box_count].
         box_role: ``ROLE_*`` of each box, shape [box_count].
         box_center: Centre of each box in the course frame as built [m], shape [box_count].
         box_half: Half extents of each box as built [m], shape [box_count].
-        world_frame: Pose of each world's course frame [m, unitless quaternion], shape [world_count].
-        gap_start: Per-world gap start [m], updated for masked worlds, shape [world_count].
-        gap_size: Per-world gap size [m], updated for masked worlds, shape [world_count].
-        hurdle_height: Per-world hurdle height [m], updated for masked worlds, shape [world_count].
+        world_frame: Pose of each world's course frame [m, unitless quaternion], shape [num_envs].
+        gap_start: Per-world gap start [m], updated for masked worlds, shape [num_envs].
+        gap_size: Per-world gap size [m], updated for masked worlds, shape [num_envs].
+        hurdle_height: Per-world hurdle height [m], updated for masked worlds, shape [num_envs].
         shape_transform: Model shape transforms [m, unitless quaternion], shape [shape_count].
         shape_scale: Model shape scales (box half extents) [m], shape [shape_count].
         shape_collision_radius: Model broad-phase bounding radii [m], shape [shape_count].

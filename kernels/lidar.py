@@ -51,22 +51,22 @@ def lidar_scan(
 ):
     """Normalised depth of each env's LiDAR rays against that env's course boxes.
 
-    Launch with ``dim = (env_count, ray_count)``. Only the boxes listed for an env are
+    Launch with ``dim = (num_envs, ray_count)``. Only the boxes listed for an env are
     tested, so other envs' geometry and the robot's own bodies are never seen.
 
     Args:
         body_q: Body poses in the world frame [m, unitless quaternion], shape [body_count].
-        sensor_body: Global index of the body carrying each env's sensor, shape [env_count].
+        sensor_body: Global index of the body carrying each env's sensor, shape [num_envs].
         mount: Sensor pose in that body's frame [m, unitless quaternion].
         ray_direction: Unit ray directions in the sensor frame, shape [ray_count].
         course_shape: Global shape index of each env's course boxes (static boxes, so
-            their shape transforms are world-frame poses), shape [env_count, box_count].
+            their shape transforms are world-frame poses), shape [num_envs, box_count].
         shape_transform: Model shape transforms [m, unitless quaternion], shape [shape_count].
         shape_scale: Model shape scales (box half extents) [m], shape [shape_count].
         max_range: Range that reads 1 [m]; misses also read 1.
-        env_mask: Which envs to scan, shape [env_count]; the others keep their depths.
+        env_mask: Which envs to scan, shape [num_envs]; the others keep their depths.
         depth: Output hit distance divided by ``max_range``, clipped to [0, 1], shape
-            [env_count, ray_count].
+            [num_envs, ray_count].
     """
     e, r = wp.tid()
     if not env_mask[e]:

@@ -15,12 +15,12 @@ DOFS = 6 + MOTOR_COUNT
 def run_actuator(device, tau_demand, speed, *, steps=1, current=None):
     """Run ``steps`` physics steps of the actuator kernel at fixed demand and speed."""
     tau_demand = np.atleast_2d(np.asarray(tau_demand, np.float32))
-    env_count = tau_demand.shape[0]
-    drive = MotorDrive(env_count, device=device)
-    qd = np.zeros((env_count, DOFS), np.float32)
-    qd[:, 6:] = np.broadcast_to(speed, (env_count, MOTOR_COUNT))
+    num_envs = tau_demand.shape[0]
+    drive = MotorDrive(num_envs, device=device)
+    qd = np.zeros((num_envs, DOFS), np.float32)
+    qd[:, 6:] = np.broadcast_to(speed, (num_envs, MOTOR_COUNT))
     joint_qd = wp.array(qd, dtype=float, device=device)
-    joint_f = wp.zeros((env_count, DOFS), dtype=float, device=device)
+    joint_f = wp.zeros((num_envs, DOFS), dtype=float, device=device)
     drive.tau_demand.assign(tau_demand)
     if current is not None:
         drive.current.assign(np.asarray(current, np.float32))
@@ -68,11 +68,11 @@ def test_limit_falls_linearly_between_rated_and_zero_torque_speed(device):
 
 def test_mechanical_power_never_exceeds_peak(device):
     rng = np.random.default_rng(0)
-    env_count = 64
-    speeds = rng.uniform(-60.0, 60.0, size=(env_count, MOTOR_COUNT)).astype(np.float32)
-    demand = rng.uniform(-300.0, 300.0, size=(env_count, MOTOR_COUNT)).astype(np.float32)
-    drive = MotorDrive(env_count, device=device)
-    qd = np.zeros((env_count, DOFS), np.float32)
+    num_envs = 64
+    speeds = rng.uniform(-60.0, 60.0, size=(num_envs, MOTOR_COUNT)).astype(np.float32)
+    demand = rng.uniform(-300.0, 300.0, size=(num_envs, MOTOR_COUNT)).astype(np.float32)
+    drive = MotorDrive(num_envs, device=device)
+    qd = np.zeros((num_envs, DOFS), np.float32)
     qd[:, 6:] = speeds
     joint_qd = wp.array(qd, dtype=float, device=device)
     joint_f = wp.zeros_like(joint_qd)
@@ -88,12 +88,12 @@ def test_mechanical_power_never_exceeds_peak(device):
 
 def test_kernel_matches_numpy_reference(device):
     rng = np.random.default_rng(1)
-    env_count = 32
-    demand = rng.uniform(-40.0, 40.0, size=(env_count, MOTOR_COUNT))
-    speed = rng.uniform(-50.0, 50.0, size=(env_count, MOTOR_COUNT))
-    current = rng.uniform(-22.0, 22.0, size=(env_count, MOTOR_COUNT))
-    drive = MotorDrive(env_count, device=device)
-    qd = np.zeros((env_count, DOFS), np.float32)
+    num_envs = 32
+    demand = rng.uniform(-40.0, 40.0, size=(num_envs, MOTOR_COUNT))
+    speed = rng.uniform(-50.0, 50.0, size=(num_envs, MOTOR_COUNT))
+    current = rng.uniform(-22.0, 22.0, size=(num_envs, MOTOR_COUNT))
+    drive = MotorDrive(num_envs, device=device)
+    qd = np.zeros((num_envs, DOFS), np.float32)
     qd[:, 6:] = speed
     joint_qd = wp.array(qd, dtype=float, device=device)
     joint_f = wp.zeros_like(joint_qd)
@@ -146,13 +146,13 @@ def test_actuator_is_odd_symmetric(device):
 
 def test_pd_kernel_matches_formula(device):
     rng = np.random.default_rng(3)
-    env_count = 16
+    num_envs = 16
     gains = PDGains()
     kp, kd = gains.per_motor()
-    q = rng.uniform(-2.0, 2.0, size=(env_count, 7 + MOTOR_COUNT)).astype(np.float32)
-    qd = rng.uniform(-20.0, 20.0, size=(env_count, DOFS)).astype(np.float32)
-    target = rng.uniform(-2.0, 2.0, size=(env_count, MOTOR_COUNT)).astype(np.float32)
-    drive = MotorDrive(env_count, device=device, gains=gains)
+    q = rng.uniform(-2.0, 2.0, size=(num_envs, 7 + MOTOR_COUNT)).astype(np.float32)
+    qd = rng.uniform(-20.0, 20.0, size=(num_envs, DOFS)).astype(np.float32)
+    target = rng.uniform(-2.0, 2.0, size=(num_envs, MOTOR_COUNT)).astype(np.float32)
+    drive = MotorDrive(num_envs, device=device, gains=gains)
     drive.target_q.assign(target)
     drive.compute_pd(
         wp.array(q, dtype=float, device=device),
@@ -166,10 +166,10 @@ def test_pd_kernel_matches_formula(device):
     assert kd.tolist() == [1.0, 2.0, 2.0] * 4
 
 
-def test_bad_gains_and_env_count_raise(device):
+def test_bad_gains_and_num_envs_raise(device):
     with pytest.raises(ValueError, match="gains"):
         MotorDrive(2, device=device, gains=(np.ones(11), np.ones(12)))
-    with pytest.raises(ValueError, match="env_count"):
+    with pytest.raises(ValueError, match="num_envs"):
         MotorDrive(0, device=device)
     with pytest.raises(ValueError, match="rated_speed"):
         MotorDrive(1, device=device, actuator=AK80_6Config(rated_speed=50.0))

@@ -10,7 +10,7 @@ from agile_newton.course import CourseState, add_course, make_course
 devices = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 
 
-def build(task, world_count, device, *, body_x=1.5, spacing=(0.0, 0.0, 0.0), ground_plane=False):
+def build(task, num_envs, device, *, body_x=1.5, spacing=(0.0, 0.0, 0.0), ground_plane=False):
     """A free 0.2 m box body (added before the course, so course ids do not start at 0) per world."""
     spec = make_course(task)
     world = newton.ModelBuilder()
@@ -20,13 +20,13 @@ def build(task, world_count, device, *, body_x=1.5, spacing=(0.0, 0.0, 0.0), gro
     scene = newton.ModelBuilder()
     if ground_plane:
         scene.add_ground_plane(height=-5.0)
-    scene.replicate(world, world_count, spacing=spacing)
+    scene.replicate(world, num_envs, spacing=spacing)
     model = scene.finalize(device=device)
     return spec, ids, model, CourseState(model, spec, ids)
 
 
 def world_boxes(model, state):
-    """(centre, half extents) of every world's course boxes, shape [world_count, box_count, 3] each."""
+    """(centre, half extents) of every world's course boxes, shape [num_envs, box_count, 3] each."""
     ids = state.shape_ids.numpy()
     return model.shape_transform.numpy()[ids][..., :3], model.shape_scale.numpy()[ids]
 

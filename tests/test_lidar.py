@@ -16,7 +16,7 @@ FORWARD = 200  # elevation row 10 (0 deg), azimuth column 0
 MOUNT = np.asarray(MOUNT_OFFSET)
 
 
-def build(task, world_count, device):
+def build(task, num_envs, device):
     """Per world: a trunk-like body whose box encloses the sensor (hidden from the BVH), then the course."""
     spec = make_course(task)
     world = newton.ModelBuilder()
@@ -24,7 +24,7 @@ def build(task, world_count, device):
     world.add_shape_box(trunk, hx=0.2, hy=0.1, hz=0.1, cfg=newton.ModelBuilder.ShapeConfig(is_visible=False))
     ids = add_course(world, spec)
     scene = newton.ModelBuilder()
-    scene.replicate(world, world_count)
+    scene.replicate(world, num_envs)
     model = scene.finalize(device=device)
     state = CourseState(model, spec, ids)
     return spec, model, state, Lidar(model, state.shape_ids), model.state()
@@ -42,7 +42,7 @@ def rotate(q, v):
 
 
 def scan(lidar, body_state, positions, quats):
-    """Place each world's body, scan, and return a copy of the depths, shape [world_count, ray_count]."""
+    """Place each world's body, scan, and return a copy of the depths, shape [num_envs, ray_count]."""
     body_state.body_q.assign(np.concatenate([positions, quats], axis=1).astype(np.float32))
     return lidar.compute(body_state.body_q).numpy().copy()
 
@@ -120,8 +120,8 @@ def random_quats(rng, n):
 
 @pytest.mark.parametrize("device", devices)
 def test_matches_newton_intersect_ray(device):
-    world_count, pose_count = 3, 100
-    _, model, state, lidar, body_state = build("hurdle", world_count, device)
+    num_envs, pose_count = 3, 100
+    _, model, state, lidar, body_state = build("hurdle", num_envs, device)
     state.apply([2.0, 2.6, 3.1], [0.45, 0.9, 0.3], hurdle_height=np.array([0.2, 0.1, 0.15]))
     model.bvh_refit_shapes(body_state)
     rng = np.random.default_rng(7)
@@ -129,20 +129,20 @@ def test_matches_newton_intersect_ray(device):
     ours, origins, directions = [], [], []
     for _ in range(pose_count):
         # Sensors above the hurdles' tops, so never inside a box.
-        sensor = rng.uniform([-1.5, -1.5, 0.25], [8.5, 1.5, 1.5], size=(world_count, 3))
-        q = random_quats(rng, world_count)
+        sensor = rng.uniform([-1.5, -1.5, 0.25], [8.5, 1.5, 1.5], size=(num_envs, 3))
+        q = random_quats(rng, num_envs)
         ours.append(scan(lidar, body_state, sensor - rotate(q, MOUNT), q))
         origins.append(np.repeat(sensor, len(rays), axis=0))
-        directions.append(rotate(np.repeat(q, len(rays), axis=0), np.tile(rays, (world_count, 1))))
+        directions.append(rotate(np.repeat(q, len(rays), axis=0), np.tile(rays, (num_envs, 1))))
     ours = np.stack(ours)  # [pose, world, ray]
-    count = pose_count * world_count * len(rays)
+    count = pose_count * num_envs * len(rays)
     dist = wp.empty(count, dtype=float, device=device)
     newton.intersect_ray(
         model,
         ray_origins=wp.array(np.concatenate(origins), dtype=wp.vec3, device=device),
         ray_directions=wp.array(np.concatenate(directions), dtype=wp.vec3, device=device),
         ray_worlds=wp.array(
-            np.tile(np.repeat(np.arange(world_count), len(rays)), pose_count), dtype=wp.int32, device=device
+            np.tile(np.repeat(np.arange(num_envs), len(rays)), pose_count), dtype=wp.int32, device=device
         ),
         out_dist=dist,
     )

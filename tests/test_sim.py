@@ -96,10 +96,10 @@ def test_reset_envs_only_touches_masked_envs(device):
     np.testing.assert_allclose(trunk[:3], [0.0, 0.0, 0.30], atol=1e-6)
 
 
-@pytest.mark.parametrize("env_count", [0, -3])
-def test_bad_env_count_raises(env_count):
-    with pytest.raises(ValueError, match="env_count"):
-        A1Sim(env_count, device="cpu")
+@pytest.mark.parametrize("num_envs", [0, -3])
+def test_bad_num_envs_raises(num_envs):
+    with pytest.raises(ValueError, match="num_envs"):
+        A1Sim(num_envs, device="cpu")
 
 
 def test_unknown_device_raises():
