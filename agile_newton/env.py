@@ -39,7 +39,7 @@ from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
-from .task import CHECKPOINT_WALKING_HEIGHT, CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, TaskConfig
+from .task import WALKING_HEIGHT, CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, TaskConfig
 
 OBS_LAYOUT: dict[str, tuple[int, int]] = {}
 _start = 0
@@ -57,7 +57,7 @@ OBS_DIM = _start
 """Observation size per env."""
 GOAL_DUMMY = (0.0, 0.0, 0.0)
 """Values that replace the goal vector when the mentor observation is dropped out."""
-TRACK_END_HEIGHT = CHECKPOINT_WALKING_HEIGHT
+TRACK_END_HEIGHT = WALKING_HEIGHT
 """Height of the end-of-track target [m]."""
 FOOT_CONTACT_CLEARANCE = 0.01
 """A toe sphere whose bottom is within this height of the ground below it touches it [m]
@@ -89,7 +89,7 @@ def _rotate_inverse(quat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 class MentorEnv:
-    """Vector environment of the gap (or hurdle) task with a mentor's checkpoint.
+    """Vector environment of the gap (or hurdle) task with a mentor's target (the paper's checkpoint).
 
     ``reset()`` and ``step(actions)`` return torch tensors on the sim's device; the
     observation tensor is a view of a Warp array. Done envs reset automatically, alone.
@@ -181,9 +181,9 @@ class MentorEnv:
         dev = self.device
         self.episode_step = torch.zeros(e, dtype=torch.int64, device=dev)
         self.collected = torch.zeros(e, dtype=torch.bool, device=dev)
-        """Whether each env has reached its checkpoint in the current episode."""
+        """Whether each env has reached its mentor target in the current episode."""
         self.target = torch.zeros(e, 3, device=dev)
-        """Current target position per env (checkpoint or track end) [m]."""
+        """Current target position per env (mentor target or track end) [m]."""
         self.prev_distance = torch.zeros(e, device=dev)
         self.prev_action = torch.zeros(e, ACTION_DIM, device=dev)
         self.episode_return = torch.zeros(e, device=dev)
@@ -229,11 +229,11 @@ class MentorEnv:
         """Curriculum values at the current progress."""
         return self.task.curriculum_at(self.progress)
 
-    def checkpoint(self) -> torch.Tensor:
-        """Checkpoint position per env from its mentor and gap: ``(E, 3)`` [m]."""
+    def mentor_target(self) -> torch.Tensor:
+        """Mentor target position per env from its mentor and gap: ``(E, 3)`` [m]."""
         m = self._env_mentor
         cx = self._gap_start + self._gap_size * m[:, 0] + m[:, 1]
-        cz = CHECKPOINT_WALKING_HEIGHT + self._gap_size * m[:, 2] + m[:, 3]
+        cz = WALKING_HEIGHT + self._gap_size * m[:, 2] + m[:, 3]
         return torch.stack((cx, torch.zeros_like(cx), cz), dim=1)
 
     def _in_flight(self) -> torch.Tensor:
@@ -285,7 +285,7 @@ class MentorEnv:
         Returns:
             ``(P,)`` arrays (NaN where a member finished no episode): ``episodes``,
             ``cleared_gap_rate`` (trunk :data:`CLEAR_MARGIN` past the far edge, no fall),
-            ``checkpoint_rate`` (mentor's checkpoint collected; NaN without a mentor),
+            ``mentor_target_rate`` (mentor target reached; NaN without a mentor),
             ``edge_speed`` (mean forward trunk speed [m/s] when the trunk reached the near edge, over
             the episodes that did) and ``longest_flight`` (the longest span without foot contact
             that ended on the ground, of any of them [s]); and ``cleared_gap_rate_by_size``,
@@ -301,7 +301,7 @@ class MentorEnv:
                 "cleared_gap_rate_by_size": np.where(
                     t["bin_episodes"] > 0, t["bin_cleared"] / np.maximum(t["bin_episodes"], 1.0), np.nan
                 ),
-                "checkpoint_rate": t["collected"] / episodes
+                "mentor_target_rate": t["collected"] / episodes
                 if self.task.use_mentor
                 else np.full_like(episodes, np.nan),
                 "edge_speed": np.where(
@@ -327,7 +327,7 @@ class MentorEnv:
             ``(obs, reward, terminated, truncated, info)``; ``info`` holds per-env tensors
             ``final_obs`` (last observation before an auto-reset), ``success``,
             ``fell_into_gap``, ``fell_over``, ``nonfinite``, ``nonfinite_action`` (the action
-            held a NaN or an infinity: NaNs act as 0, infinities as +-1), ``checkpoint_reached``,
+            held a NaN or an infinity: NaNs act as 0, infinities as +-1), ``mentor_target_reached``,
             ``episode_return`` and ``episode_length`` (valid where done),
             ``forward_velocity`` [m/s] and ``trunk_x`` [m] (trunk position along the course at
             the end of the step, before an auto-reset); and, valid where done, ``cleared_gap``
@@ -359,7 +359,7 @@ class MentorEnv:
         reward = self.prev_distance - distance
         radius = self._env_mentor[:, 4]
         reached = (~self.collected) & (distance <= radius) & self.task.use_mentor
-        reward = reward + self.task.checkpoint_bonus * reached
+        reward = reward + self.task.mentor_target_bonus * reached
         self.collected |= reached
         self.target = torch.where(self.collected[:, None], self._track_end, self.target)
         self.prev_distance = torch.where(
@@ -409,7 +409,7 @@ class MentorEnv:
             "fell_over": fell_over,
             "nonfinite": ~finite,
             "nonfinite_action": nonfinite_action,
-            "checkpoint_reached": reached,
+            "mentor_target_reached": reached,
             "episode_return": self.episode_return.clone(),
             "episode_length": self.episode_step.clone(),
             "forward_velocity": torch.nan_to_num(qd[:, 0]),
@@ -455,7 +455,7 @@ class MentorEnv:
         self.episode_return.masked_fill_(mask, 0.0)
         self.prev_action.masked_fill_(mask[:, None], 0.0)
         self.collected.masked_fill_(mask, not self.task.use_mentor)
-        start_target = self.checkpoint() if self.task.use_mentor else self._track_end.expand(self.num_envs, 3)
+        start_target = self.mentor_target() if self.task.use_mentor else self._track_end.expand(self.num_envs, 3)
         self.target = torch.where(mask[:, None], start_target, self.target)
         pos = self._q[:, :3]
         self.prev_distance = torch.where(

@@ -16,7 +16,7 @@ import numpy as np
 Stage = Literal["1", "2", "3", "baseline"]
 TaskName = Literal["gap", "hurdle"]
 
-CHECKPOINT_WALKING_HEIGHT = 0.3
+WALKING_HEIGHT = 0.3
 """The paper's default walking height h in C_z = h + g_s M3 + M4 [m]."""
 
 
@@ -58,21 +58,21 @@ class UniformCurriculum:
 class MentorRanges:
     """Uniform sampling ranges of the 5 mentor parameters (stage 1 draws one mentor per member).
 
-    ``C_x = g_x + g_s M1 + M2`` and ``C_z = h + g_s M3 + M4`` place the checkpoint near the
-    gap; ``M5`` is its radius. The ranges put the checkpoint between a little before the gap
+    ``C_x = g_x + g_s M1 + M2`` and ``C_z = h + g_s M3 + M4`` place the mentor target near the
+    gap; ``M5`` is its radius. The ranges put the target between a little before the gap
     and a little beyond it, from the walking height to 0.35 m above it.
     """
 
     m1: tuple[float, float] = (0.0, 1.0)
-    """Checkpoint x as a fraction of the gap size [-]."""
+    """Mentor target x as a fraction of the gap size [-]."""
     m2: tuple[float, float] = (-0.3, 0.3)
-    """Checkpoint x offset [m]."""
+    """Mentor target x offset [m]."""
     m3: tuple[float, float] = (0.0, 0.3)
-    """Checkpoint height per metre of gap [-]."""
+    """Mentor target height per metre of gap [-]."""
     m4: tuple[float, float] = (-0.05, 0.1)
-    """Checkpoint height offset [m]."""
+    """Mentor target height offset [m]."""
     m5: tuple[float, float] = (0.15, 0.4)
-    """Checkpoint radius [m]."""
+    """Mentor target radius [m]."""
 
     def sample(self, count: int, rng: np.random.Generator) -> np.ndarray:
         """Draw ``count`` mentors, shape ``(count, 5)``."""
@@ -81,7 +81,7 @@ class MentorRanges:
 
 
 DEFAULT_MENTOR = (0.5, 0.0, 0.1, 0.0, 0.3)
-"""A mid-range mentor: the checkpoint above the middle of the gap, 0.39 m high for 0.9 m."""
+"""A mid-range mentor: the target above the middle of the gap, 0.39 m high for 0.9 m."""
 
 
 CLEAR_MARGIN = 0.5
@@ -94,7 +94,11 @@ is open above, smaller gaps count in the first."""
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class TaskConfig:
-    """One training or evaluation task: course, curricula, mentor use and episode rules."""
+    """One training or evaluation task: course, curricula, mentor use and episode rules.
+
+    The mentor target is the point the paper calls the checkpoint (C_x, C_z, radius M5); in this
+    code *checkpoint* means a saved model file only.
+    """
 
     course: TaskName = "gap"
     """Course scene: ``gap`` or ``hurdle`` (a 0.2 m hurdle in a 0.45 m gap)."""
@@ -105,9 +109,9 @@ class TaskConfig:
     dropout: Schedule = fixed(0.0)
     """Probability P_d, per env and step, that the mentor observation is replaced by dummies."""
     use_mentor: bool = True
-    """Place the mentor's checkpoint; ``False`` makes the track end the target from the start."""
-    checkpoint_bonus: float = 5.0
-    """Bonus B_g paid once when the checkpoint is reached [reward units]."""
+    """Place the mentor target; ``False`` makes the track end the target from the start."""
+    mentor_target_bonus: float = 5.0
+    """Bonus B_g paid once when the mentor target is reached [reward units]."""
     episode_seconds: float = 4.0
     """Time limit of an episode [s] (truncation)."""
     max_tilt: float = 1.0
@@ -179,7 +183,7 @@ def make_task(stage: Stage, course: TaskName = "gap") -> TaskConfig:
 def final_task(task: TaskConfig) -> TaskConfig:
     """The end state of a task's curriculum, held fixed: the paper's per-stage evaluation task.
 
-    Dropout is 0 or 1 only: a stage evaluated with checkpoint observations keeps them all
+    Dropout is 0 or 1 only: a stage evaluated with mentor-target observations keeps them all
     (stages 1, 2), one evaluated without them drops them all (stage 3, baseline). Every episode
     starts at rest at x = 0 (no running start).
     """

@@ -46,9 +46,9 @@ def test_observation_layout_and_zero_copy(env):
     assert torch.all(lidar[:, 0] < 0.2)
 
 
-def test_checkpoint_formula(env):
+def test_mentor_target_formula(env):
     env.reset()
-    cp = env.checkpoint()
+    cp = env.mentor_target()
     gx, gs = env._gap_start, env._gap_size
     m = torch.as_tensor(MENTORS).repeat_interleave(2, dim=0)
     torch.testing.assert_close(cp[:, 0], gx + gs * m[:, 0] + m[:, 1])
@@ -72,23 +72,23 @@ def test_progress_reward_sign(env):
 
 def test_bonus_paid_once_then_target_is_track_end(env):
     env.reset()
-    cp = env.checkpoint()
+    cp = env.mentor_target()
     radius = env._env_mentor[:, 4]
     # just outside the radius: no bonus
     env._q[:, 0] = cp[:, 0] - radius - 0.05
     env._q[:, 2] = cp[:, 2]
     _, _, _, _, info = env.step(standing_action(env))
-    assert not info["checkpoint_reached"].any()
+    assert not info["mentor_target_reached"].any()
     # inside: bonus once
     env._q[:, 0] = cp[:, 0]
     env._q[:, 2] = cp[:, 2]
     _, reward, _, _, info = env.step(standing_action(env))
-    assert info["checkpoint_reached"].all()
-    progress_part = reward - env.task.checkpoint_bonus
+    assert info["mentor_target_reached"].all()
+    progress_part = reward - env.task.mentor_target_bonus
     assert torch.all((progress_part > 0.0) & (progress_part < 0.5))
     torch.testing.assert_close(env.target, torch.tensor([[6.0, 0.0, 0.3]]).expand(4, 3))
     _, reward, _, _, info = env.step(standing_action(env))
-    assert not info["checkpoint_reached"].any() and torch.all(reward < 1.0)
+    assert not info["mentor_target_reached"].any() and torch.all(reward < 1.0)
 
 
 def test_dropout_all_or_nothing():
@@ -182,7 +182,7 @@ def test_population_groups_have_their_own_mentor(env):
     em = env._env_mentor
     torch.testing.assert_close(em[:2], torch.as_tensor(MENTORS[0]).expand(2, 5))
     torch.testing.assert_close(em[2:], torch.as_tensor(MENTORS[1]).expand(2, 5))
-    r = env.checkpoint()
+    r = env.mentor_target()
     assert not torch.allclose(r[0], r[2])
 
 

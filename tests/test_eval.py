@@ -98,7 +98,7 @@ def test_untrained_policy_fails_the_final_task_and_writes_json(tmp_path, device,
     assert result["success_rate"] == 0.0
     assert sum(result[f"{name}_rate"] for name in OUTCOMES) == pytest.approx(1.0)
     assert np.isfinite(result["mean_return"]) and result["mean_length"] <= 30
-    assert result["checkpoint_observed"] is False and result["gap_start_range"] == [2.0, 3.0]
+    assert result["mentor_target_observed"] is False and result["gap_start_range"] == [2.0, 3.0]
     episodes = result["per_episode"]
     assert len(episodes) == 3
     assert all(2.0 <= e["gap_start"] <= 3.0 and e["outcome"] in OUTCOMES for e in episodes)
@@ -134,7 +134,7 @@ def test_evaluate_overrides_stage_and_course(tmp_path, device):
     result = evaluate(EvalArgs(checkpoint=path, stage="1", task="hurdle", episodes=1, num_envs=1,
                                episode_seconds=0.05, device=device))
     assert result["stage"] == "1" and result["trained_stage"] == "3" and result["task"] == "hurdle"
-    assert result["checkpoint_observed"] is True and result["gap_size"] == 0.45
+    assert result["mentor_target_observed"] is True and result["gap_size"] == 0.45
     assert result["episodes"] == 1 and result["mean_length"] == 5
 
 

@@ -94,19 +94,19 @@ def test_usd_episode_has_time_sampled_bodies_and_the_course(episode, tmp_path):
     before, after = bounds(roles["before"]), bounds(roles["after"])
     assert before.GetMax()[0] == pytest.approx(2.6) and after.GetMin()[0] == pytest.approx(3.3)
 
-    marker = UsdGeom.Sphere(stage.GetPrimAtPath("/Episode/Checkpoint"))
+    marker = UsdGeom.Sphere(stage.GetPrimAtPath("/Episode/MentorTarget"))
     assert marker.GetVisibilityAttr().Get(0) == UsdGeom.Tokens.inherited
     position = UsdGeom.Xformable(marker).GetOrderedXformOps()[0].Get()
-    np.testing.assert_allclose(position, record.checkpoint, atol=1e-6)
+    np.testing.assert_allclose(position, record.mentor_target, atol=1e-6)
 
 
-def test_usdc_checkpoint_marker_hides_once_collected(episode, tmp_path):
+def test_usdc_mentor_target_marker_hides_once_collected(episode, tmp_path):
     policy, record, env = episode
     collected = np.arange(record.length) >= 5
     path = tmp_path / "episode.usdc"
     write_episode_usd(dataclasses.replace(record, collected=collected), env, path)
     stage = Usd.Stage.Open(str(path))
-    visibility = UsdGeom.Sphere(stage.GetPrimAtPath("/Episode/Checkpoint")).GetVisibilityAttr()
+    visibility = UsdGeom.Sphere(stage.GetPrimAtPath("/Episode/MentorTarget")).GetVisibilityAttr()
     assert [visibility.Get(k) for k in (0, 4, 5, 14)] == ["inherited", "inherited", "invisible", "invisible"]
     assert path.read_bytes()[:8] == b"PXR-USDC"
 

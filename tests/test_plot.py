@@ -102,3 +102,13 @@ def test_bad_run_dir_is_one_error_line(tmp_path, capsys, content):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ")
     assert not (tmp_path / "plots").exists()
+
+
+def test_metrics_of_older_versions_are_read_under_the_names_of_now():
+    from pathlib import Path
+
+    old = Path(__file__).resolve().parents[1] / "results" / "ab_running_start" / "control" / "metrics.csv"
+    assert "checkpoint_rate" in old.read_text().splitlines()[0]  # written before the rename
+    metrics = plot.read_metrics(old)
+    assert "mentor_target_rate" in metrics.columns and "checkpoint_rate" not in metrics.columns
+    assert np.isfinite(metrics.columns["mentor_target_rate"]).any()

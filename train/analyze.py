@@ -400,7 +400,7 @@ def plot_trajectories(analyses: list[EpisodeAnalysis], robot: RobotGeometry, pat
             )
         ax.plot(a.com[:, 0], a.com[:, 2], lw=2.0, color="k", label="CoM")
         if r.use_mentor:
-            ax.plot(r.checkpoint[0], r.checkpoint[2], "x", color="tab:green", ms=8, label="checkpoint")
+            ax.plot(r.mentor_target[0], r.mentor_target[2], "x", color="tab:green", ms=8, label="mentor target")
         ax.set_xlim(-0.3, 6.5)
         ax.set_ylim(-0.15, 0.75)
         ax.set_aspect("equal")

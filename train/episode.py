@@ -9,7 +9,7 @@ Shared by the evaluation, analysis and export tools:
   fixed at one start and size;
 * :func:`run_episodes` runs the deterministic policy for the first episode of every env and
   classifies how each ended; with an :class:`EpisodeRecorder` it also keeps the body poses,
-  motor records and checkpoint state of every policy step (:class:`EpisodeRecord`).
+  motor records and mentor-target state of every policy step (:class:`EpisodeRecord`).
 
 Time base of a record: policy step ``k`` (``k = 1 .. L`` for an episode of ``L`` steps) ends at
 ``t = k dt``, ``dt`` = 10 ms. Body poses are sampled at the start of every step, ``t = (k - 1) dt``
@@ -65,7 +65,7 @@ class EpisodeOptions:
     checkpoint: Path
     """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
     stage: Stage | None = None
-    """Evaluation protocol (with or without checkpoint observations), and the stage taken from a run
+    """Evaluation protocol (with or without mentor-target observations), and the stage taken from a run
     directory; default: the checkpoint's stage."""
     task: TaskName | None = None
     """Course: gap or hurdle; default: the course the checkpoint was trained on."""
@@ -298,8 +298,8 @@ def evaluation_task(
 ) -> TaskConfig:
     """The paper's evaluation task of a stage, ``final_task(make_task(stage, course))``.
 
-    Stage 1: gap start 2 m, checkpoint observed; stage 2: gap start ~ U(2, 3) m, checkpoint
-    observed; stage 3 and baseline: gap start ~ U(2, 3) m without checkpoint observations.
+    Stage 1: gap start 2 m, mentor target observed; stage 2: gap start ~ U(2, 3) m, mentor target
+    observed; stage 3 and baseline: gap start ~ U(2, 3) m without mentor-target observations.
 
     Args:
         stage: Evaluation protocol.
@@ -366,12 +366,12 @@ class EpisodeRecord:
         gap_start: Gap start [m].
         gap_size: Gap size [m].
         hurdle_height: Hurdle height [m], 0 without a hurdle.
-        use_mentor: Whether the episode had a checkpoint to collect.
-        checkpoint: Checkpoint position [m], shape ``(3,)``.
+        use_mentor: Whether the episode had a mentor target to reach.
+        mentor_target: Mentor target position [m], shape ``(3,)``.
         outcome: One of :data:`OUTCOMES`.
         episode_return: Undiscounted return.
         body_q: Body poses (position, quaternion xyzw) at the start of each step, ``(L, B, 7)``.
-        collected: Whether the checkpoint was collected, at the same times, ``(L,)``.
+        collected: Whether the mentor target was reached, at the same times, ``(L,)``.
         forward_velocity: Trunk velocity along x at the end of each step [m/s], ``(L,)``.
         motor_torque: Output torque per motor [N m], ``(L, 12)``.
         motor_speed: Joint speed per motor [rad/s], ``(L, 12)``.
@@ -385,7 +385,7 @@ class EpisodeRecord:
     gap_size: float
     hurdle_height: float
     use_mentor: bool
-    checkpoint: np.ndarray
+    mentor_target: np.ndarray
     outcome: str
     episode_return: float
     body_q: np.ndarray
@@ -431,7 +431,7 @@ class EpisodeRecorder:
         self._frames: dict[str, list[torch.Tensor]] = {}
 
     def begin(self, env: MentorEnv) -> None:
-        """Start recording after ``env.reset()``: the layout, checkpoint and first poses."""
+        """Start recording after ``env.reset()``: the layout, mentor target and first poses."""
         self._env = env
         self._body_q = wp.to_torch(env.sim.body_q)
         self._motor = {name: wp.to_torch(getattr(env.sim.drive, attr)) for name, attr in self._MOTOR_FIELDS}
@@ -439,7 +439,7 @@ class EpisodeRecorder:
             "gap_start": wp.to_torch(env.course.gap_start).clone(),
             "gap_size": wp.to_torch(env.course.gap_size).clone(),
             "hurdle_height": wp.to_torch(env.course.hurdle_height).clone(),
-            "checkpoint": env.checkpoint().clone(),
+            "mentor_target": env.mentor_target().clone(),
         }
         self._frames = {name: [] for name in ("body_q", "collected", "forward_velocity", *self._motor)}
         self._pose()
@@ -474,7 +474,7 @@ class EpisodeRecorder:
                     gap_size=float(layout["gap_size"][i]),
                     hurdle_height=float(layout["hurdle_height"][i]),
                     use_mentor=env.task.use_mentor,
-                    checkpoint=layout["checkpoint"][i],
+                    mentor_target=layout["mentor_target"][i],
                     outcome=OUTCOMES[int(results.outcome[i])],
                     episode_return=float(results.episode_return[i]),
                     body_q=frames["body_q"][:n, i],
@@ -561,7 +561,7 @@ def record_episode(
     """Run and record one first episode of ``policy`` on ``task`` in a one-env world.
 
     Args:
-        policy: The stage result to run (its mentor places the checkpoint).
+        policy: The stage result to run (its mentor places the target).
         task: The episode's task (e.g. from :func:`evaluation_task` with a fixed gap).
         device: Warp device name.
         seed: Seed of the env.

@@ -7,8 +7,8 @@ Example::
     python -m train.eval --checkpoint runs/gap --stage 2 --task hurdle
 
 Protocol (the end state of the stage's curriculum, :func:`~train.episode.evaluation_task`):
-stage 1 has the gap at 2 m with checkpoint observations, stage 2 a gap start ~ U(2, 3) m with
-checkpoint observations, stage 3 and the baseline a gap start ~ U(2, 3) m without them. Every
+stage 1 has the gap at 2 m with mentor-target observations, stage 2 a gap start ~ U(2, 3) m with
+mentor-target observations, stage 3 and the baseline a gap start ~ U(2, 3) m without them. Every
 episode is the first episode of its own env; episodes run as parallel envs of one batched world,
 in batches of at most ``--num-envs``.
 """
@@ -86,7 +86,7 @@ def evaluate(args: EvalArgs) -> dict:
     Returns:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
         ``trained_stage``, ``stage`` (protocol), ``task``, ``gap_start_range``, ``gap_size``,
-        ``checkpoint_observed``, ``episode_seconds`` and ``seed``; and ``per_episode``, a list of
+        ``mentor_target_observed``, ``episode_seconds`` and ``seed``; and ``per_episode``, a list of
         ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps] and ``max_x`` [m]
         per episode.
 
@@ -126,7 +126,7 @@ def evaluate(args: EvalArgs) -> dict:
         "task": course,
         "gap_start_range": [task.gap_start.low, task.gap_start.high.end],
         "gap_size": task.gap_size.low,
-        "checkpoint_observed": task.dropout.end < 0.5 and task.use_mentor,
+        "mentor_target_observed": task.dropout.end < 0.5 and task.use_mentor,
         "episode_seconds": task.episode_seconds,
         "seed": args.seed,
         **summarize(results),
@@ -158,8 +158,8 @@ def format_table(result: dict) -> str:
         (
             "protocol",
             f"stage {result['stage']}, {result['task']} course: gap {result['gap_size']:.2f} m "
-            f"starting at {lo:.2f}-{hi:.2f} m, checkpoint "
-            f"{'observed' if result['checkpoint_observed'] else 'not observed'}",
+            f"starting at {lo:.2f}-{hi:.2f} m, mentor target "
+            f"{'observed' if result['mentor_target_observed'] else 'not observed'}",
         ),
         ("episodes", f"{result['episodes']} of at most {result['episode_seconds']:g} s"),
         ("success", f"{100 * result['success_rate']:5.1f} %"),

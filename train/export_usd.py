@@ -13,8 +13,8 @@ codes and frames per second, from time code 0 to the episode's last step. It hol
   static child prims;
 * ``/Episode/Course``: the course boxes as in ``scenes/<task>.usda`` (same ``agile:*``
   attributes), laid out for the episode's gap;
-* ``/Episode/Checkpoint``: a small sphere at the mentor's checkpoint, visible until collected
-  (only when the task has a checkpoint).
+* ``/Episode/MentorTarget``: a small sphere at the mentor target, visible until reached
+  (only when the task has a mentor).
 
 The layer's ``customLayerData`` records the checkpoint file, stage, mentor and outcome.
 """
@@ -48,15 +48,15 @@ if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
-CHECKPOINT_MARKER_RADIUS = 0.03
-"""Radius of the checkpoint marker sphere [m] (the checkpoint's capture radius is the mentor's M5)."""
+TARGET_MARKER_RADIUS = 0.03
+"""Radius of the mentor-target marker sphere [m] (the target's capture radius is the mentor's M5)."""
 _BODY_COLORS = {
     "trunk": (0.2, 0.2, 0.22),
     "hip": (0.55, 0.55, 0.6),
     "upper": (0.75, 0.75, 0.8),
     "lower": (0.35, 0.35, 0.4),
 }
-_CHECKPOINT_COLOR = (0.1, 0.8, 0.2)
+_TARGET_COLOR = (0.1, 0.8, 0.2)
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -205,12 +205,12 @@ def write_episode_usd(
             )
 
     if record.use_mentor:
-        marker = UsdGeom.Sphere.Define(stage, "/Episode/Checkpoint")
-        marker.CreateRadiusAttr(CHECKPOINT_MARKER_RADIUS)
-        marker.CreateExtentAttr([Gf.Vec3f(-CHECKPOINT_MARKER_RADIUS), Gf.Vec3f(CHECKPOINT_MARKER_RADIUS)])
-        position = Gf.Vec3f(*(float(v) for v in record.checkpoint))
+        marker = UsdGeom.Sphere.Define(stage, "/Episode/MentorTarget")
+        marker.CreateRadiusAttr(TARGET_MARKER_RADIUS)
+        marker.CreateExtentAttr([Gf.Vec3f(-TARGET_MARKER_RADIUS), Gf.Vec3f(TARGET_MARKER_RADIUS)])
+        position = Gf.Vec3f(*(float(v) for v in record.mentor_target))
         marker.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat).Set(position)
-        marker.CreateDisplayColorAttr([Gf.Vec3f(*_CHECKPOINT_COLOR)])
+        marker.CreateDisplayColorAttr([Gf.Vec3f(*_TARGET_COLOR)])
         visibility = marker.CreateVisibilityAttr()
         changes = np.flatnonzero(np.diff(record.collected.astype(np.int8), prepend=-1))
         for k in changes:

@@ -12,7 +12,7 @@ writes into ``RUN_DIR/plots/`` (or ``--out``):
   stage's curriculum (bottom);
 * ``success.png``: the same for the success rate;
 * ``diagnostics.png`` (runs whose ``metrics.csv`` has them): of the training episodes, the rate
-  of clearing the gap, that rate by gap size (stage 1), the checkpoint-collected rate, the speed
+  of clearing the gap, that rate by gap size (stage 1), the mentor-target rate, the speed
   at the gap's near edge and the longest flight.
 
 The x axis is env steps per member, the stages one after another; each stage shows the mean over
@@ -45,11 +45,13 @@ COLUMNS = ("iteration", "env_steps", "member", "train_return", "train_success", 
 """Columns of ``metrics.csv`` that the plots read."""
 DIAGNOSTICS = (
     ("cleared_gap", "cleared the gap", (-0.05, 1.05)),
-    ("checkpoint_rate", "checkpoint collected", (-0.05, 1.05)),
+    ("mentor_target_rate", "mentor target reached", (-0.05, 1.05)),
     ("edge_speed", "speed at the near edge [m/s]", None),
     ("longest_flight", "longest flight [s]", None),
 )
 """Episode diagnostics columns (read where present), their axis labels and limits."""
+RENAMED_COLUMNS = {"checkpoint_rate": "mentor_target_rate"}
+"""Columns of the ``metrics.csv`` of older versions (as in ``results/``), read under their names now."""
 GAP_SIZE_PREFIX = "cleared_0"
 """Columns of the clearing rate by gap size start with this (``cleared_0.30``, ...)."""
 
@@ -119,7 +121,8 @@ def read_metrics(path: Path) -> StageMetrics:
     """
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
-        fields = tuple(reader.fieldnames or ())
+        fields = tuple(RENAMED_COLUMNS.get(name, name) for name in reader.fieldnames or ())
+        reader.fieldnames = list(fields)
         missing = [name for name in COLUMNS if name not in fields]
         if missing:
             raise ValueError(f"{path} lacks the columns {', '.join(missing)}")
