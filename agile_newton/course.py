@@ -43,16 +43,18 @@ MIN_GAP_START = 0.5
 GAP_START = 2.0
 """Default gap start [m] (the paper's stage 1)."""
 GAP_SIZE = {"gap": 0.9, "hurdle": 0.45}
-"""Default gap size of each task [m]."""
+"""Default gap size of each course [m]."""
 HURDLE_HEIGHT = 0.2
 """Default hurdle height above the course surface [m]."""
 
-TASKS = ("gap", "hurdle")
+COURSES = ("gap", "hurdle")
+"""Course names; each has a scene ``scenes/<name>.usda``."""
 ROLES = ("before", "after", "hurdle")
 """Box roles, in the order :func:`make_course` and :func:`read_course` list the boxes."""
 _ROLE_ID = {"before": ROLE_BEFORE, "after": ROLE_AFTER, "hurdle": ROLE_HURDLE}
 
-ATTR_TASK = "agile:task"
+ATTR_COURSE = "agile:task"
+"""Root attribute holding the course name (``gap`` or ``hurdle``); its name is the scene files'."""
 ATTR_GAP_START = "agile:gapStart"
 ATTR_GAP_SIZE = "agile:gapSize"
 ATTR_HURDLE_HEIGHT = "agile:hurdleHeight"
@@ -101,21 +103,21 @@ class CourseSpec:
 
     The boxes follow the gap rule: the ``"before"`` box ends at ``gap_start``, the
     ``"after"`` box begins at ``gap_start + gap_size``, both with their top at z = 0, and
-    the ``"hurdle"`` box (hurdle task only) is centred in the gap with its top at
+    the ``"hurdle"`` box (hurdle course only) is centred in the gap with its top at
     ``hurdle_height``. Construction checks the rule and raises :class:`ValueError`
     when the boxes do not follow it.
 
     Attributes:
-        task: ``"gap"`` or ``"hurdle"``.
+        course: ``"gap"`` or ``"hurdle"``.
         gap_start: Gap start x [m].
         gap_size: Gap length along x [m].
-        hurdle_height: Hurdle top above the course surface [m]; 0 for the gap task.
+        hurdle_height: Hurdle top above the course surface [m]; 0 for the gap course.
         boxes: The boxes, in :data:`ROLES` order.
         length: Course length along x [m].
         width: Course width along y [m].
     """
 
-    task: str
+    course: str
     gap_start: float
     gap_size: float
     hurdle_height: float
@@ -124,13 +126,13 @@ class CourseSpec:
     width: float = COURSE_WIDTH
 
     def __post_init__(self):
-        if self.task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        if self.course not in COURSES:
+            raise ValueError(f"course must be one of {COURSES}, got {self.course!r}")
         roles = [box.role for box in self.boxes]
-        expected = [r for r in ROLES if r != "hurdle" or self.task == "hurdle"]
+        expected = [r for r in ROLES if r != "hurdle" or self.course == "hurdle"]
         if roles != expected:
             raise ValueError(
-                f"a {self.task!r} course needs boxes with roles {expected} in that order, got {roles}"
+                f"a {self.course!r} course needs boxes with roles {expected} in that order, got {roles}"
             )
         check_gap(
             self.gap_start,
@@ -158,7 +160,7 @@ class CourseSpec:
     @property
     def has_hurdle(self) -> bool:
         """Whether the course has a hurdle box."""
-        return self.task == "hurdle"
+        return self.course == "hurdle"
 
     def box(self, role: str) -> CourseBox:
         """The box with the given role."""
@@ -166,7 +168,7 @@ class CourseSpec:
             if box.role == role:
                 return box
         raise ValueError(
-            f"role {role!r} not in this {self.task!r} course (roles: {[b.role for b in self.boxes]})"
+            f"role {role!r} not in this {self.course!r} course (roles: {[b.role for b in self.boxes]})"
         )
 
     def with_gap(
@@ -260,7 +262,7 @@ def _layout_box(box: CourseBox, gap_start: float, gap_size: float, hurdle_height
 
 
 def make_course(
-    task: str = "gap",
+    course: str = "gap",
     *,
     gap_start: float = GAP_START,
     gap_size: float | None = None,
@@ -273,13 +275,13 @@ def make_course(
     hurdle is :data:`HURDLE_THICKNESS` thick and reaches down to :data:`HURDLE_BOTTOM_Z`.
 
     Args:
-        task: ``"gap"`` or ``"hurdle"``.
+        course: ``"gap"`` or ``"hurdle"``.
         gap_start: Gap start x [m].
-        gap_size: Gap length [m]; ``None`` takes the task's default (:data:`GAP_SIZE`).
-        hurdle_height: Hurdle top height [m]; used by the hurdle task only.
+        gap_size: Gap length [m]; ``None`` takes the course's default (:data:`GAP_SIZE`).
+        hurdle_height: Hurdle top height [m]; used by the hurdle course only.
     """
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    if course not in COURSES:
+        raise ValueError(f"course must be one of {COURSES}, got {course!r}")
     half_w = 0.5 * COURSE_WIDTH
     templates = [
         CourseBox.from_bounds(
@@ -290,20 +292,20 @@ def make_course(
         ),
     ]
     h = 0.0
-    if task == "hurdle":
+    if course == "hurdle":
         h = float(hurdle_height)
         t = 0.5 * HURDLE_THICKNESS
         templates.append(CourseBox.from_bounds("hurdle", (-t, -half_w, HURDLE_BOTTOM_Z), (t, half_w, h)))
-    g_s = GAP_SIZE[task] if gap_size is None else float(gap_size)
+    g_s = GAP_SIZE[course] if gap_size is None else float(gap_size)
     boxes = tuple(_layout_box(box, float(gap_start), g_s, h) for box in templates)
-    return CourseSpec(task=task, gap_start=float(gap_start), gap_size=g_s, hurdle_height=h, boxes=boxes)
+    return CourseSpec(course=course, gap_start=float(gap_start), gap_size=g_s, hurdle_height=h, boxes=boxes)
 
 
-def scene_path(task: str) -> Path:
-    """Path of the checked-in USD scene of a task (``scenes/<task>.usda``)."""
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-    return Path(str(importlib.resources.files("scenes").joinpath(f"{task}.usda")))
+def scene_path(course: str) -> Path:
+    """Path of the checked-in USD scene of a course (``scenes/<course>.usda``)."""
+    if course not in COURSES:
+        raise ValueError(f"course must be one of {COURSES}, got {course!r}")
+    return Path(str(importlib.resources.files("scenes").joinpath(f"{course}.usda")))
 
 
 def read_course(path: str | Path) -> CourseSpec:
@@ -365,7 +367,7 @@ def read_course(path: str | Path) -> CourseSpec:
         boxes.append(CourseBox(role, tuple(float(v) for v in m[3, :3]), tuple(float(v) for v in half)))
     boxes.sort(key=lambda b: ROLES.index(b.role))
     return CourseSpec(
-        task=str(root_attr(ATTR_TASK)),
+        course=str(root_attr(ATTR_COURSE)),
         gap_start=float(root_attr(ATTR_GAP_START)),
         gap_size=float(root_attr(ATTR_GAP_SIZE)),
         hurdle_height=float(root_attr(ATTR_HURDLE_HEIGHT)),
@@ -510,7 +512,7 @@ class CourseState:
             gap_start: Gap start x in the course frame [m].
             gap_size: Gap length along x [m].
             hurdle_height: Hurdle top height [m]; ``None`` keeps each world's current one.
-                Only for the hurdle task.
+                Only for the hurdle course.
             env_mask: Which worlds change, boolean, shape [num_envs]; ``None`` changes all.
             validate: Check the masked values with :func:`check_gap` (copies Warp inputs
                 to the host).

@@ -39,7 +39,7 @@ from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
-from .task import WALKING_HEIGHT, CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, TaskConfig
+from .task import CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, WALKING_HEIGHT, TaskConfig
 
 OBS_LAYOUT: dict[str, tuple[int, int]] = {}
 _start = 0
@@ -455,7 +455,8 @@ class MentorEnv:
         self.episode_return.masked_fill_(mask, 0.0)
         self.prev_action.masked_fill_(mask[:, None], 0.0)
         self.collected.masked_fill_(mask, not self.task.use_mentor)
-        start_target = self.mentor_target() if self.task.use_mentor else self._track_end.expand(self.num_envs, 3)
+        track_end = self._track_end.expand(self.num_envs, 3)
+        start_target = self.mentor_target() if self.task.use_mentor else track_end
         self.target = torch.where(mask[:, None], start_target, self.target)
         pos = self._q[:, :3]
         self.prev_distance = torch.where(

@@ -14,7 +14,8 @@ from typing import Literal
 import numpy as np
 
 Stage = Literal["1", "2", "3", "baseline"]
-TaskName = Literal["gap", "hurdle"]
+CourseName = Literal["gap", "hurdle"]
+"""Name of a course (its scene ``scenes/<name>.usda``)."""
 
 WALKING_HEIGHT = 0.3
 """The paper's default walking height h in C_z = h + g_s M3 + M4 [m]."""
@@ -100,7 +101,7 @@ class TaskConfig:
     code *checkpoint* means a saved model file only.
     """
 
-    course: TaskName = "gap"
+    course: CourseName = "gap"
     """Course scene: ``gap`` or ``hurdle`` (a 0.2 m hurdle in a 0.45 m gap)."""
     gap_start: UniformCurriculum = UniformCurriculum(low=2.0, high=fixed(2.0))
     """Gap start g_x [m]."""
@@ -143,7 +144,7 @@ class TaskConfig:
         }
 
 
-def make_task(stage: Stage, course: TaskName = "gap") -> TaskConfig:
+def make_task(stage: Stage, course: CourseName = "gap") -> TaskConfig:
     """The paper's task of a stage (Algorithm 1), or the single-stage baseline.
 
     * stage 1: g_x = 2 m, g_s ~ U(0.3, 0.3 -> 0.9) (gap) or 0.45 m (hurdle), mentor observed;

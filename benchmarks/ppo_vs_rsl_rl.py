@@ -33,7 +33,7 @@ import tyro
 import warp as wp
 
 from agile_newton.learn import PPOConfig
-from agile_newton.task import Stage, TaskConfig, TaskName, final_task, make_task
+from agile_newton.task import CourseName, Stage, TaskConfig, final_task, make_task
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -42,7 +42,7 @@ class Args:
 
     stage: Stage = "1"
     """Task of this stage (its curriculum runs over the budget); the default mentor guides it."""
-    task: TaskName = "gap"
+    course: CourseName = "gap"
     """Course: gap or hurdle."""
     episode_seconds: float = 1.0
     """Time limit of an episode [s] (the paper's task: 4; shorter ones end more often in a short budget)."""
@@ -65,7 +65,7 @@ def _finite(x: float) -> float | None:
 
 
 def _task(args: Args) -> TaskConfig:
-    return dataclasses.replace(make_task(args.stage, args.task), episode_seconds=args.episode_seconds)
+    return dataclasses.replace(make_task(args.stage, args.course), episode_seconds=args.episode_seconds)
 
 
 def _make_env(args: Args, task: TaskConfig, num_envs: int, seed: int):
@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> None:
     report = {
         "device": args.device,
         "stage": args.stage,
-        "task": args.task,
+        "course": args.course,
         "episode_seconds": args.episode_seconds,
         "num_envs": args.num_envs,
         "num_steps_per_env": args.ppo.num_steps_per_env,

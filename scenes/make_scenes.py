@@ -16,14 +16,14 @@ from pathlib import Path
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
 from agile_newton.course import (
+    ATTR_COURSE,
     ATTR_GAP_SIZE,
     ATTR_GAP_START,
     ATTR_HURDLE_HEIGHT,
     ATTR_LENGTH,
     ATTR_ROLE,
-    ATTR_TASK,
     ATTR_WIDTH,
-    TASKS,
+    COURSES,
     CourseSpec,
     make_course,
 )
@@ -43,14 +43,14 @@ def write_scene(spec: CourseSpec, path: str | Path) -> None:
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     layer.documentation = (
-        f"Agile locomotion course, task {spec.task!r}: gap of {spec.gap_size} m at x = {spec.gap_start} m"
+        f"Agile locomotion course, task {spec.course!r}: gap of {spec.gap_size} m at x = {spec.gap_start} m"
         + (f", {spec.hurdle_height} m hurdle at its centre" if spec.has_hurdle else "")
         + ". Written by python -m scenes.make_scenes."
     )
 
     root = UsdGeom.Xform.Define(stage, "/Course").GetPrim()
     stage.SetDefaultPrim(root)
-    root.CreateAttribute(ATTR_TASK, Sdf.ValueTypeNames.Token, custom=True).Set(spec.task)
+    root.CreateAttribute(ATTR_COURSE, Sdf.ValueTypeNames.Token, custom=True).Set(spec.course)
     root.CreateAttribute(ATTR_GAP_START, Sdf.ValueTypeNames.Double, custom=True).Set(spec.gap_start)
     root.CreateAttribute(ATTR_GAP_SIZE, Sdf.ValueTypeNames.Double, custom=True).Set(spec.gap_size)
     root.CreateAttribute(ATTR_HURDLE_HEIGHT, Sdf.ValueTypeNames.Double, custom=True).Set(spec.hurdle_height)
@@ -74,13 +74,13 @@ def write_scene(spec: CourseSpec, path: str | Path) -> None:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--out-dir", type=Path, default=Path(__file__).parent, help="directory to write <task>.usda into"
+        "--out-dir", type=Path, default=Path(__file__).parent, help="directory to write <course>.usda into"
     )
     args = parser.parse_args(argv)
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    for task in TASKS:
-        path = args.out_dir / f"{task}.usda"
-        write_scene(make_course(task), path)
+    for course in COURSES:
+        path = args.out_dir / f"{course}.usda"
+        write_scene(make_course(course), path)
         print(f"wrote {path}")
 
 

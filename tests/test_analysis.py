@@ -136,7 +136,7 @@ def test_analyze_writes_figures_and_summary(tmp_path, device):
     config = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
     ppo = PPO(OBS_LAYOUT, OBS_DIM, ACTION_DIM, 1, 1, config=config, device="cpu", seed=0)
     path = tmp_path / "best.pt"
-    checkpoint.save({"algo": "ppo", "stage": "3", "task": "gap", "member": 0,
+    checkpoint.save({"algo": "ppo", "stage": "3", "course": "gap", "member": 0,
                      "policy": ppo.member_state_dict(0),
                      "mentor": np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32),
                      "config": dataclasses.asdict(config), "sim": dataclasses.asdict(SimConfig()),

@@ -24,7 +24,7 @@ def write_checkpoint(path, *, stage="1", task="gap", config=SMALL, lists=False):
     values = dataclasses.asdict(config)
     if lists:
         values = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
-    checkpoint.save({"algo": "ppo", "stage": stage, "task": task, "member": 0,
+    checkpoint.save({"algo": "ppo", "stage": stage, "course": task, "member": 0,
                      "policy": ppo.member_state_dict(0),
                      "mentor": np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32), "config": values,
                      "sim": dataclasses.asdict(SimConfig()), "pmtg": dataclasses.asdict(PMTGConfig()),
@@ -46,6 +46,20 @@ def test_run_dir_resolution(tmp_path):
     with pytest.raises(checkpoint.CheckpointError, match="stage_3/best.pt"):
         resolve_checkpoint(run, stage="3")
 
+
+
+def test_older_field_names_are_translated_on_load(tmp_path):
+    path = write_checkpoint(tmp_path / "best.pt", task="hurdle")
+    data = checkpoint.load(path)
+    data["task"] = data.pop("course")  # as older versions saved the course name
+    data["args"] = {"task": "hurdle", "seed": 3}
+    torch.save(data, path)
+    saved = checkpoint.load(path)
+    assert saved["course"] == "hurdle" and "task" not in saved
+    assert saved["args"] == {"course": "hurdle", "seed": 3}
+    assert load_checkpoint(path).course == "hurdle"
+    task_config = {"task": {"course": "gap", "dropout": 0.0}}  # config.json: "task" is the task config
+    assert checkpoint.current_names(task_config) == task_config
 
 @pytest.mark.parametrize("content, match", [
     (None, "not found"),
@@ -131,9 +145,9 @@ def test_summary_counts_gap_progress_whatever_the_outcome():
 
 def test_evaluate_overrides_stage_and_course(tmp_path, device):
     path = write_checkpoint(tmp_path / "best.pt", stage="3")
-    result = evaluate(EvalArgs(checkpoint=path, stage="1", task="hurdle", episodes=1, num_envs=1,
+    result = evaluate(EvalArgs(checkpoint=path, stage="1", course="hurdle", episodes=1, num_envs=1,
                                episode_seconds=0.05, device=device))
-    assert result["stage"] == "1" and result["trained_stage"] == "3" and result["task"] == "hurdle"
+    assert result["stage"] == "1" and result["trained_stage"] == "3" and result["course"] == "hurdle"
     assert result["mentor_target_observed"] is True and result["gap_size"] == 0.45
     assert result["episodes"] == 1 and result["mean_length"] == 5
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from pxr import Usd, UsdGeom
 
-from agile_newton.course import ATTR_GAP_SIZE, ATTR_GAP_START, ATTR_HURDLE_HEIGHT, ATTR_ROLE, ATTR_TASK
+from agile_newton.course import ATTR_COURSE, ATTR_GAP_SIZE, ATTR_GAP_START, ATTR_HURDLE_HEIGHT, ATTR_ROLE
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
 from agile_newton.learn.ars import ARS, ARSConfig
 from agile_newton.learn.ppo import PPO, PPOConfig
@@ -27,7 +27,7 @@ MENTOR = np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32)
 
 
 def save_result(path, algo, trainer, config, *, stage="1", task="gap"):
-    checkpoint.save({"algo": algo, "stage": stage, "task": task, "member": 0,
+    checkpoint.save({"algo": algo, "stage": stage, "course": task, "member": 0,
                      "policy": trainer.member_state_dict(0),
                      "mentor": MENTOR, "config": dataclasses.asdict(config),
                      "sim": dataclasses.asdict(SimConfig()), "pmtg": dataclasses.asdict(PMTGConfig()),
@@ -82,7 +82,7 @@ def test_usd_episode_has_time_sampled_bodies_and_the_course(episode, tmp_path):
     np.testing.assert_allclose(bound.GetSize(), (0.267, 0.194, 0.114), atol=1e-6)
 
     course = stage.GetPrimAtPath("/Episode/Course")
-    assert course.GetAttribute(ATTR_TASK).Get() == "gap"
+    assert course.GetAttribute(ATTR_COURSE).Get() == "gap"
     assert course.GetAttribute(ATTR_GAP_START).Get() == pytest.approx(2.6)
     assert course.GetAttribute(ATTR_GAP_SIZE).Get() == pytest.approx(0.7)
     assert course.GetAttribute(ATTR_HURDLE_HEIGHT).Get() == 0.0

@@ -20,7 +20,7 @@ RESULTS = Path(__file__).resolve().parents[1] / "results" / "gap_cpu"
 @pytest.mark.parametrize("stage", ["3", "baseline"])
 def test_shipped_policy_is_a_ppo_stage_result(stage):
     policy = load_checkpoint(RESULTS, stage=stage)
-    assert policy.stage == stage and policy.algo == "ppo" and policy.task == "gap"
+    assert policy.stage == stage and policy.algo == "ppo" and policy.course == "gap"
     summary = json.loads((RESULTS / f"stage_{stage}" / "summary.json").read_text())
     assert summary["env_steps"] > 0
     trainer = policy.trainer("cpu")

@@ -18,7 +18,7 @@ EXPECTED = {
 }
 
 
-@pytest.mark.parametrize("task", course.TASKS)
+@pytest.mark.parametrize("task", course.COURSES)
 def test_scene_prims_and_attributes(task):
     stage = Usd.Stage.Open(str(scene_path(task)))
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
@@ -35,7 +35,7 @@ def test_scene_prims_and_attributes(task):
     assert {p.GetName(): p.GetAttribute("agile:role").Get() for p in cubes} == roles
 
 
-@pytest.mark.parametrize("task", course.TASKS)
+@pytest.mark.parametrize("task", course.COURSES)
 def test_read_course_geometry(task):
     spec = read_course(scene_path(task))
     assert spec == make_course(task)
@@ -62,7 +62,7 @@ def test_read_course_geometry(task):
 
 
 @pytest.mark.parametrize("device", devices)
-@pytest.mark.parametrize("task", course.TASKS)
+@pytest.mark.parametrize("task", course.COURSES)
 def test_world_from_scene(task, device):
     spec = read_course(scene_path(task))
     world = newton.ModelBuilder()
@@ -86,7 +86,7 @@ def test_world_from_scene(task, device):
 
 def test_make_scenes_reproduces_checked_in_files(tmp_path):
     make_scenes.main(["--out-dir", str(tmp_path)])
-    for task in course.TASKS:
+    for task in course.COURSES:
         assert read_course(tmp_path / f"{task}.usda") == read_course(scene_path(task))
 
 

@@ -44,7 +44,7 @@ def write_result(path, *, sim=SimConfig(), pmtg=PMTGConfig(), nan=False, **extra
     policy = ppo.member_state_dict(0)
     if nan:
         policy["actor_critic"]["policy.layers.0.weight"][0, 0] = float("nan")
-    data = {"algo": "ppo", "stage": "1", "task": "gap", "member": 0, "policy": policy,
+    data = {"algo": "ppo", "stage": "1", "course": "gap", "member": 0, "policy": policy,
             "mentor": [0.5, 0.0, 0.1, 0.0, 0.3], "config": dataclasses.asdict(SMALL),
             "sim": dataclasses.asdict(sim), "pmtg": dataclasses.asdict(pmtg), "eval_return": 0.0, **extra}
     checkpoint.save({k: v for k, v in data.items() if v is not None}, path)

@@ -38,7 +38,7 @@ import tyro
 
 from agile_newton.course import GAP_SIZE, HURDLE_THICKNESS, check_gap
 from agile_newton.robot import toe_spheres
-from agile_newton.task import TaskName
+from agile_newton.task import CourseName
 from train import checkpoint as ckpt
 from train.episode import (
     EpisodeOptions,
@@ -400,7 +400,8 @@ def plot_trajectories(analyses: list[EpisodeAnalysis], robot: RobotGeometry, pat
             )
         ax.plot(a.com[:, 0], a.com[:, 2], lw=2.0, color="k", label="CoM")
         if r.use_mentor:
-            ax.plot(r.mentor_target[0], r.mentor_target[2], "x", color="tab:green", ms=8, label="mentor target")
+            target = r.mentor_target
+            ax.plot(target[0], target[2], "x", color="tab:green", ms=8, label="mentor target")
         ax.set_xlim(-0.3, 6.5)
         ax.set_ylim(-0.15, 0.75)
         ax.set_aspect("equal")
@@ -485,7 +486,7 @@ class AnalyzeArgs(EpisodeOptions):
 
 
 def _episode(
-    policy: PolicyCheckpoint, course: TaskName, gap_start: float, args: AnalyzeArgs
+    policy: PolicyCheckpoint, course: CourseName, gap_start: float, args: AnalyzeArgs
 ) -> tuple[EpisodeRecord, MentorEnv]:
     task = evaluation_task(
         args.stage or policy.stage,
@@ -511,7 +512,7 @@ def analyze(args: AnalyzeArgs) -> dict:
     if not args.contact_threshold >= 0.0:
         raise ValueError(f"--contact-threshold must be non-negative, got {args.contact_threshold}")
     policy = load_checkpoint(args.checkpoint, stage=args.stage)
-    course = args.task or policy.task
+    course = args.course or policy.course
     starts = list(args.gap_starts)
     if not any(abs(g - args.motors_gap_start) < 1e-9 for g in starts):
         starts.append(args.motors_gap_start)

@@ -25,7 +25,9 @@ from train.errors import CheckpointError, OutputError
 __all__ = [
     "CheckpointError",
     "OutputError",
+    "RENAMED_FIELDS",
     "check_writable",
+    "current_names",
     "load",
     "nonfinite_entries",
     "nonfinite_members",
@@ -36,6 +38,8 @@ __all__ = [
 ]
 
 _TMP_SUFFIX = ".tmp"
+RENAMED_FIELDS = {"task": "course"}
+"""Fields whose name older versions used for a course name (a string), and their name now."""
 
 
 def _umask() -> int:
@@ -131,7 +135,7 @@ def load(path: str | Path, *, what: str = "checkpoint") -> Any:
     if not path.is_file():
         raise CheckpointError(f"{what} not found: {path}")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        return current_names(torch.load(path, map_location="cpu", weights_only=True))
     except pickle.UnpicklingError as exc:
         text = str(exc)
         unsafe = re.search(r"Unsupported global: GLOBAL (\S+)", text)
@@ -148,6 +152,24 @@ def load(path: str | Path, *, what: str = "checkpoint") -> Any:
         raise CheckpointError(
             f"{what} {path} is corrupt or unreadable ({type(exc).__name__}: {reason})"
         ) from exc
+
+
+def current_names(saved: Any) -> Any:
+    """``saved`` (a stage result, a training state or the options a run saved) with the field
+    names of older versions translated (:data:`RENAMED_FIELDS`), in its saved options (``"args"``)
+    too. The one place that knows the old names; anything but a dict is returned as it is.
+
+    Only a field holding a string is renamed: ``config.json``'s ``"task"`` is the task config, a dict.
+    """
+    if not isinstance(saved, dict):
+        return saved
+    out = {
+        RENAMED_FIELDS.get(key, key) if isinstance(value, str) and key in RENAMED_FIELDS else key: value
+        for key, value in saved.items()
+    }
+    if isinstance(out.get("args"), dict):
+        out["args"] = current_names(out["args"])
+    return out
 
 
 def _tensors(obj: Any, prefix: str = ""):

@@ -43,7 +43,7 @@ from agile_newton.learn import (
 )
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
-from agile_newton.task import Stage, TaskConfig, TaskName, UniformCurriculum, final_task, fixed, make_task
+from agile_newton.task import CourseName, Stage, TaskConfig, UniformCurriculum, final_task, fixed, make_task
 from train import checkpoint as ckpt
 
 if TYPE_CHECKING:
@@ -55,7 +55,7 @@ RUN_DIR_PREFERENCE: tuple[Stage, ...] = ("3", "2", "1", "baseline")
 """Stage results a run directory is searched for, in this order, when no stage is named."""
 OUTCOMES: tuple[str, ...] = ("success", "fell_into_gap", "fell_over", "nonfinite", "timeout")
 """How a first episode can end; :attr:`EpisodeResults.outcome` indexes this tuple."""
-_REQUIRED_KEYS = ("algo", "stage", "task", "policy", "mentor", "config")
+_REQUIRED_KEYS = ("algo", "stage", "course", "policy", "mentor", "config")
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -67,7 +67,7 @@ class EpisodeOptions:
     stage: Stage | None = None
     """Evaluation protocol (with or without mentor-target observations), and the stage taken from a run
     directory; default: the checkpoint's stage."""
-    task: TaskName | None = None
+    course: CourseName | None = None
     """Course: gap or hurdle; default: the course the checkpoint was trained on."""
     episode_seconds: float | None = None
     """Episode time limit [s]; default: the task's (4 s)."""
@@ -85,7 +85,7 @@ class PolicyCheckpoint:
         path: The ``best.pt`` file.
         algo: ``"ppo"`` or ``"ars"``.
         stage: Stage that produced it.
-        task: Course it was trained on (``"gap"`` or ``"hurdle"``).
+        course: Course it was trained on (``"gap"`` or ``"hurdle"``).
         member: Index of the member in its stage population.
         mentor: Mentor parameters ``M1..M5``, shape ``(5,)``.
         config: Hyperparameters of the trainer.
@@ -99,7 +99,7 @@ class PolicyCheckpoint:
     path: Path
     algo: Algorithm
     stage: Stage
-    task: TaskName
+    course: CourseName
     member: int
     mentor: np.ndarray
     config: TrainerConfig
@@ -257,8 +257,8 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
         raise ckpt.CheckpointError(f"{path} is not a stage result (missing {missing})")
     if data["algo"] not in ALGORITHMS:
         raise ckpt.CheckpointError(f"{path}: unknown algo {data['algo']!r}")
-    if str(data["stage"]) not in STAGES or data["task"] not in ("gap", "hurdle"):
-        raise ckpt.CheckpointError(f"{path}: unknown stage {data['stage']!r} or task {data['task']!r}")
+    if str(data["stage"]) not in STAGES or data["course"] not in typing.get_args(CourseName):
+        raise ckpt.CheckpointError(f"{path}: unknown stage {data['stage']!r} or course {data['course']!r}")
     mentor = np.asarray(data["mentor"], dtype=np.float32)
     if mentor.shape != (5,):
         raise ckpt.CheckpointError(f"{path}: mentor must have 5 values, got shape {mentor.shape}")
@@ -276,7 +276,7 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
         path=path,
         algo=data["algo"],
         stage=str(data["stage"]),
-        task=data["task"],
+        course=data["course"],
         member=int(data.get("member", 0)),
         mentor=mentor,
         config=_config(data["algo"], dict(data["config"]), path),
@@ -290,7 +290,7 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
 
 def evaluation_task(
     stage: Stage,
-    course: TaskName,
+    course: CourseName,
     *,
     gap_start: float | None = None,
     gap_size: float | None = None,

@@ -4,7 +4,7 @@ Example::
 
     python -m train.eval --checkpoint runs/gap                # the run's stage-3 result
     python -m train.eval --checkpoint runs/gap/stage_1/best.pt --episodes 200 --json eval.json
-    python -m train.eval --checkpoint runs/gap --stage 2 --task hurdle
+    python -m train.eval --checkpoint runs/gap --stage 2 --course hurdle
 
 Protocol (the end state of the stage's curriculum, :func:`~train.episode.evaluation_task`):
 stage 1 has the gap at 2 m with mentor-target observations, stage 2 a gap start ~ U(2, 3) m with
@@ -85,7 +85,7 @@ def evaluate(args: EvalArgs) -> dict:
 
     Returns:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
-        ``trained_stage``, ``stage`` (protocol), ``task``, ``gap_start_range``, ``gap_size``,
+        ``trained_stage``, ``stage`` (protocol), ``course``, ``gap_start_range``, ``gap_size``,
         ``mentor_target_observed``, ``episode_seconds`` and ``seed``; and ``per_episode``, a list of
         ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps] and ``max_x`` [m]
         per episode.
@@ -102,7 +102,7 @@ def evaluate(args: EvalArgs) -> dict:
     if args.json is not None:
         ckpt.check_writable(args.json.parent, what="--json directory")
     stage = args.stage or policy.stage
-    course = args.task or policy.task
+    course = args.course or policy.course
     task = evaluation_task(stage, course, episode_seconds=args.episode_seconds)
     batch = min(args.episodes, args.num_envs)
     batches = math.ceil(args.episodes / batch)
@@ -123,7 +123,7 @@ def evaluate(args: EvalArgs) -> dict:
         "algo": policy.algo,
         "trained_stage": policy.stage,
         "stage": stage,
-        "task": course,
+        "course": course,
         "gap_start_range": [task.gap_start.low, task.gap_start.high.end],
         "gap_size": task.gap_size.low,
         "mentor_target_observed": task.dropout.end < 0.5 and task.use_mentor,
@@ -157,7 +157,7 @@ def format_table(result: dict) -> str:
         ("checkpoint", f"{result['checkpoint']} ({result['algo']}, stage {result['trained_stage']})"),
         (
             "protocol",
-            f"stage {result['stage']}, {result['task']} course: gap {result['gap_size']:.2f} m "
+            f"stage {result['stage']}, {result['course']} course: gap {result['gap_size']:.2f} m "
             f"starting at {lo:.2f}-{hi:.2f} m, mentor target "
             f"{'observed' if result['mentor_target_observed'] else 'not observed'}",
         ),

@@ -11,7 +11,7 @@ Gaussian mean for PPO, the unperturbed policy for ARS), clipped to [-1, 1] as th
 it. The file is written to a temporary name, run with onnxruntime on random observations and
 compared with the torch policy; only if they differ by at most ``--tolerance`` is it renamed into
 place (a failed export leaves an existing file as it was). The model's
-metadata holds the algorithm, stage, task, mentor and observation layout (JSON).
+metadata holds the algorithm, stage, course, mentor and observation layout (JSON).
 """
 
 from __future__ import annotations
@@ -111,7 +111,7 @@ def export_onnx(
                                 verbose=False)
     model = program.model_proto
     onnx.helper.set_model_props(model, {
-        "algo": policy.algo, "stage": policy.stage, "task": policy.task, "source": str(policy.path),
+        "algo": policy.algo, "stage": policy.stage, "course": policy.course, "source": str(policy.path),
         "mentor": json.dumps([float(v) for v in policy.mentor]), "obs_layout": json.dumps(OBS_LAYOUT),
         "action": "PMTG parameters and joint residuals in [-1, 1] (agile_newton.pmtg)",
     })
@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> None:
         policy = load_checkpoint(args.checkpoint, stage=args.stage)
         out = args.out or policy.path.with_name("policy.onnx")
         error = export_onnx(policy, out, tolerance=args.tolerance, seed=args.seed)
-    print(f"wrote {out} ({policy.algo}, stage {policy.stage}, {policy.task}); onnxruntime vs torch: "
+    print(f"wrote {out} ({policy.algo}, stage {policy.stage}, {policy.course}); onnxruntime vs torch: "
           f"max |difference| {error:.2e} over {CHECK_SAMPLES} observations (tolerance {args.tolerance:g})")
 
 

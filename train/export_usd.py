@@ -11,7 +11,7 @@ codes and frames per second, from time code 0 to the episode's last step. It hol
 * ``/Episode/A1/<body>``: one Xform per robot body with time-sampled ``xformOp:translate`` and
   ``xformOp:orient``, holding the body's collision primitives (cubes, cylinders, spheres) as
   static child prims;
-* ``/Episode/Course``: the course boxes as in ``scenes/<task>.usda`` (same ``agile:*``
+* ``/Episode/Course``: the course boxes as in ``scenes/<course>.usda`` (same ``agile:*``
   attributes), laid out for the episode's gap;
 * ``/Episode/MentorTarget``: a small sphere at the mentor target, visible until reached
   (only when the task has a mentor).
@@ -68,7 +68,7 @@ class ExportArgs(EpisodeOptions):
     gap_start: float = GAP_START
     """Gap start g_x [m]."""
     gap_size: float | None = None
-    """Gap size g_s [m]; default: the task's (0.9 m gap, 0.45 m hurdle)."""
+    """Gap size g_s [m]; default: the course's (0.9 m gap, 0.45 m hurdle)."""
 
 
 def _name(label: str) -> str:
@@ -232,7 +232,7 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
     if args.out.suffix not in USD_SUFFIXES:
         raise ValueError(f"--out must end in one of {USD_SUFFIXES}, got {args.out.name!r}")
     policy = load_checkpoint(args.checkpoint, stage=args.stage)
-    course = args.task or policy.task
+    course = args.course or policy.course
     gap_size = GAP_SIZE[course] if args.gap_size is None else args.gap_size
     check_gap(args.gap_start, gap_size)
     checkpoint.check_writable(args.out.parent, what="--out directory")  # before the episode runs

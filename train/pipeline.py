@@ -191,7 +191,8 @@ def _run_or_keep(stage: StageArgs, *, resume: bool) -> dict:
     if resume and summary_path.is_file():
         summary = _load_summary(summary_path)
         config_path = stage.stage_dir / "config.json"
-        saved = _load_summary(config_path).get("args") if config_path.is_file() else None
+        config = checkpoint.current_names(_load_summary(config_path)) if config_path.is_file() else {}
+        saved = config.get("args")
         if not isinstance(saved, dict):
             raise checkpoint.CheckpointError(f"--resume: {config_path} records no readable options")
         check_same_run(saved, stage, where=config_path, extend=False)

@@ -43,7 +43,7 @@ from agile_newton.errors import OptionError
 from agile_newton.learn import Algorithm, ARSConfig, PPOConfig, TrainerConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
-from agile_newton.task import GAP_SIZE_BINS, MentorRanges, Stage, TaskName, make_task
+from agile_newton.task import GAP_SIZE_BINS, CourseName, MentorRanges, Stage, make_task
 from train import checkpoint
 from train.errors import TrainingError, exit_on_error
 from train.search import SearchConfig, plan_exploits
@@ -79,7 +79,7 @@ mean trunk speed at the gap's near edge [m/s] and the longest flight [s]."""
 class RunOptions:
     """Options shared by a single stage and the whole pipeline."""
 
-    task: TaskName = "gap"
+    course: CourseName = "gap"
     """Course: gap (0.9 m) or hurdle (0.2 m hurdle in a 0.45 m gap)."""
     device: str = "cpu"
     """Device for simulation and learning: cpu or cuda:N."""
@@ -251,7 +251,7 @@ def _saved_args(last: dict, out: Path) -> dict:
     if isinstance(last.get("args"), dict):
         return last["args"]
     try:
-        config = json.loads((out / "config.json").read_text())
+        config = checkpoint.current_names(json.loads((out / "config.json").read_text()))
         return config["args"]
     except (OSError, ValueError, KeyError, TypeError):
         raise checkpoint.CheckpointError(
@@ -338,7 +338,7 @@ def _setup(args: StageArgs) -> _StageRun:
     """Check the options and the run dir, start the workers from scratch, a warm start or ``last.pt``."""
     validate(args)
     out = args.stage_dir
-    task = dataclasses.replace(make_task(args.stage, args.task), running_start=args.running_start)
+    task = dataclasses.replace(make_task(args.stage, args.course), running_start=args.running_start)
     previous = _previous_result(args)
     last_path = out / "last.pt"
     resumed = None
@@ -582,7 +582,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
         {
             "algo": args.algo,
             "stage": args.stage,
-            "task": args.task,
+            "course": args.course,
             "member": best,
             "policy": group.call_member(best, "member_state_dict"),
             "mentor": [float(v) for v in mentors[best]],
@@ -595,7 +595,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
     )
     summary = {
         "stage": args.stage,
-        "task": args.task,
+        "course": args.course,
         "algo": args.algo,
         "population": args.population,
         "num_envs": args.num_envs,
