@@ -248,8 +248,6 @@ class ARS:
     def inference_policy(self) -> nn.Module:
         """The unperturbed policy of a one-member trainer as a module: raw observations
         ``(B, obs_dim)`` to actions ``(B, action_dim)``, normalisation included."""
-        if self.population != 1:
-            raise ValueError(f"needs a one-member trainer, got population {self.population}")
         return _InferencePolicy(self)
 
     def evaluate(

@@ -496,8 +496,6 @@ class PPO:
     def inference_policy(self) -> nn.Module:
         """The deterministic policy (the Gaussian mean) of a one-member trainer as a module:
         raw observations ``(B, obs_dim)`` to actions ``(B, action_dim)``, normalisation included."""
-        if self.population != 1:
-            raise ValueError(f"needs a one-member trainer, got population {self.population}")
         return _InferencePolicy(self)
 
     def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
