@@ -1,21 +1,37 @@
-"""Open-loop speed of the PMTG trot over a grid of trajectory-generator parameters.
+"""Open-loop motions of the PMTG action space: the trot's speed, and a leap over the gap.
 
-Every grid point ``(f, I, h)`` runs as one env of a batched world on a flat course (the gap is
-moved to the end of the track), with zero residuals, for ``--seconds``; the table lists the
-mean forward speed until the episode ended (a fall) or the time ran out, fastest first. It
-is how the default :class:`~agile_newton.pmtg.PMTGConfig` ranges were centred.
+``trot`` (the default): every grid point ``(f, I, h)`` runs as one env of a batched world on a
+flat course (the gap is moved to the end of the track), with zero residuals, for ``--seconds``;
+the table lists the mean forward speed until the episode ended (a fall) or the time ran out,
+fastest first. It is how the default :class:`~agile_newton.pmtg.PMTGConfig` ranges were centred.
+
+``leap``: the question is whether the policy's own action space (the default ranges) can carry
+the A1 over a gap at all, and over which sizes. Each env trots with the zero action from rest
+toward the stage-1 gap at 2 m; once its trunk is ``takeoff`` metres before the near edge it
+crouches for ``crouch`` seconds (amplitude 0, height at its lower limit, knee residuals at
+``-depth`` and hip residuals at ``depth / 2`` times their range, so the feet stay under the
+hips), then extends for ``--extend-seconds`` (height and knee residuals at their upper limits,
+hip residuals at ``push`` times their range: positive drives the thigh back), then trots on
+with the zero action. A deeper crouch than ``depth`` 0.5
+puts the trunk under the fall-over height of 0.12 m. The grid is gap size x takeoff x crouch x
+depth x push; the table lists, per gap size, how many programs cleared it (the trunk 0.5 m past
+the far edge without a fall, as ``cleared_gap_rate`` counts it), fell into it or fell over, the
+longest flight, and the clearing programs.
 
 Usage::
 
     python -m benchmarks.pmtg_sweep
     python -m benchmarks.pmtg_sweep --frequencies 3 3.5 4 --amplitudes 1 --heights -0.1 0
+    python -m benchmarks.pmtg_sweep --motion leap
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
+from typing import Literal
 
+import numpy as np
 import torch
 import tyro
 import warp as wp
@@ -25,6 +41,8 @@ import warp as wp
 class Args:
     """Options of the open-loop sweep."""
 
+    motion: Literal["trot", "leap"] = "trot"
+    """``trot``: speed over a grid of TG parameters; ``leap``: a crouch-and-extend program over the gap."""
     frequencies: tuple[float, ...] = (2.0, 3.0, 3.5, 4.0, 4.5, 5.0)
     """Gait frequencies f [Hz]."""
     amplitudes: tuple[float, ...] = (0.6, 0.8, 1.0, 1.2, 1.4, 1.7)
@@ -37,6 +55,18 @@ class Args:
     """Rows of the printed table."""
     device: str = "cpu"
     """Device: cpu or cuda:N."""
+    gap_sizes: tuple[float, ...] = (0.3, 0.5, 0.7, 0.9)
+    """Leap: gap sizes [m] (the gap starts at 2 m)."""
+    takeoffs: tuple[float, ...] = (0.15, 0.3, 0.45, 0.6)
+    """Leap: trunk distance before the near edge at which the crouch starts [m]."""
+    crouches: tuple[float, ...] = (0.1, 0.2, 0.3)
+    """Leap: crouch durations [s]."""
+    depths: tuple[float, ...] = (0.0, 0.5)
+    """Leap: knee residual of the crouch, as a fraction of the residual range [-]."""
+    pushes: tuple[float, ...] = (0.0, 0.5, 1.0)
+    """Leap: hip residual during the extension, as a fraction of the residual range [-]."""
+    extend_seconds: float = 0.25
+    """Leap: duration of the extension [s]."""
 
 
 def _action(value: float, bounds: tuple[float, float]) -> float:
@@ -82,9 +112,88 @@ def sweep(args: Args) -> list[tuple[float, bool, tuple[float, float, float]]]:
     return sorted(zip(speed, alive.cpu().tolist(), grid, strict=True), key=lambda row: -row[0])
 
 
+LeapProgram = tuple[float, float, float, float, float]
+"""``(gap size [m], takeoff [m], crouch [s], depth [-], push [-])``."""
+LeapOutcome = tuple[LeapProgram, bool, bool, bool, float]
+"""``(program, cleared, fell into the gap, fell over, longest flight [s])``."""
+
+
+def leap(args: Args) -> list[LeapOutcome]:
+    """The outcome of every program of the grid."""
+    from agile_newton.env import MentorEnv
+    from agile_newton.pmtg import PMTGConfig
+    from agile_newton.task import TaskConfig
+
+    config = PMTGConfig()
+    grid: list[LeapProgram] = list(
+        itertools.product(args.gap_sizes, args.takeoffs, args.crouches, args.depths, args.pushes)
+    )
+    env = MentorEnv(len(grid), task=TaskConfig(episode_seconds=6.0), device=args.device, pmtg_config=config)
+    dev = env.device
+    size, takeoff, crouch, depth, push = (
+        torch.tensor(column, device=dev) for column in zip(*grid, strict=True)
+    )
+
+    def program(tg: tuple[float, float], hip: torch.Tensor, knee: torch.Tensor) -> torch.Tensor:
+        """Actions with amplitude and height ``tg`` (actions in [-1, 1]) and per-env leg residuals."""
+        a = torch.zeros(len(grid), env.action_dim, device=dev)
+        a[:, 1], a[:, 2] = tg
+        residual = a[:, 3:].view(-1, 4, 3)
+        residual[:, :, 1] = hip[:, None]
+        residual[:, :, 2] = knee[:, None]
+        return a
+
+    trot = torch.zeros(len(grid), env.action_dim, device=dev)
+    crouched = program((-1.0, -1.0), 0.5 * depth, -depth)
+    extended = program((-1.0, 1.0), push, torch.ones_like(push))
+
+    env.reset(seed=0)
+    env.course.apply_and_notify(env.sim.solver, 2.0, size.cpu().numpy().astype(np.float32))
+    started = torch.full((len(grid),), np.inf, device=dev)  # time the crouch began [s]
+    running = torch.ones(len(grid), dtype=torch.bool, device=dev)
+    cleared = torch.zeros_like(running)
+    fell_in = torch.zeros_like(running)
+    fell_over = torch.zeros_like(running)
+    flight = torch.zeros(len(grid), device=dev)
+    trunk_x = torch.zeros(len(grid), device=dev)
+    for step in range(env.max_episode_steps):
+        t = step * env.dt
+        started = torch.where(torch.isinf(started) & (trunk_x >= 2.0 - takeoff), t, started)
+        since = t - started  # -inf before the crouch
+        action = torch.where(((since >= 0) & (since < crouch))[:, None], crouched, trot)
+        extending = (since >= crouch) & (since < crouch + args.extend_seconds)
+        action = torch.where(extending[:, None], extended, action)
+        _, _, terminated, truncated, info = env.step(action)
+        trunk_x = info["trunk_x"]
+        done = running & (terminated | truncated)
+        cleared |= done & info["cleared_gap"]
+        fell_in |= done & info["fell_into_gap"]
+        fell_over |= done & info["fell_over"]
+        flight = torch.where(done, info["longest_flight"], flight)
+        running &= ~done
+        if not running.any():
+            break
+    columns = (cleared.tolist(), fell_in.tolist(), fell_over.tolist(), flight.tolist())
+    return list(zip(grid, *columns, strict=True))
+
+
+def _print_leap(rows: list[LeapOutcome]) -> None:
+    print(f"{'gap [m]':>7} {'programs':>8} {'cleared':>7} {'fell in':>7} {'fell over':>9} {'flight [s]':>10}")
+    for size in sorted({program[0] for program, *_ in rows}):
+        group = [row for row in rows if row[0][0] == size]
+        counts = [sum(row[k] for row in group) for k in (1, 2, 3)]
+        longest = max(row[4] for row in group)
+        print(f"{size:7.2f} {len(group):8d} {counts[0]:7d} {counts[1]:7d} {counts[2]:9d} {longest:10.3f}")
+    winners = [row[0] for row in rows if row[1]]
+    print("cleared by (gap m, takeoff m, crouch s, depth, push):", " ".join(map(str, winners)) or "-")
+
+
 def main(argv: list[str] | None = None) -> None:
     args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
+    if args.motion == "leap":
+        _print_leap(leap(args))
+        return
     rows = sweep(args)
     print(f"{'f [Hz]':>7} {'I':>5} {'h':>6} {'speed [m/s]':>12}  upright")
     for speed, upright, (f, amplitude, h) in rows[: args.top]:
