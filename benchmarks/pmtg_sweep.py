@@ -16,7 +16,8 @@ with the zero action. A deeper crouch than ``depth`` 0.5
 puts the trunk under the fall-over height of 0.12 m. The grid is gap size x takeoff x crouch x
 depth x push; the table lists, per gap size, how many programs cleared it (the trunk 0.5 m past
 the far edge without a fall, as ``cleared_gap_rate`` counts it), fell into it or fell over, the
-longest flight, and the clearing programs.
+longest flight, the furthest the trunk got past the far edge (the reach), and the clearing
+programs.
 
 Usage::
 
@@ -114,8 +115,9 @@ def sweep(args: Args) -> list[tuple[float, bool, tuple[float, float, float]]]:
 
 LeapProgram = tuple[float, float, float, float, float]
 """``(gap size [m], takeoff [m], crouch [s], depth [-], push [-])``."""
-LeapOutcome = tuple[LeapProgram, bool, bool, bool, float]
-"""``(program, cleared, fell into the gap, fell over, longest flight [s])``."""
+LeapOutcome = tuple[LeapProgram, bool, bool, bool, float, float]
+"""``(program, cleared, fell into the gap, fell over, longest flight [s], reach [m])``: the reach
+is how far the trunk got past the far edge (negative: short of it)."""
 
 
 def leap(args: Args) -> list[LeapOutcome]:
@@ -156,6 +158,7 @@ def leap(args: Args) -> list[LeapOutcome]:
     fell_over = torch.zeros_like(running)
     flight = torch.zeros(len(grid), device=dev)
     trunk_x = torch.zeros(len(grid), device=dev)
+    max_x = torch.zeros(len(grid), device=dev)
     for step in range(env.max_episode_steps):
         t = step * env.dt
         started = torch.where(torch.isinf(started) & (trunk_x >= 2.0 - takeoff), t, started)
@@ -165,6 +168,7 @@ def leap(args: Args) -> list[LeapOutcome]:
         action = torch.where(extending[:, None], extended, action)
         _, _, terminated, truncated, info = env.step(action)
         trunk_x = info["trunk_x"]
+        max_x = torch.where(running, torch.maximum(max_x, trunk_x), max_x)
         done = running & (terminated | truncated)
         cleared |= done & info["cleared_gap"]
         fell_in |= done & info["fell_into_gap"]
@@ -173,17 +177,22 @@ def leap(args: Args) -> list[LeapOutcome]:
         running &= ~done
         if not running.any():
             break
-    columns = (cleared.tolist(), fell_in.tolist(), fell_over.tolist(), flight.tolist())
+    reach = max_x - 2.0 - size
+    columns = (cleared.tolist(), fell_in.tolist(), fell_over.tolist(), flight.tolist(), reach.tolist())
     return list(zip(grid, *columns, strict=True))
 
 
 def _print_leap(rows: list[LeapOutcome]) -> None:
-    print(f"{'gap [m]':>7} {'programs':>8} {'cleared':>7} {'fell in':>7} {'fell over':>9} {'flight [s]':>10}")
+    header = ("gap [m]", "programs", "cleared", "fell in", "fell over", "flight [s]", "reach [m]")
+    print(" ".join(f"{h:>9}" for h in header))
     for size in sorted({program[0] for program, *_ in rows}):
         group = [row for row in rows if row[0][0] == size]
         counts = [sum(row[k] for row in group) for k in (1, 2, 3)]
         longest = max(row[4] for row in group)
-        print(f"{size:7.2f} {len(group):8d} {counts[0]:7d} {counts[1]:7d} {counts[2]:9d} {longest:10.3f}")
+        reach = max(row[5] for row in group)
+        print(
+            f"{size:9.2f}", " ".join(f"{n:9d}" for n in (len(group), *counts)), f"{longest:9.3f} {reach:9.3f}"
+        )
     winners = [row[0] for row in rows if row[1]]
     print("cleared by (gap m, takeoff m, crouch s, depth, push):", " ".join(map(str, winners)) or "-")
 
