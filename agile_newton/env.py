@@ -286,9 +286,10 @@ class MentorEnv:
             ``(P,)`` arrays (NaN where a member finished no episode): ``episodes``,
             ``cleared_gap_rate`` (trunk :data:`CLEAR_MARGIN` past the far edge, no fall),
             ``mentor_target_rate`` (mentor target reached; NaN without a mentor),
-            ``edge_speed`` (mean forward trunk speed [m/s] when the trunk reached the near edge, over
-            the episodes that did) and ``longest_flight`` (the longest span without foot contact
-            that ended on the ground, of any of them [s]); and ``cleared_gap_rate_by_size``,
+            ``reached_gap_rate`` (the trunk got to the near edge), ``edge_speed`` (mean forward
+            trunk speed [m/s] when the trunk reached the near edge, over the episodes that did)
+            and ``longest_flight`` (the longest span without foot contact that ended on the
+            ground, of any of them [s]); and ``cleared_gap_rate_by_size``,
             ``(P, bins)`` over :data:`GAP_SIZE_BINS`.
         """
         t = {key: value.cpu().numpy().astype(np.float64) for key, value in self._tally.items()}
@@ -304,6 +305,7 @@ class MentorEnv:
                 "mentor_target_rate": t["collected"] / episodes
                 if self.task.use_mentor
                 else np.full_like(episodes, np.nan),
+                "reached_gap_rate": t["edge_count"] / episodes,
                 "edge_speed": np.where(
                     t["edge_count"] > 0, t["edge_speed_sum"] / np.maximum(t["edge_count"], 1.0), np.nan
                 ),

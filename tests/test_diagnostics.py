@@ -44,11 +44,21 @@ def test_a_trot_over_a_crack_clears_it_and_a_wide_gap_is_not_cleared():
     assert ends["fell_into_gap"].all() and not ends["cleared_gap"].any()
     stats = wide.episode_statistics()
     np.testing.assert_array_equal(stats["cleared_gap_rate"], [0.0, 0.0])
+    np.testing.assert_array_equal(stats["reached_gap_rate"], [1.0, 1.0])
     bins = stats["cleared_gap_rate_by_size"]
     assert bins.shape == (2, len(GAP_SIZE_BINS))
     assert np.isnan(bins[:, :-1]).all() and (bins[:, -1] == 0.0).all()  # 0.8 m is in the last bin
     assert np.all(stats["longest_flight"] < 0.05)  # a trot keeps a foot down
     assert np.isnan(wide.episode_statistics()["cleared_gap_rate"]).all()  # cleared by the call
+
+
+def test_an_episode_that_ends_before_the_gap_has_not_reached_it():
+    env = MentorEnv(2, population=2, task=_task(5.0, 0.3, 0.3))
+    ends = _first_episodes(env)
+    assert torch.isnan(ends["edge_speed"]).all()
+    stats = env.episode_statistics()
+    np.testing.assert_array_equal(stats["reached_gap_rate"], [0.0, 0.0])
+    assert np.isnan(stats["edge_speed"]).all()
 
 
 def test_flight_is_no_foot_near_the_ground():

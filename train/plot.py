@@ -46,6 +46,7 @@ COLUMNS = ("iteration", "env_steps", "member", "train_return", "train_success", 
 DIAGNOSTICS = (
     ("cleared_gap", "cleared the gap", (-0.05, 1.05)),
     ("mentor_target_rate", "mentor target reached", (-0.05, 1.05)),
+    ("reached_gap", "reached the gap", (-0.05, 1.05)),
     ("edge_speed", "speed at the near edge [m/s]", None),
     ("longest_flight", "longest flight [s]", None),
 )

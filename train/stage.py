@@ -66,13 +66,14 @@ METRIC_FIELDS = (
     "cleared_gap",
     *(f"cleared_{edge:.2f}" for edge in GAP_SIZE_BINS),
     "mentor_target_rate",
+    "reached_gap",
     "edge_speed",
     "longest_flight",
 )
 """Columns of ``metrics.csv``. The last ones describe the training episodes that ended in the
 iteration (:meth:`agile_newton.env.MentorEnv.episode_statistics`): the rate of clearing the gap,
-by gap size (``cleared_<lower edge of the bin>``), of reaching the mentor target, the
-mean trunk speed at the gap's near edge [m/s] and the longest flight [s]."""
+by gap size (``cleared_<lower edge of the bin>``), of reaching the mentor target and of reaching
+the gap's near edge, the mean trunk speed there [m/s] and the longest flight [s]."""
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -417,6 +418,7 @@ def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarra
         "cleared_gap": group.per_member(results, "cleared_gap_rate"),
         **{f"cleared_{edge:.2f}": by_size[:, i] for i, edge in enumerate(GAP_SIZE_BINS)},
         "mentor_target_rate": group.per_member(results, "mentor_target_rate"),
+        "reached_gap": group.per_member(results, "reached_gap_rate"),
         "edge_speed": group.per_member(results, "edge_speed"),
         "longest_flight": group.per_member(results, "longest_flight"),
     }
