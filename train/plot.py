@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -246,7 +247,7 @@ def plot_diagnostics(stages: dict[str, StageMetrics], *, path: Path) -> Path | N
         return None
     offsets = _stage_offsets(stages)
     fig = Figure(figsize=(10.0, 8.0), layout="constrained")
-    axes = fig.subplots(3, 2, sharex=True).ravel()
+    axes = fig.subplots(math.ceil((len(DIAGNOSTICS) + 1) / 2), 2, sharex=True).ravel()
     for ax, (name, label, ylim) in zip(axes, DIAGNOSTICS, strict=False):
         for stage, metrics in stages.items():
             if name in metrics.columns:
@@ -277,7 +278,8 @@ def plot_diagnostics(stages: dict[str, StageMetrics], *, path: Path) -> Path | N
     by_size.grid(alpha=0.3)
     if sizes:
         by_size.legend(loc="best", fontsize="small")
-    axes[-1].axis("off")
+    for ax in axes[len(DIAGNOSTICS) + 1 :]:
+        ax.axis("off")
     for ax in axes[-2:]:
         ax.set_xlabel("env steps per member")
     fig.suptitle("Training episodes: population mean, band from the worst to the best member")
