@@ -338,3 +338,26 @@ def test_files_of_a_killed_save_are_cleared(tmp_path, short):
     leftover.write_bytes(b"half a checkpoint")
     stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path)])
     assert not leftover.exists() and not list(tmp_path.rglob("*.tmp"))
+
+
+def test_a_member_of_a_running_stage_evaluates_from_its_training_state(tmp_path, capsys, short):
+    stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path)])
+    last = tmp_path / "stage_1" / "last.pt"
+    best = load_checkpoint(tmp_path / "stage_1" / "best.pt")
+    member = load_checkpoint(tmp_path, stage="1", member=best.member)  # the run dir's last.pt
+    assert member.path == last and member.member == best.member
+    np.testing.assert_array_equal(member.mentor, best.mentor)
+    assert (member.sim, member.pmtg, member.config) == (best.sim, best.pmtg, best.config)
+    for part in ("actor_critic", "normalizer"):  # best.pt is the same member after the same iteration
+        for name, value in best.policy[part].items():
+            torch.testing.assert_close(member.policy[part][name], value, rtol=0, atol=0)
+    with pytest.raises(checkpoint.CheckpointError, match="--member"):
+        load_checkpoint(last)
+    with pytest.raises(checkpoint.CheckpointError, match="holds members 0 to 1"):
+        load_checkpoint(last, member=2)
+    with pytest.raises(checkpoint.CheckpointError, match="not of"):
+        load_checkpoint(tmp_path / "stage_1" / "best.pt", member=0)
+    capsys.readouterr()
+    evaluation.main(["--checkpoint", str(last), "--member", "1", "--episodes", "1", "--episode-seconds",
+                     "0.02"])
+    assert "member 1)" in capsys.readouterr().out

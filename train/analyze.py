@@ -511,7 +511,7 @@ def analyze(args: AnalyzeArgs) -> dict:
         raise ValueError("--gap-starts needs at least one value")
     if not args.contact_threshold >= 0.0:
         raise ValueError(f"--contact-threshold must be non-negative, got {args.contact_threshold}")
-    policy = load_checkpoint(args.checkpoint, stage=args.stage)
+    policy = load_checkpoint(args.checkpoint, stage=args.stage, member=args.member)
     course = args.course or policy.course
     starts = list(args.gap_starts)
     if not any(abs(g - args.motors_gap_start) < 1e-9 for g in starts):

@@ -64,6 +64,9 @@ class EpisodeOptions:
 
     checkpoint: Path
     """A stage result (best.pt) or a run directory (takes stage_3/best.pt, else the latest stage present)."""
+    member: int | None = None
+    """Use member N of a training state instead of a stage result: the current policy of a run that
+    is still going (its last.pt, or the run directory's stage_<s>/last.pt)."""
     stage: Stage | None = None
     """Evaluation protocol (with or without mentor-target observations), and the stage taken from a run
     directory; default: the checkpoint's stage."""
@@ -148,13 +151,15 @@ class PolicyCheckpoint:
         return trainer
 
 
-def resolve_checkpoint(source: Path, *, stage: Stage | None = None) -> Path:
-    """The ``best.pt`` a path names: the file itself, or a run directory's stage result.
+def resolve_checkpoint(source: Path, *, stage: Stage | None = None, name: str = "best.pt") -> Path:
+    """The checkpoint file a path names: the file itself, or a run directory's ``stage_<s>/<name>``.
 
     Args:
-        source: A ``best.pt`` file or a run directory holding ``stage_<s>/best.pt``.
-        stage: Stage whose result to take from a run directory; ``None`` takes the first of
+        source: A checkpoint file or a run directory holding ``stage_<s>/<name>``.
+        stage: Stage whose file to take from a run directory; ``None`` takes the first of
             :data:`RUN_DIR_PREFERENCE` present. Ignored for a file.
+        name: The file to look for in a run directory: ``best.pt`` (a stage result) or
+            ``last.pt`` (a training state).
 
     Raises:
         CheckpointError: Nothing suitable exists at ``source``.
@@ -166,10 +171,10 @@ def resolve_checkpoint(source: Path, *, stage: Stage | None = None) -> Path:
         return source
     candidates = [stage] if stage is not None else list(RUN_DIR_PREFERENCE)
     for s in candidates:
-        path = source / f"stage_{s}" / "best.pt"
+        path = source / f"stage_{s}" / name
         if path.is_file():
             return path
-    looked = ", ".join(f"stage_{s}/best.pt" for s in candidates)
+    looked = ", ".join(f"stage_{s}/{name}" for s in candidates)
     raise ckpt.CheckpointError(f"no stage result in {source} (looked for {looked})")
 
 
@@ -234,24 +239,37 @@ def config_from_dict(cls, values: Any, *, where: str) -> Any:
         ) from None
 
 
-def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> PolicyCheckpoint:
-    """Read a stage result.
+def load_checkpoint(
+    source: str | Path, *, stage: Stage | None = None, member: int | None = None
+) -> PolicyCheckpoint:
+    """Read a stage result, or one member of a training state.
 
     Args:
-        source: A ``best.pt`` file or a run directory (see :func:`resolve_checkpoint`).
+        source: A ``best.pt`` file or a run directory (see :func:`resolve_checkpoint`); with
+            ``member``, a ``last.pt`` file or a run directory holding one.
         stage: Stage to take from a run directory.
+        member: Take this member's current policy from a training state (``last.pt``) instead;
+            its evaluation return is NaN (a training state records none).
 
     Raises:
-        CheckpointError: The file is missing, unreadable, unsafe or not a stage result; its policy
-            holds non-finite values; or it lacks the simulation and PMTG settings it was trained
-            with (``"sim"``, ``"pmtg"``), or holds ones this code cannot honour.
+        CheckpointError: The file is missing, unreadable, unsafe or not a stage result (or, with
+            ``member``, not a training state, or one without that member); its policy holds
+            non-finite values; or it lacks the simulation and PMTG settings it was trained with
+            (``"sim"``, ``"pmtg"``), or holds ones this code cannot honour.
     """
-    path = resolve_checkpoint(Path(source), stage=stage)
+    path = resolve_checkpoint(Path(source), stage=stage, name="best.pt" if member is None else "last.pt")
     data = ckpt.load(path)
     if not isinstance(data, dict):
         raise ckpt.CheckpointError(f"{path} is not a stage result (holds a {type(data).__name__})")
     if "trainer" in data and "policy" not in data:
-        raise ckpt.CheckpointError(f"{path} is a training state (last.pt); pass the stage result best.pt")
+        if member is None:
+            raise ckpt.CheckpointError(
+                f"{path} is a training state (last.pt); pass the stage result best.pt, or pick a "
+                "member of the training state with --member"
+            )
+        data = _member_result(path, data, member)
+    elif member is not None:
+        raise ckpt.CheckpointError(f"--member picks a member of a training state (last.pt), not of {path}")
     missing = [k for k in _REQUIRED_KEYS if k not in data]
     if missing:
         raise ckpt.CheckpointError(f"{path} is not a stage result (missing {missing})")
@@ -286,6 +304,45 @@ def load_checkpoint(source: str | Path, *, stage: Stage | None = None) -> Policy
         pmtg=config_from_dict(PMTGConfig, data["pmtg"], where=f"{path}: pmtg"),
         note=data.get("note"),
     )
+
+
+def _member_result(path: Path, state: dict, member: int) -> dict:
+    """One member of a training state (``last.pt``) in the form of a stage result (``best.pt``)."""
+    args = state.get("args")
+    keys = ("algo", "stage", "course", "population", "num_envs", "sim", "pmtg")
+    if not isinstance(args, dict) or any(k not in args for k in keys) or args["algo"] not in ALGORITHMS:
+        raise ckpt.CheckpointError(f"{path}: a training state without the options of its run")
+    population = int(args["population"])
+    if not 0 <= member < population:
+        raise ckpt.CheckpointError(f"--member {member}: {path} holds members 0 to {population - 1}")
+    from agile_newton.env import MentorEnv
+
+    algo = args["algo"]
+    config = _config(algo, dict(args[algo]), path)
+    spec = EnvSpec(
+        obs_layout=MentorEnv.obs_layout,
+        obs_dim=MentorEnv.obs_dim,
+        action_dim=MentorEnv.action_dim,
+        population=population,
+        num_envs=int(args["num_envs"]),
+        device=torch.device("cpu"),
+    )
+    trainer = make_trainer(algo, spec, config=config, seed=0)
+    try:
+        trainer.load_state_dict(state["trainer"])
+    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+        raise ckpt.CheckpointError(f"{path}: training state does not match its options ({exc})") from exc
+    return {
+        "algo": algo,
+        "stage": args["stage"],
+        "course": args["course"],
+        "member": member,
+        "policy": trainer.member_state_dict(member),
+        "mentor": np.asarray(state["mentors"][member], dtype=np.float32),
+        "config": args[algo],
+        "sim": args["sim"],
+        "pmtg": args["pmtg"],
+    }
 
 
 def evaluation_task(

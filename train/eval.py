@@ -98,7 +98,7 @@ def evaluate(args: EvalArgs) -> dict:
         raise ValueError(f"--episodes must be positive, got {args.episodes}")
     if args.num_envs <= 0:
         raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
-    policy = load_checkpoint(args.checkpoint, stage=args.stage)
+    policy = load_checkpoint(args.checkpoint, stage=args.stage, member=args.member)
     if args.json is not None:
         ckpt.check_writable(args.json.parent, what="--json directory")
     stage = args.stage or policy.stage
@@ -120,6 +120,7 @@ def evaluate(args: EvalArgs) -> dict:
     results = EpisodeResults.concatenate(parts).take(args.episodes)
     return {
         "checkpoint": str(policy.path),
+        "member": policy.member,
         "algo": policy.algo,
         "trained_stage": policy.stage,
         "stage": stage,
@@ -154,7 +155,11 @@ def format_table(result: dict) -> str:
     """The evaluation result as a printable table."""
     lo, hi = result["gap_start_range"]
     rows = [
-        ("checkpoint", f"{result['checkpoint']} ({result['algo']}, stage {result['trained_stage']})"),
+        (
+            "checkpoint",
+            f"{result['checkpoint']} ({result['algo']}, stage {result['trained_stage']}, "
+            f"member {result['member']})",
+        ),
         (
             "protocol",
             f"stage {result['stage']}, {result['course']} course: gap {result['gap_size']:.2f} m "

@@ -231,7 +231,7 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
     """
     if args.out.suffix not in USD_SUFFIXES:
         raise ValueError(f"--out must end in one of {USD_SUFFIXES}, got {args.out.name!r}")
-    policy = load_checkpoint(args.checkpoint, stage=args.stage)
+    policy = load_checkpoint(args.checkpoint, stage=args.stage, member=args.member)
     course = args.course or policy.course
     gap_size = GAP_SIZE[course] if args.gap_size is None else args.gap_size
     check_gap(args.gap_start, gap_size)
