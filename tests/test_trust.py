@@ -6,6 +6,7 @@ Stage runs are tiny (4 envs, 4-step rollouts, 5-step episodes) as in ``test_stag
 """
 
 import builtins
+import csv
 import dataclasses
 import json
 
@@ -361,3 +362,26 @@ def test_a_member_of_a_running_stage_evaluates_from_its_training_state(tmp_path,
     evaluation.main(["--checkpoint", str(last), "--member", "1", "--episodes", "1", "--episode-seconds",
                      "0.02"])
     assert "member 1)" in capsys.readouterr().out
+
+
+def test_resume_keeps_the_columns_of_an_older_metrics_log_aligned(tmp_path, short):
+    stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path)])
+    log = tmp_path / "stage_1" / "metrics.csv"
+    with log.open(newline="") as f:  # as an older version wrote it: an old name, a column fewer
+        rows = list(csv.DictReader(f))
+    renamed = {"mentor_target_rate": "checkpoint_rate"}
+    old = [renamed.get(n, n) for n in stage.METRIC_FIELDS if n != "reached_gap"]
+    with log.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=old, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows({**r, "checkpoint_rate": r["mentor_target_rate"]} for r in rows)
+    stage.main([*TINY, "--iterations", "2", "--run-dir", str(tmp_path), "--resume"])
+    with log.open(newline="") as f:
+        reader = csv.DictReader(f)
+        header, new_rows = reader.fieldnames, list(reader)
+    assert header == list(stage.METRIC_FIELDS)
+    assert [int(r["iteration"]) for r in new_rows] == [0, 0, 1, 1, 2, 2]  # 2: the final evaluation
+    assert all(None not in r and None not in r.values() for r in new_rows)  # no row longer or shorter
+    assert [r["mentor_target_rate"] for r in new_rows[:2]] == [r["mentor_target_rate"] for r in rows[:2]]
+    assert [r["reached_gap"] for r in new_rows[:2]] == ["nan", "nan"]
+    assert all(float(r["env_steps"]) > 0 for r in new_rows[2:])

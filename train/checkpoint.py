@@ -25,6 +25,7 @@ from train.errors import CheckpointError, OutputError
 __all__ = [
     "CheckpointError",
     "OutputError",
+    "RENAMED_COLUMNS",
     "RENAMED_FIELDS",
     "check_writable",
     "current_names",
@@ -40,6 +41,8 @@ __all__ = [
 _TMP_SUFFIX = ".tmp"
 RENAMED_FIELDS = {"task": "course"}
 """Fields whose name older versions used for a course name (a string), and their name now."""
+RENAMED_COLUMNS = {"checkpoint_rate": "mentor_target_rate"}
+"""Columns of the ``metrics.csv`` of older versions (as in ``results/``), and their name now."""
 
 
 def _umask() -> int:

@@ -31,6 +31,7 @@ import numpy as np
 import tyro
 from matplotlib.figure import Figure
 
+from train.checkpoint import RENAMED_COLUMNS
 from train.errors import INPUT_ERRORS, exit_on_error
 
 STAGE_ORDER = ("1", "2", "3")
@@ -52,8 +53,6 @@ DIAGNOSTICS = (
     ("longest_flight", "longest flight [s]", None),
 )
 """Episode diagnostics columns (read where present), their axis labels and limits."""
-RENAMED_COLUMNS = {"checkpoint_rate": "mentor_target_rate"}
-"""Columns of the ``metrics.csv`` of older versions (as in ``results/``), read under their names now."""
 GAP_SIZE_PREFIX = "cleared_0"
 """Columns of the clearing rate by gap size start with this (``cleared_0.30``, ...)."""
 

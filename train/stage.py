@@ -297,24 +297,34 @@ def _initial_mentors(args: StageArgs, previous: dict | None) -> np.ndarray:
 
 
 def _write_metrics(path: Path, rows: list[dict]) -> None:
-    new = not path.exists()
+    """Append ``rows`` under the file's own header (:data:`METRIC_FIELDS` for a new file)."""
+    new, fields = not path.exists(), list(METRIC_FIELDS)
+    if not new:
+        with path.open(newline="") as f:
+            fields = next(csv.reader(f), None) or fields
     with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS, restval="nan")
+        writer = csv.DictWriter(f, fieldnames=fields, restval="nan")
         if new:
             writer.writeheader()
         writer.writerows(rows)
 
 
-def _truncate_log(path: Path, iterations_done: int) -> None:
-    """Drop the rows of a CSV log past the checkpoint (all on a fresh start): no iteration twice."""
+def _truncate_log(path: Path, iterations_done: int, fields: tuple[str, ...] = ()) -> None:
+    """Drop the rows of a CSV log past the checkpoint (all on a fresh start): no iteration twice.
+
+    The columns become ``fields`` followed by any other columns the file has, older names
+    translated (:data:`~train.checkpoint.RENAMED_COLUMNS`): a log of an older version gains the
+    columns this one writes, NaN in its earlier rows.
+    """
     if not path.exists():
         return
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
-        fields = reader.fieldnames or []
+        reader.fieldnames = [checkpoint.RENAMED_COLUMNS.get(n, n) for n in reader.fieldnames or []]
+        columns = list(fields) + [n for n in reader.fieldnames if n not in fields]
         rows = [r for r in reader if int(r["iteration"]) < iterations_done]
     with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
+        writer = csv.DictWriter(f, fieldnames=columns, restval="nan")
         writer.writeheader()
         writer.writerows(rows)
 
@@ -392,8 +402,8 @@ def _setup(args: StageArgs) -> _StageRun:
             run.search_returns = [np.asarray(r) for r in resumed.get("search_returns", [])]
         elif previous is not None:
             group.call("load_member_state_dict", previous["policy"])
-        for log in ("metrics.csv", "pbt.csv"):
-            _truncate_log(out / log, run.start_iteration)
+        _truncate_log(out / "metrics.csv", run.start_iteration, METRIC_FIELDS)
+        _truncate_log(out / "pbt.csv", run.start_iteration)
         out.mkdir(parents=True, exist_ok=True)
         checkpoint.save_json(
             {"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
