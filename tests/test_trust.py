@@ -385,3 +385,20 @@ def test_resume_keeps_the_columns_of_an_older_metrics_log_aligned(tmp_path, shor
     assert [r["mentor_target_rate"] for r in new_rows[:2]] == [r["mentor_target_rate"] for r in rows[:2]]
     assert [r["reached_gap"] for r in new_rows[:2]] == ["nan", "nan"]
     assert all(float(r["env_steps"]) > 0 for r in new_rows[2:])
+
+
+def test_resume_takes_an_option_the_run_does_not_record_only_at_its_default(tmp_path, capsys, short):
+    argv = [*TINY, "--run-dir", str(tmp_path)]
+    stage.main([*argv, "--iterations", "1"])
+    out = tmp_path / "stage_1"
+    state = checkpoint.load(out / "last.pt")  # as a run started before the option existed saved it
+    del state["args"]["running_start"]
+    checkpoint.save(state, out / "last.pt")
+    config = json.loads((out / "config.json").read_text())
+    del config["args"]["running_start"]
+    (out / "config.json").write_text(json.dumps(config))
+    capsys.readouterr()
+    expect_exit(2, stage.main, [*argv, "--iterations", "2", "--resume", "--running-start", "0.5"])
+    assert "--running-start 0.5 differs" in error_line(capsys)
+    stage.main([*argv, "--iterations", "2", "--resume"])  # the default: what the run did
+    assert json.loads((out / "summary.json").read_text())["iterations"] == 2

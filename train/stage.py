@@ -219,6 +219,9 @@ def _option(name: str) -> str:
 def check_same_run(saved: dict, args: StageArgs, *, where: Path, extend: bool = True) -> None:
     """Refuse options that differ from the ``saved`` ones (``config.json``'s ``"args"``) of a run.
 
+    An option that the run does not record (one added to this code after the run started) is
+    accepted at its default, which is what every option added keeps: the behaviour from before.
+
     Args:
         saved: The options the run was started with.
         args: The options given now.
@@ -229,11 +232,12 @@ def check_same_run(saved: dict, args: StageArgs, *, where: Path, extend: bool = 
         CheckpointError: An option differs (the message names it), or ``iterations`` shrank.
     """
     old, new = _flatten(saved), _flatten(_plain_args(args))
+    defaults = _flatten(_plain_args(type(args)()))
     for name in sorted(old.keys() | new.keys()):
         if name in RESUME_MAY_CHANGE:
             continue
         before, now = old.get(name, "<not recorded>"), new.get(name, "<not recorded>")
-        if before == now:
+        if before == now or (name not in old and name in defaults and now == defaults[name]):
             continue
         if name == "iterations" and extend and isinstance(before, int) and now > before:
             continue
