@@ -146,7 +146,10 @@ class MentorEnv:
                 wp.stream_from_torch(torch.cuda.current_stream(self.device)), device=self.sim.device
             )
         self.dt = self.sim.policy_dt
-        self.max_episode_steps = max(1, round(task.episode_seconds / self.dt))
+        seconds = (
+            task.episode_seconds if task.training_episode_seconds is None else task.training_episode_seconds
+        )
+        self.max_episode_steps = max(1, round(seconds / self.dt))
         self.streams = MemberStreams(
             seed, range(first_member, first_member + population), purpose="course", device=self.device
         )

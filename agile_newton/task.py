@@ -130,6 +130,10 @@ class TaskConfig:
     """Range of the running start's distance to the near edge [m] (uniform)."""
     running_start_speed: tuple[float, float] = (0.8, 1.5)
     """Range of the running start's forward trunk speed [m/s] (uniform)."""
+    training_episode_seconds: float | None = None
+    """Time limit of training episodes [s]; ``None``, the paper's rule, takes ``episode_seconds``.
+    Longer training episodes let a policy that still explores with much action noise reach the
+    gap (``python -m benchmarks.noise_reach``); evaluations always use ``episode_seconds``."""
 
     def curriculum_at(self, progress: float) -> dict[str, float]:
         """The curriculum values at ``progress``: bounds of gap start and size, and dropout."""
@@ -186,11 +190,12 @@ def final_task(task: TaskConfig) -> TaskConfig:
 
     Dropout is 0 or 1 only: a stage evaluated with mentor-target observations keeps them all
     (stages 1, 2), one evaluated without them drops them all (stage 3, baseline). Every episode
-    starts at rest at x = 0 (no running start).
+    starts at rest at x = 0 (no running start) and lasts ``episode_seconds``.
     """
     return dataclasses.replace(
         task,
         running_start=0.0,
+        training_episode_seconds=None,
         gap_start=UniformCurriculum(low=task.gap_start.low, high=fixed(task.gap_start.high.end)),
         gap_size=UniformCurriculum(low=task.gap_size.high.end, high=fixed(task.gap_size.high.end)),
         dropout=fixed(1.0 if task.dropout.end >= 0.5 else 0.0),

@@ -96,6 +96,13 @@ def test_diagnostics_figure_from_metrics(tmp_path):
     assert paths[-1].read_bytes().startswith(b"\x89PNG")
 
 
+def test_training_episodes_may_last_longer_than_evaluations():
+    task = dataclasses.replace(_task(2.0, 0.3, 0.05), training_episode_seconds=0.08)
+    env = MentorEnv(1, task=task)
+    assert env.max_episode_steps == round(0.08 / env.dt)
+    assert MentorEnv(1, task=final_task(task)).max_episode_steps == round(0.05 / env.dt)
+
+
 def test_running_start_puts_episodes_before_the_gap_at_speed_and_evaluations_at_rest():
     task = dataclasses.replace(_task(2.5, 0.5, 4.0), running_start=1.0)
     env = MentorEnv(4, task=task)

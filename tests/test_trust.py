@@ -255,6 +255,7 @@ def test_resume_refuses_other_options_and_may_only_extend_iterations(tmp_path, c
     ("--ppo.gamma", "1.5"),
     ("--ppo.num-mini-batches", "100"),  # more than the 4 x 2 samples of a member
     ("--ars.num-top-directions", "0"),
+    ("--training-episode-seconds", "0"),
 ])
 def test_hyperparameters_are_checked_up_front(tmp_path, capsys, monkeypatch, option, value):
     no_simulation(monkeypatch, stage)

@@ -109,6 +109,9 @@ class RunOptions:
     running_start: float = 0.0
     """Fraction of training episodes that start 0.3-0.8 m before the gap at 0.8-1.5 m/s (a
     start-state curriculum; 0 is the paper's rule). Evaluations always start at rest at x = 0."""
+    training_episode_seconds: float | None = None
+    """Time limit of training episodes [s]; None keeps the stage task's 4 s (the paper's rule).
+    Evaluations always last 4 s."""
     workers: int = 1
     """Worker processes the population is split over; 1 trains in this process, more start a
     local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
@@ -173,6 +176,9 @@ def validate(args: StageArgs) -> None:
         )
     if not 0.0 <= args.running_start <= 1.0:
         raise OptionError(f"--running-start must be in [0, 1], got {args.running_start}")
+    seconds = args.training_episode_seconds
+    if seconds is not None and not (math.isfinite(seconds) and seconds > 0.0):
+        raise OptionError(f"--training-episode-seconds must be positive, got {seconds}")
     if not 1 <= args.workers <= args.population:
         raise OptionError(
             f"--workers must be between 1 and --population {args.population}, got {args.workers}"
@@ -353,7 +359,11 @@ def _setup(args: StageArgs) -> _StageRun:
     """Check the options and the run dir, start the workers from scratch, a warm start or ``last.pt``."""
     validate(args)
     out = args.stage_dir
-    task = dataclasses.replace(make_task(args.stage, args.course), running_start=args.running_start)
+    task = dataclasses.replace(
+        make_task(args.stage, args.course),
+        running_start=args.running_start,
+        training_episode_seconds=args.training_episode_seconds,
+    )
     previous = _previous_result(args)
     last_path = out / "last.pt"
     resumed = None
