@@ -5,10 +5,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-import torch
 
 from agile_newton.task import MentorRanges, make_task
-from train import stage
+from train import checkpoint, stage
 from train.search import SearchConfig, plan_exploits
 
 
@@ -72,7 +71,7 @@ def test_pbt_stage_copies_the_best_policy_into_the_worst_member(tmp_path, monkey
         rows = list(csv.DictReader(f))
     assert len(rows) == 1 and rows[0]["iteration"] == "1"  # after 2 iterations, not at the end
     target, source = int(rows[0]["target"]), int(rows[0]["source"])
-    saved = torch.load(out / "last.pt", weights_only=False)
+    saved = checkpoint.load(out / "last.pt")
     np.testing.assert_allclose(
         saved["mentors"][target], [float(rows[0][f"m{i}"]) for i in range(1, 6)], rtol=1e-6
     )

@@ -14,7 +14,7 @@ import torch
 
 from agile_newton.learn.ppo import PPO
 from agile_newton.task import make_task
-from train import pipeline, stage
+from train import checkpoint, pipeline, stage
 from train.plot import read_metrics
 
 EPISODE_S = 0.05
@@ -85,7 +85,7 @@ def run(tmp_path_factory):
         with pytest.raises(SystemExit) as exc:  # Ctrl-C: a hint to resume, exit 130
             pipeline.main([*PIPELINE, "--run-dir", str(run_dir)])
         assert exc.value.code == 130
-        checkpoint_at_interrupt = torch.load(run_dir / "stage_3" / "last.pt", weights_only=False)
+        checkpoint_at_interrupt = checkpoint.load(run_dir / "stage_3" / "last.pt")
         stage_files_at_interrupt = sorted(p.name for p in (run_dir / "stage_3").iterdir())
         kept_mtimes = {s: (run_dir / f"stage_{s}" / "summary.json").stat().st_mtime_ns for s in ("1", "2")}
         resumed = RolloutSpy(mp)
@@ -162,7 +162,7 @@ def test_stage_resume_after_interruption(tmp_path, monkeypatch):
     with pytest.raises(SystemExit) as exc:
         stage.main(argv)
     assert exc.value.code == 130
-    saved = torch.load(tmp_path / "stage_1" / "last.pt", weights_only=False)
+    saved = checkpoint.load(tmp_path / "stage_1" / "last.pt")
     assert saved["iteration"] == 1 and saved["env_steps"] == 16
     spy = RolloutSpy(monkeypatch)
     stage.main([*argv, "--resume"])

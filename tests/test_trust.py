@@ -106,6 +106,67 @@ def test_numpy_values_are_saved_as_plain_data(tmp_path):
     assert torch.equal(loaded["mentors"], torch.ones(2, 5)) and loaded["n"] == 3
 
 
+def _member_first_state(population: int, offset: float = 0.0) -> dict:
+    return {
+        "trainer": {"w": torch.arange(population * 6.0).reshape(population, 2, 3) + offset,
+                    "moments": [torch.ones(population, 4) * offset], "steps": 7},
+        "iteration": 3,
+    }
+
+
+def test_a_state_saved_per_member_loads_whole_and_keeps_only_its_own_files(tmp_path):
+    path = tmp_path / "last.pt"
+    checkpoint.save(_member_first_state(3), path, per_member="trainer", population=3)
+    first = sorted(p.name for p in tmp_path.iterdir())
+    assert len(first) == 4 and "last.pt" in first  # the main file and one file per member
+    checkpoint.save(_member_first_state(3, offset=1.0), path, per_member="trainer", population=3)
+    second = sorted(p.name for p in tmp_path.iterdir())
+    assert len(second) == 4 and set(first) & set(second) == {"last.pt"}  # the first save's members are gone
+    loaded = checkpoint.load(path)
+    expected = _member_first_state(3, offset=1.0)
+    assert torch.equal(loaded["trainer"]["w"], expected["trainer"]["w"])
+    assert torch.equal(loaded["trainer"]["moments"][0], expected["trainer"]["moments"][0])
+    assert loaded["trainer"]["steps"] == 7 and loaded["iteration"] == 3
+    assert "trainer" not in torch.load(path, weights_only=True)  # the main file holds no member's data
+
+
+def test_a_crash_while_saving_per_member_leaves_the_previous_save_whole(tmp_path, monkeypatch):
+    path = tmp_path / "last.pt"
+    checkpoint.save(_member_first_state(2), path, per_member="trainer", population=2)
+    real_save = torch.save
+    def crash_on_second_member(obj, f):
+        if isinstance(obj, dict) and obj.get("member") == 1:
+            raise KeyboardInterrupt
+        real_save(obj, f)
+
+    monkeypatch.setattr(torch, "save", crash_on_second_member)
+    with pytest.raises(KeyboardInterrupt):
+        checkpoint.save(_member_first_state(2, offset=5.0), path, per_member="trainer", population=2)
+    monkeypatch.setattr(torch, "save", real_save)
+    loaded = checkpoint.load(path)
+    assert torch.equal(loaded["trainer"]["w"], _member_first_state(2)["trainer"]["w"])
+
+
+def test_missing_or_foreign_member_files_are_refused(tmp_path):
+    path = tmp_path / "last.pt"
+    checkpoint.save(_member_first_state(2), path, per_member="trainer", population=2)
+    members = sorted(tmp_path.glob("last.*.member*.pt"))
+    other = tmp_path / "other"
+    checkpoint.save(_member_first_state(2), other / "last.pt", per_member="trainer", population=2)
+    foreign = sorted(other.glob("last.*.member*.pt"))[1]
+    members[1].write_bytes(foreign.read_bytes())  # a member file of another save, under this save's name
+    with pytest.raises(checkpoint.CheckpointError, match="belongs to another save"):
+        checkpoint.load(path)
+    members[1].unlink()
+    with pytest.raises(checkpoint.CheckpointError, match=f"needs its member file {members[1].name}"):
+        checkpoint.load(path)
+    state = torch.load(path, weights_only=True)
+    state["member_files"]["names"][0] = "../elsewhere.pt"
+    torch.save(state, path)
+    with pytest.raises(checkpoint.CheckpointError, match="outside its directory"):
+        checkpoint.load(path)
+
+
 # 2 -----------------------------------------------------------------------------------------------
 def test_env_counts_nonfinite_actions():
     env = MentorEnv(2, task=make_task("1"))
@@ -233,7 +294,7 @@ def test_resume_refuses_other_options_and_may_only_extend_iterations(tmp_path, c
     argv = [*TINY, "--run-dir", str(tmp_path)]
     stage.main([*argv, "--iterations", "2"])
     out = tmp_path / "stage_1"
-    files = {name: (out / name).read_bytes() for name in ("config.json", "metrics.csv", "last.pt", "best.pt")}
+    files = {p.name: p.read_bytes() for p in out.iterdir()}  # last.pt and its member files among them
     capsys.readouterr()
     expect_exit(2, stage.main, [*argv, "--iterations", "2", "--resume", "--num-envs", "8"])
     assert "--num-envs" in error_line(capsys)
@@ -241,7 +302,7 @@ def test_resume_refuses_other_options_and_may_only_extend_iterations(tmp_path, c
     assert "--ppo.clip-param" in error_line(capsys)
     expect_exit(2, stage.main, [*argv, "--iterations", "1", "--resume"])
     assert "--iterations 1" in error_line(capsys)
-    assert {name: (out / name).read_bytes() for name in files} == files
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == files
     stage.main([*argv, "--iterations", "3", "--resume"])  # extending is fine
     assert json.loads((out / "summary.json").read_text())["iterations"] == 3
     assert json.loads((out / "config.json").read_text())["args"]["iterations"] == 3

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 import torch
 
+from agile_newton.learn import concat_member_states, slice_member_state
 from agile_newton.seeding import MemberStreams, member_seed
 from agile_newton.task import make_task
-from train import stage
+from train import checkpoint, stage
 from train.plot import read_metrics
-from train.worker import concat_member_states, slice_member_state, split_members
+from train.worker import split_members
 
 TIMING = ("iteration_s", "update_s")
 
@@ -80,7 +81,7 @@ def test_two_workers_train_the_members_as_one_does(tmp_path, monkeypatch):
     best_a, best_b = (torch.load(d / "best.pt", weights_only=False) for d in (one, two))
     assert best_a["member"] == best_b["member"]
     np.testing.assert_allclose(best_a["mentor"], best_b["mentor"])
-    last_a, last_b = (torch.load(d / "last.pt", weights_only=False) for d in (one, two))
+    last_a, last_b = (checkpoint.load(d / "last.pt") for d in (one, two))
     for key, value in last_a["trainer"]["actor_critic"].items():
         torch.testing.assert_close(value, last_b["trainer"]["actor_critic"][key], rtol=1e-4, atol=1e-5)
     summary_a = (one / "summary.json").read_text()
@@ -90,7 +91,8 @@ def test_two_workers_train_the_members_as_one_does(tmp_path, monkeypatch):
 def test_resume_with_another_worker_count_continues_the_same_run(tmp_path, monkeypatch):
     """A checkpoint holds the whole population's state, however many workers wrote it."""
     run_dir = _run(tmp_path, monkeypatch, 2)
-    saved = torch.load(run_dir / "last.pt", weights_only=False)
+    assert len(list(run_dir.glob("last.*.member*.pt"))) == 4  # beside last.pt, one file per member
+    saved = checkpoint.load(run_dir / "last.pt")
     assert saved["trainer"]["streams"].shape[0] == 4
     assert all(v.shape[0] == 4 for v in saved["trainer"]["actor_critic"].values())
     stage.main(

@@ -4,6 +4,11 @@ Checkpoints hold plain data only (tensors, numbers, strings, lists, tuples and d
 read with ``torch.load(weights_only=True)``: a file that needs anything else to unpickle (a
 crafted pickle, or a NumPy array) is refused, and nothing of it runs. :func:`save` stores NumPy
 arrays as tensors and paths as strings.
+
+A training state can be saved with one file per member (:func:`save` with ``per_member``): its
+main file then holds everything else and names the member files, which :func:`load` joins back.
+Each file stays small (one PPO member of the paper's networks with its optimiser: 3.3 MB), so the
+state of a running stage can be kept in a repository that takes small files only.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import json
 import os
 import pickle
 import re
+import secrets
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -20,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from agile_newton.learn import concat_member_states, slice_member_state
 from train.errors import CheckpointError, OutputError
 
 __all__ = [
@@ -39,6 +46,7 @@ __all__ = [
 ]
 
 _TMP_SUFFIX = ".tmp"
+_MEMBER_FILES = "member_files"
 RENAMED_FIELDS = {"task": "course"}
 """Fields whose name older versions used for a course name (a string), and their name now."""
 RENAMED_COLUMNS = {"checkpoint_rate": "mentor_target_rate"}
@@ -115,11 +123,44 @@ def plain(obj: Any) -> Any:
     return obj
 
 
-def save(obj: Any, path: str | Path) -> None:
+def save(obj: Any, path: str | Path, *, per_member: str | None = None, population: int | None = None) -> None:
     """Save ``obj`` (as :func:`plain` data) with :func:`torch.save` atomically: a crash leaves the
-    old file or none, and at worst a ``.tmp`` file (see :func:`remove_temporaries`)."""
+    old file or none, and at worst a ``.tmp`` file (see :func:`remove_temporaries`).
+
+    Args:
+        obj: What to save.
+        path: The file.
+        per_member: Key of a member-first entry of ``obj`` (a dict) to store one file per member:
+            ``<stem>.<tag>.member<i>.pt`` beside ``path``, where ``path`` holds the rest of ``obj``
+            and the member files' names. The member files are written first, then ``path``, then
+            the member files of earlier saves are removed, so a crash at any point leaves ``path``
+            naming a complete set of one save.
+        population: Number of members of ``obj[per_member]`` (with ``per_member``).
+    """
+    path = Path(path)
     data = plain(obj)
-    _atomic_write(Path(path), lambda f: torch.save(data, f))
+    if per_member is not None:
+        if population is None or population < 1:
+            raise ValueError(f"per_member needs the population (>= 1), got {population}")
+        tag = secrets.token_hex(4)
+        names = [f"{path.stem}.{tag}.member{i}.pt" for i in range(population)]
+        for i, name in enumerate(names):
+            member_state = slice_member_state(data[per_member], range(i, i + 1))
+            part = {"tag": tag, "member": i, per_member: member_state}
+            _atomic_write(path.parent / name, lambda f, part=part: torch.save(part, f))
+        data = {key: value for key, value in data.items() if key != per_member}
+        data[_MEMBER_FILES] = {"key": per_member, "tag": tag, "names": names}
+    _atomic_write(path, lambda f: torch.save(data, f))
+    if per_member is not None:
+        for stale in _member_files(path):
+            if stale.name not in names:
+                stale.unlink()
+
+
+def _member_files(path: Path) -> list[Path]:
+    """The member files of every save of ``path`` that are in its directory."""
+    pattern = re.compile(rf"{re.escape(path.stem)}\.[0-9a-f]{{8}}\.member\d+\.pt")
+    return sorted(p for p in path.parent.glob(f"{path.stem}.*.member*.pt") if pattern.fullmatch(p.name))
 
 
 def save_json(obj: Any, path: str | Path) -> None:
@@ -128,17 +169,54 @@ def save_json(obj: Any, path: str | Path) -> None:
 
 
 def load(path: str | Path, *, what: str = "checkpoint") -> Any:
-    """Load a file written by :func:`save`, with ``torch.load(weights_only=True)``.
+    """Load a file written by :func:`save`, with ``torch.load(weights_only=True)``, its member
+    files (a save with ``per_member``) joined back into one entry.
 
     Raises:
-        CheckpointError: The file is missing, cannot be read (corrupt or truncated), or needs
-            more than plain data to load (unsafe: it is refused before anything of it runs).
+        CheckpointError: The file or one of its member files is missing, cannot be read (corrupt
+            or truncated), or needs more than plain data to load (unsafe: it is refused before
+            anything of it runs); or its member files belong to another save.
     """
-    path = Path(path)
+    data = _load_file(Path(path), what=what)
+    if isinstance(data, dict) and _MEMBER_FILES in data:
+        data = _join_members(Path(path), data, what=what)
+    return current_names(data)
+
+
+def _join_members(path: Path, data: dict, *, what: str) -> dict:
+    """``data`` (the main file of a save with ``per_member``) with its member files joined in."""
+    index = data.pop(_MEMBER_FILES)
+    try:
+        key, tag, names = index["key"], index["tag"], list(index["names"])
+    except (TypeError, KeyError) as exc:
+        raise CheckpointError(f"{what} {path}: its list of member files is malformed ({exc})") from None
+    parts = []
+    for i, name in enumerate(names):
+        if not isinstance(name, str) or Path(name).name != name:
+            raise CheckpointError(f"{what} {path} names a member file outside its directory: {name!r}")
+        member_path = path.parent / name
+        if not member_path.is_file():
+            raise CheckpointError(
+                f"{what} {path} needs its member file {name}, which is missing: copy every "
+                f"{path.stem}.*.member*.pt file that is beside it along with it"
+            )
+        part = _load_file(member_path, what=f"member file of {path}")
+        if not isinstance(part, dict) or part.get("tag") != tag or part.get("member") != i or key not in part:
+            raise CheckpointError(f"{what} {path}: {name} belongs to another save (tag or member differ)")
+        parts.append(part[key])
+    try:
+        data[key] = concat_member_states(parts)
+    except (RuntimeError, ValueError) as exc:
+        raise CheckpointError(f"{what} {path}: its member files do not fit together ({exc})") from None
+    return data
+
+
+def _load_file(path: Path, *, what: str) -> Any:
+    """One file written by :func:`save`, read with ``torch.load(weights_only=True)``."""
     if not path.is_file():
         raise CheckpointError(f"{what} not found: {path}")
     try:
-        return current_names(torch.load(path, map_location="cpu", weights_only=True))
+        return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         text = str(exc)
         unsafe = re.search(r"Unsupported global: GLOBAL (\S+)", text)

@@ -553,6 +553,8 @@ def _train(args: StageArgs, run: _StageRun) -> None:
                 "args": _plain_args(args),
             },
             run.out / "last.pt",
+            per_member="trainer",
+            population=args.population,
         )
         finite = train_return[np.isfinite(train_return)]
         bar.set_postfix(

@@ -14,7 +14,8 @@ one CPU, on a local Ray started for the run or on an existing cluster
 
 Trainer states are member-first (every tensor's leading dimension is the member), so the
 states of the workers concatenate into the state of one trainer of the whole population
-(:func:`concat_member_states`) and split back (:func:`slice_member_state`): a checkpoint does
+(:func:`~agile_newton.learn.concat_member_states`) and split back
+(:func:`~agile_newton.learn.slice_member_state`): a checkpoint does
 not depend on how many workers wrote it.
 """
 
@@ -27,7 +28,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from agile_newton.learn import Algorithm, Trainer, TrainerConfig, make_trainer
+from agile_newton.learn import (
+    Algorithm,
+    Trainer,
+    TrainerConfig,
+    concat_member_states,
+    make_trainer,
+    slice_member_state,
+)
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import TaskConfig, final_task
@@ -36,8 +44,6 @@ __all__ = [
     "MemberWorker",
     "WorkerGroup",
     "WorkerSpec",
-    "concat_member_states",
-    "slice_member_state",
     "split_members",
 ]
 
@@ -73,31 +79,6 @@ def split_members(population: int, worker_count: int) -> list[range]:
         raise ValueError(f"workers must be between 1 and the population ({population}), got {worker_count}")
     bounds = np.linspace(0, population, worker_count + 1).round().astype(int)
     return [range(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-
-
-def concat_member_states(states: Sequence[Any]) -> Any:
-    """Join member-first states (nested dicts/lists of tensors) of consecutive member blocks."""
-    first = states[0]
-    if isinstance(first, torch.Tensor):
-        return torch.cat(list(states), dim=0)
-    if isinstance(first, Mapping):
-        return type(first)((key, concat_member_states([s[key] for s in states])) for key in first)
-    if isinstance(first, (list, tuple)):
-        return type(first)(concat_member_states(parts) for parts in zip(*states, strict=True))
-    if any(s != first for s in states):
-        raise ValueError(f"non-tensor state entries differ between workers: {states}")
-    return first
-
-
-def slice_member_state(state: Any, members: range) -> Any:
-    """The part of a member-first state that belongs to ``members`` (indices into its members)."""
-    if isinstance(state, torch.Tensor):
-        return state[members.start : members.stop].clone()
-    if isinstance(state, Mapping):
-        return type(state)((key, slice_member_state(value, members)) for key, value in state.items())
-    if isinstance(state, (list, tuple)):
-        return type(state)(slice_member_state(value, members) for value in state)
-    return state
 
 
 class MemberWorker:

@@ -9,7 +9,8 @@ One concern per module, as rsl_rl splits algorithm, storage and runner:
   networks and observation statistics;
 * :mod:`~agile_newton.learn.first_episodes`, the first episode of every env (ARS's rollouts and
   every evaluation);
-* :mod:`~agile_newton.learn.trainer`, the interface all learners share and :func:`make_trainer`;
+* :mod:`~agile_newton.learn.trainer`, the interface all learners share, :func:`make_trainer`, and
+  the joining and splitting of member-first states;
 * :mod:`~agile_newton.learn.vec_env`, the environment interface they expect;
 * :mod:`~agile_newton.learn.options`, the checks of their options.
 
@@ -19,7 +20,15 @@ The runner (workers, stages, the pipeline) is in ``train/``.
 from agile_newton.learn.ars import ARS, ARSConfig
 from agile_newton.learn.first_episodes import EpisodeOutcome, run_first_episodes
 from agile_newton.learn.ppo import PPO, PPOConfig
-from agile_newton.learn.trainer import ALGORITHMS, Algorithm, Trainer, TrainerConfig, make_trainer
+from agile_newton.learn.trainer import (
+    ALGORITHMS,
+    Algorithm,
+    Trainer,
+    TrainerConfig,
+    concat_member_states,
+    make_trainer,
+    slice_member_state,
+)
 from agile_newton.learn.vec_env import EnvSpec, VecEnv
 
 __all__ = [
@@ -34,6 +43,8 @@ __all__ = [
     "Trainer",
     "TrainerConfig",
     "VecEnv",
+    "concat_member_states",
     "make_trainer",
     "run_first_episodes",
+    "slice_member_state",
 ]

@@ -13,7 +13,15 @@ from agile_newton.learn.normalizer import RunningNormalizer
 from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.learn.vec_env import EnvSpec, VecEnv
 
-__all__ = ["ALGORITHMS", "Algorithm", "Trainer", "TrainerConfig", "make_trainer"]
+__all__ = [
+    "ALGORITHMS",
+    "Algorithm",
+    "Trainer",
+    "TrainerConfig",
+    "concat_member_states",
+    "make_trainer",
+    "slice_member_state",
+]
 
 Algorithm = Literal["ppo", "ars"]
 """Name of a learning algorithm."""
@@ -112,3 +120,28 @@ def make_trainer(algo: Algorithm, env: VecEnv | EnvSpec, *, config: TrainerConfi
     if not isinstance(config, config_class):
         raise ValueError(f"{algo} needs a {config_class.__name__}, got a {type(config).__name__}")
     return trainer_class.for_env(env, config=config, seed=seed)
+
+
+def concat_member_states(states: Sequence[Any]) -> Any:
+    """Join member-first states (nested dicts/lists of tensors) of consecutive member blocks."""
+    first = states[0]
+    if isinstance(first, torch.Tensor):
+        return torch.cat(list(states), dim=0)
+    if isinstance(first, Mapping):
+        return type(first)((key, concat_member_states([s[key] for s in states])) for key in first)
+    if isinstance(first, (list, tuple)):
+        return type(first)(concat_member_states(parts) for parts in zip(*states, strict=True))
+    if any(s != first for s in states):
+        raise ValueError(f"non-tensor state entries differ between the parts: {states}")
+    return first
+
+
+def slice_member_state(state: Any, members: range) -> Any:
+    """The part of a member-first state that belongs to ``members`` (indices into its members)."""
+    if isinstance(state, torch.Tensor):
+        return state[members.start : members.stop].clone()
+    if isinstance(state, Mapping):
+        return type(state)((key, slice_member_state(value, members)) for key, value in state.items())
+    if isinstance(state, (list, tuple)):
+        return type(state)(slice_member_state(value, members) for value in state)
+    return state
