@@ -208,7 +208,7 @@ class MentorEnv:
     # ------------------------------------------------------------------ configuration
     def set_mentors(self, mentors) -> None:
         """Set the mentor of every group, ``(P, 5)`` or ``(5,)`` for all groups."""
-        m = torch.as_tensor(np.asarray(mentors, dtype=np.float32), device=self.device)
+        m = torch.as_tensor(np.array(mentors, dtype=np.float32), device=self.device)  # a copy: ours, writable
         if m.shape == (5,):
             m = m.expand(self.population, 5)
         if m.shape != (self.population, 5) or not torch.isfinite(m).all():
