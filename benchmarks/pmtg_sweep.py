@@ -37,6 +37,8 @@ import torch
 import tyro
 import warp as wp
 
+from agile_newton.pmtg import PMTGConfig
+
 
 @dataclasses.dataclass(kw_only=True)
 class Args:
@@ -68,6 +70,9 @@ class Args:
     """Leap: hip residual during the extension, as a fraction of the residual range [-]."""
     extend_seconds: float = 0.25
     """Leap: duration of the extension [s]."""
+    leg_offsets: tuple[float, float, float, float] = PMTGConfig().leg_offsets
+    """Phase offsets of FR, FL, RR, RL [cycles]: the default trot, ``0 0 0.5 0.5`` a bound,
+    ``0 0 0 0`` a pronk (``PMTGConfig.leg_offsets``)."""
 
 
 def _action(value: float, bounds: tuple[float, float]) -> float:
@@ -79,7 +84,6 @@ def _action(value: float, bounds: tuple[float, float]) -> float:
 def sweep(args: Args) -> list[tuple[float, bool, tuple[float, float, float]]]:
     """``(mean forward speed [m/s], still upright at the end, (f, I, h))`` per grid point, fastest first."""
     from agile_newton.env import MentorEnv
-    from agile_newton.pmtg import PMTGConfig
     from agile_newton.task import TaskConfig, UniformCurriculum, fixed
 
     grid = list(itertools.product(args.frequencies, args.amplitudes, args.heights))
@@ -88,6 +92,7 @@ def sweep(args: Args) -> list[tuple[float, bool, tuple[float, float, float]]]:
         frequency=(0.0, max(6.0, *args.frequencies)),
         amplitude=(0.0, max(2.0, *args.amplitudes)),
         height=(min(-0.4, *args.heights), max(0.4, *args.heights)),
+        leg_offsets=args.leg_offsets,
     )
     task = TaskConfig(
         gap_start=UniformCurriculum(low=7.9, high=fixed(7.9)),
@@ -123,10 +128,9 @@ is how far the trunk got past the far edge (negative: short of it)."""
 def leap(args: Args) -> list[LeapOutcome]:
     """The outcome of every program of the grid."""
     from agile_newton.env import MentorEnv
-    from agile_newton.pmtg import PMTGConfig
     from agile_newton.task import TaskConfig
 
-    config = PMTGConfig()
+    config = PMTGConfig(leg_offsets=args.leg_offsets)
     grid: list[LeapProgram] = list(
         itertools.product(args.gap_sizes, args.takeoffs, args.crouches, args.depths, args.pushes)
     )
