@@ -56,8 +56,8 @@ class Args:
     """Evaluation episodes per member."""
     eval_every: int = 50
     """Iterations between evaluations (and one at the end)."""
-    init_noise_std: float = 0.1
-    """PPO's initial action std (``--ppo.init-noise-std`` of ``train.stage``)."""
+    init_noise_std: float | tuple[float, ...] = 0.1
+    """PPO's initial action std, one value or one per action (``--ppo.init-noise-std`` of ``train.stage``)."""
     device: str = "cpu"
     """Device: cpu or cuda:N."""
     seed: int = 0

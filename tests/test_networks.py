@@ -19,13 +19,15 @@ OBS_DIM = 27
 ACTION_DIM = 5
 
 
-def make_actor_critic(population: int, seed: int = 0, device: str = "cpu") -> PopulationActorCritic:
+def make_actor_critic(
+    population: int, seed: int = 0, device: str = "cpu", init_noise_std: float | tuple[float, ...] = 1.0
+) -> PopulationActorCritic:
     return PopulationActorCritic(
         LAYOUT,
         OBS_DIM,
         ACTION_DIM,
         population,
-        init_noise_std=1.0,
+        init_noise_std=init_noise_std,
         streams=_streams(population, seed),
         device=device,
     )
@@ -33,6 +35,16 @@ def make_actor_critic(population: int, seed: int = 0, device: str = "cpu") -> Po
 
 def _streams(population: int, seed: int = 0) -> MemberStreams:
     return MemberStreams(seed, range(population), purpose="init", device="cpu")
+
+
+def test_initial_std_is_one_value_for_every_action_or_one_per_action():
+    one = make_actor_critic(2, init_noise_std=0.3).action_std
+    assert torch.allclose(one, torch.full((2, ACTION_DIM), 0.3))
+    per_action = (0.3, 0.3, 0.1, 0.1, 0.1)
+    std = make_actor_critic(2, init_noise_std=per_action).action_std
+    assert torch.allclose(std, torch.tensor([per_action, per_action]))
+    with pytest.raises(ValueError, match="one value or 5"):
+        make_actor_critic(2, init_noise_std=(0.3, 0.1))
 
 
 def test_population_linear_matches_matmul_per_member():

@@ -313,6 +313,8 @@ def test_resume_refuses_other_options_and_may_only_extend_iterations(tmp_path, c
     ("--ppo.num-mini-batches", "0"),
     ("--ppo.num-steps-per-env", "0"),
     ("--ppo.init-noise-std", "0"),
+    ("--ppo.init-noise-std", "0.3 0.1"),  # neither one value nor one per action (15)
+    ("--ppo.init-noise-std", "0.3 -0.1"),
     ("--ppo.gamma", "1.5"),
     ("--ppo.num-mini-batches", "100"),  # more than the 4 x 2 samples of a member
     ("--ars.num-top-directions", "0"),
@@ -320,7 +322,7 @@ def test_resume_refuses_other_options_and_may_only_extend_iterations(tmp_path, c
 ])
 def test_hyperparameters_are_checked_up_front(tmp_path, capsys, monkeypatch, option, value):
     no_simulation(monkeypatch, stage)
-    expect_exit(2, stage.main, [*TINY, option, value, "--run-dir", str(tmp_path)])
+    expect_exit(2, stage.main, [*TINY, option, *value.split(), "--run-dir", str(tmp_path)])
     line = error_line(capsys)
     assert option in line and "math domain" not in line
     assert not any(tmp_path.iterdir())

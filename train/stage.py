@@ -41,7 +41,7 @@ from tqdm import tqdm
 
 from agile_newton.errors import OptionError
 from agile_newton.learn import Algorithm, ARSConfig, PPOConfig, TrainerConfig
-from agile_newton.pmtg import PMTGConfig
+from agile_newton.pmtg import ACTION_DIM, PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import GAP_SIZE_BINS, CourseName, MentorRanges, Stage, make_task
 from train import checkpoint
@@ -162,7 +162,9 @@ def validate(args: StageArgs) -> None:
         raise OptionError(f"--seed must be >= 0, got {args.seed}")
     args.ppo.validate()
     args.ars.validate()
-    args.trainer_config.validate_envs_per_member(args.num_envs // args.population)
+    args.trainer_config.validate_for_env(
+        envs_per_member=args.num_envs // args.population, action_dim=ACTION_DIM
+    )
     _validate_sim(args.sim)
     try:
         wp.get_device(args.device)

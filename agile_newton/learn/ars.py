@@ -72,9 +72,9 @@ class ARSConfig:
         """Envs a member's rollouts run in: ``2 x num_directions``."""
         return 2 * self.num_directions
 
-    def validate_envs_per_member(self, envs_per_member: int, prefix: str = "--ars.") -> None:
+    def validate_for_env(self, *, envs_per_member: int, action_dim: int, prefix: str = "--ars.") -> None:
         """Raise :class:`~agile_newton.errors.OptionError` unless ``envs_per_member`` is
-        :attr:`envs_per_member`."""
+        :attr:`envs_per_member` (every action width fits ARS)."""
         if envs_per_member != self.envs_per_member:
             raise OptionError(
                 f"ARS needs 2 x {flag(prefix, 'num_directions')} = {self.envs_per_member} envs per member, "

@@ -213,7 +213,7 @@ class PopulationActorCritic(nn.Module):
         proprio_hidden_dims: Sequence[int] = (128, 64),
         policy_hidden_dims: Sequence[int] = (256, 128),
         value_hidden_dims: Sequence[int] = (512, 256),
-        init_noise_std: float,
+        init_noise_std: float | Sequence[float],
         streams: MemberStreams,
         device: torch.device | str,
     ) -> None:
@@ -228,7 +228,8 @@ class PopulationActorCritic(nn.Module):
             proprio_hidden_dims: Widths of the proprioceptive encoder layers.
             policy_hidden_dims: Hidden widths of the policy head.
             value_hidden_dims: Hidden widths of the value head.
-            init_noise_std: Initial action standard deviation (in normalised action units).
+            init_noise_std: Initial action standard deviation (in normalised action units), one
+                value for every action or one per action.
             streams: CPU random streams of the members, used for initialisation.
             device: Device of the parameters.
         """
@@ -283,8 +284,11 @@ class PopulationActorCritic(nn.Module):
             streams=streams,
             device=device,
         )
+        std = torch.as_tensor(init_noise_std, dtype=torch.float32, device=device)
+        if std.dim() > 1 or std.numel() not in (1, action_dim):
+            raise ValueError(f"init_noise_std needs one value or {action_dim}, got {tuple(std.shape)}")
         self.log_std = nn.Parameter(
-            torch.full((population, action_dim), math.log(init_noise_std), device=device)
+            std.log().expand(population, action_dim).clone()
         )
 
     def _features(self, obs: torch.Tensor, lidar: PopulationMLP, proprio: PopulationMLP) -> torch.Tensor:

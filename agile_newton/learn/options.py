@@ -22,6 +22,12 @@ def _integer(v: Any) -> bool:
 
 POSITIVE_INT: Rule = ("a positive integer", lambda v: _integer(v) and v >= 1)
 POSITIVE: Rule = ("a positive finite number", lambda v: _number(v) and v > 0)
+POSITIVE_EACH: Rule = (
+    "a positive finite number, or a list of them",
+    lambda v: bool(v) and all(_number(x) and x > 0 for x in v)
+    if isinstance(v, (tuple, list))
+    else _number(v) and v > 0,
+)
 NON_NEGATIVE: Rule = ("a finite number >= 0", lambda v: _number(v) and v >= 0)
 UNIT: Rule = ("in [0, 1]", lambda v: _number(v) and 0 <= v <= 1)
 WIDTHS: Rule = (

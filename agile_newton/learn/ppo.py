@@ -36,7 +36,16 @@ from agile_newton.learn.first_episodes import run_first_episodes
 from agile_newton.learn.networks import PopulationActorCritic, load_member_state_dict, member_state_dict
 from agile_newton.learn.normalizer import RunningNormalizer
 from agile_newton.learn.optimizer import PopulationAdam, clip_grad_norm_per_member_
-from agile_newton.learn.options import NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT, WIDTHS, check_fields, flag
+from agile_newton.learn.options import (
+    NON_NEGATIVE,
+    POSITIVE,
+    POSITIVE_EACH,
+    POSITIVE_INT,
+    UNIT,
+    WIDTHS,
+    check_fields,
+    flag,
+)
 from agile_newton.learn.storage import RolloutStorage
 from agile_newton.learn.vec_env import VecEnv
 from agile_newton.seeding import MemberStreams
@@ -70,7 +79,8 @@ class PPOConfig:
         normalize_advantage: Standardise advantages per member over the whole rollout.
         normalize_observations: Normalise observations with per-member running statistics.
         observation_clip: Clip of the normalised observations.
-        init_noise_std: Initial action standard deviation (actions are in [-1, 1] env units).
+        init_noise_std: Initial action standard deviation (actions are in [-1, 1] env units): one
+            value for every action, or one per action (in the env's action order).
         lidar_hidden_dims: LiDAR encoder widths (paper: (32, 16, 4)).
         proprio_hidden_dims: Proprioceptive encoder widths (not given in the paper; chosen).
         policy_hidden_dims: Policy head widths (paper: (256, 128)).
@@ -95,7 +105,7 @@ class PPOConfig:
     normalize_advantage: bool = True
     normalize_observations: bool = True
     observation_clip: float = 10.0
-    init_noise_std: float = 0.5
+    init_noise_std: float | tuple[float, ...] = 0.5
     lidar_hidden_dims: tuple[int, ...] = (32, 16, 4)
     proprio_hidden_dims: tuple[int, ...] = (128, 64)
     policy_hidden_dims: tuple[int, ...] = (256, 128)
@@ -111,9 +121,16 @@ class PPOConfig:
                 f"{flag(prefix, 'max_learning_rate')} {self.max_learning_rate:g}"
             )
 
-    def validate_envs_per_member(self, envs_per_member: int, prefix: str = "--ppo.") -> None:
+    def validate_for_env(self, *, envs_per_member: int, action_dim: int, prefix: str = "--ppo.") -> None:
         """Raise :class:`~agile_newton.errors.OptionError` if a member's rollout of
-        ``num_steps_per_env x envs_per_member`` samples cannot fill ``num_mini_batches`` minibatches."""
+        ``num_steps_per_env x envs_per_member`` samples cannot fill ``num_mini_batches`` minibatches,
+        or ``init_noise_std`` has neither one value nor ``action_dim``."""
+        stds = self.init_noise_std
+        if isinstance(stds, tuple) and len(stds) not in (1, action_dim):
+            raise OptionError(
+                f"{flag(prefix, 'init_noise_std')} takes one value or one per action ({action_dim}), "
+                f"got {len(stds)}"
+            )
         samples = self.num_steps_per_env * envs_per_member
         if self.num_mini_batches > samples:
             raise OptionError(
@@ -138,7 +155,7 @@ _PPO_RULES = {
     "max_learning_rate": POSITIVE,
     "max_grad_norm": POSITIVE,
     "observation_clip": POSITIVE,
-    "init_noise_std": POSITIVE,
+    "init_noise_std": POSITIVE_EACH,
     "lidar_hidden_dims": WIDTHS,
     "proprio_hidden_dims": WIDTHS,
     "policy_hidden_dims": WIDTHS,
