@@ -12,7 +12,7 @@ from agile_newton.seeding import MemberStreams, member_seed
 from agile_newton.task import make_task
 from train import checkpoint, stage
 from train.plot import read_metrics
-from train.worker import split_members
+from train.worker import split_members, start_local_ray
 
 TIMING = ("iteration_s", "update_s")
 
@@ -110,3 +110,16 @@ def test_more_workers_than_members_is_one_error_line(tmp_path, capsys):
         stage.main(["--num-envs", "4", "--population", "2", "--workers", "3", "--run-dir", str(tmp_path)])
     assert exit_info.value.code == 2
     assert "--workers" in capsys.readouterr().err
+
+
+def test_local_ray_workers_keep_the_priority_of_the_run():
+    import os
+
+    import ray
+
+    start_local_ray(1)
+    try:
+        niceness = ray.get(ray.remote(lambda: os.nice(0)).remote())
+    finally:
+        ray.shutdown()
+    assert niceness == os.nice(0)  # Ray's default would be 15 more

@@ -45,6 +45,7 @@ __all__ = [
     "WorkerGroup",
     "WorkerSpec",
     "split_members",
+    "start_local_ray",
 ]
 
 EVAL_SEED_OFFSET = 1000
@@ -218,6 +219,24 @@ class MemberWorker:
         return {key: result[key].cpu().numpy() for key in ("return_mean", "success_rate")}
 
 
+def start_local_ray(cpu_count: int) -> None:
+    """Start a local Ray with ``cpu_count`` CPUs whose workers keep the priority of this process.
+
+    Ray lowers its workers' CPU priority by default (niceness 15). Here the workers are the run
+    itself: any other process beside them, a second run or the tests, would take the cores from
+    them (a stage-1 run of 2 workers fell from 1,900 to 51 env steps/s beside two single-process
+    runs).
+    """
+    import ray
+
+    ray.init(
+        num_cpus=cpu_count,
+        include_dashboard=False,
+        logging_level="warning",
+        _system_config={"worker_niceness": 0},
+    )
+
+
 class WorkerGroup:
     """The workers of one stage: in this process (one worker) or as Ray actors (several).
 
@@ -253,7 +272,7 @@ class WorkerGroup:
         self._ray = ray
         if not ray.is_initialized():
             if ray_address is None:
-                ray.init(num_cpus=worker_count, include_dashboard=False, logging_level="warning")
+                start_local_ray(worker_count)
             else:
                 ray.init(address=ray_address, logging_level="warning")
             self._started_ray = True
