@@ -6,7 +6,9 @@ evaluations after each stage stay cheap; everything else runs as on the command 
 
 import dataclasses
 import json
+import os
 import shutil
+import signal
 from pathlib import Path
 
 import pytest
@@ -40,9 +42,10 @@ def _clone(state):
 
 
 class RolloutSpy:
-    """Wraps ``PPO.rollout``: keeps each trainer's state at its first rollout, can interrupt one."""
+    """Wraps ``PPO.rollout``: keeps each trainer's state at its first rollout, can interrupt one
+    (with Ctrl-C's ``KeyboardInterrupt``, or with a SIGTERM to this process)."""
 
-    def __init__(self, monkeypatch, *, interrupt_at: int | None = None):
+    def __init__(self, monkeypatch, *, interrupt_at: int | None = None, sigterm: bool = False):
         self.calls = 0
         self.trainers: list[PPO] = []
         self.first_states: list[dict] = []
@@ -52,6 +55,9 @@ class RolloutSpy:
         def rollout(trainer, env, obs):
             self.calls += 1
             if self.calls == self.interrupt_at:
+                if sigterm:
+                    os.kill(os.getpid(), signal.SIGTERM)  # its handler raises in this thread, now
+                    raise AssertionError("the SIGTERM did not interrupt the run")
                 raise KeyboardInterrupt
             if not any(t is trainer for t in self.trainers):
                 self.trainers.append(trainer)
@@ -154,11 +160,12 @@ def test_resume_keeps_finished_stages_and_continues_the_interrupted_one(run):
         assert c["env_steps"][rows].tolist() == [16, 32, 32]
 
 
-def test_stage_resume_after_interruption(tmp_path, monkeypatch):
+@pytest.mark.parametrize("sigterm", [False, True], ids=["ctrl-c", "sigterm"])
+def test_stage_resume_after_interruption(tmp_path, monkeypatch, sigterm):
     monkeypatch.setattr(stage, "make_task", _short_task)
     argv = ["--stage", "1", "--num-envs", "4", "--population", "2", "--iterations", "2", *TINY_PPO,
             "--run-dir", str(tmp_path)]
-    RolloutSpy(monkeypatch, interrupt_at=2)
+    RolloutSpy(monkeypatch, interrupt_at=2, sigterm=sigterm)
     with pytest.raises(SystemExit) as exc:
         stage.main(argv)
     assert exc.value.code == 130

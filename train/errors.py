@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import contextlib
 import shlex
+import signal
 import sys
+import threading
 from collections.abc import Iterator
 
 from tqdm import tqdm
@@ -59,14 +61,19 @@ def exit_on_error(
 
     Args:
         catch: Errors reported as one ``error: <message>`` line on stderr, exit status 2.
-        resume: Module of a tool that can resume an interrupted run (``"train.stage"``): Ctrl-C
-            then prints the command line that resumes it (:func:`resume_hint`) instead of a
-            traceback, exit status 130. ``None`` leaves Ctrl-C as it is.
+        resume: Module of a tool that can resume an interrupted run (``"train.stage"``): Ctrl-C,
+            or a SIGTERM (``kill``, a job scheduler; a process started in the background of a
+            script ignores Ctrl-C's SIGINT), then prints the command line that resumes it
+            (:func:`resume_hint`) instead of a traceback, exit status 130. ``None`` leaves both
+            as they are.
         argv: The tool's arguments for the resume hint (``None``: ``sys.argv[1:]``).
 
     Raises:
         SystemExit: With status 2 or 130, as above.
     """
+    previous = None
+    if resume is not None and threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         yield
     except catch as exc:
@@ -79,3 +86,11 @@ def exit_on_error(
         close_progress_bars()
         print(resume_hint(resume, argv), file=sys.stderr)
         raise SystemExit(130) from None
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """Turn a SIGTERM into the ``KeyboardInterrupt`` of Ctrl-C."""
+    raise KeyboardInterrupt
