@@ -52,8 +52,9 @@ class Args:
     """Members (independent replicates of the same setting, each with its own seed stream)."""
     envs_per_member: int = 128
     """Training envs per member."""
-    eval_envs_per_member: int = 8
-    """Evaluation episodes per member."""
+    eval_envs_per_member: int = 1
+    """Evaluation episodes per member. The course and the start are the same in every episode and
+    the policy acts deterministically, so more episodes repeat the first."""
     eval_every: int = 50
     """Iterations between evaluations (and one at the end)."""
     init_noise_std: float | tuple[float, ...] = 0.1
