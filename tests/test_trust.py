@@ -128,6 +128,8 @@ def test_a_state_saved_per_member_loads_whole_and_keeps_only_its_own_files(tmp_p
     assert torch.equal(loaded["trainer"]["moments"][0], expected["trainer"]["moments"][0])
     assert loaded["trainer"]["steps"] == 7 and loaded["iteration"] == 3
     assert "trainer" not in torch.load(path, weights_only=True)  # the main file holds no member's data
+    with pytest.raises(ValueError, match="not member-first for 2 members"):
+        checkpoint.save(_member_first_state(3), path, per_member="trainer", population=2)
 
 
 def test_a_crash_while_saving_per_member_leaves_the_previous_save_whole(tmp_path, monkeypatch):

@@ -142,6 +142,12 @@ def save(obj: Any, path: str | Path, *, per_member: str | None = None, populatio
     if per_member is not None:
         if population is None or population < 1:
             raise ValueError(f"per_member needs the population (>= 1), got {population}")
+        sizes = {tuple(t.shape[:1]) for _, t in _tensors(data[per_member])}
+        if sizes != {(population,)}:
+            raise ValueError(
+                f"obj[{per_member!r}] is not member-first for {population} members "
+                f"(leading sizes {sorted(sizes)})"
+            )
         tag = secrets.token_hex(4)
         names = [f"{path.stem}.{tag}.member{i}.pt" for i in range(population)]
         for i, name in enumerate(names):
