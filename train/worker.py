@@ -21,8 +21,11 @@ not depend on how many workers wrote it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Mapping, Sequence
+import signal
+import threading
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -219,6 +222,20 @@ class MemberWorker:
         return {key: result[key].cpu().numpy() for key in ("return_mean", "success_rate")}
 
 
+@contextlib.contextmanager
+def _keeping_sigterm_handler() -> Iterator[None]:
+    """Put back this process's SIGTERM handler after the block: ``ray.init`` installs its own, which
+    ends the process at once, where a run stops after its last finished iteration instead."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    handler = signal.getsignal(signal.SIGTERM)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, handler if handler is not None else signal.SIG_DFL)
+
+
 def start_local_ray(cpu_count: int) -> None:
     """Start a local Ray with ``cpu_count`` CPUs whose workers keep the priority of this process.
 
@@ -271,10 +288,11 @@ class WorkerGroup:
 
         self._ray = ray
         if not ray.is_initialized():
-            if ray_address is None:
-                start_local_ray(worker_count)
-            else:
-                ray.init(address=ray_address, logging_level="warning")
+            with _keeping_sigterm_handler():
+                if ray_address is None:
+                    start_local_ray(worker_count)
+                else:
+                    ray.init(address=ray_address, logging_level="warning")
             self._started_ray = True
         remote = ray.remote(num_cpus=1)(MemberWorker)
         self.workers = [
