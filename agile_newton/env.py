@@ -34,9 +34,11 @@ import torch
 import warp as wp
 
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
+from .feet import foot_contacts
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
+from .rotation import quat_rotate_inverse, quat_to_rpy, transform_points
 from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
 from .task import CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, WALKING_HEIGHT, TaskConfig
@@ -59,33 +61,6 @@ GOAL_DUMMY = (0.0, 0.0, 0.0)
 """Values that replace the goal vector when the mentor observation is dropped out."""
 TRACK_END_HEIGHT = WALKING_HEIGHT
 """Height of the end-of-track target [m]."""
-FOOT_CONTACT_CLEARANCE = 0.01
-"""A toe sphere whose bottom is within this height of the ground below it touches it [m]
-(over the gap there is no ground); no foot touching is flight."""
-
-
-def _quat_to_rpy(quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    x, y, z, w = quat.unbind(-1)
-    roll = torch.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = torch.asin(torch.clamp(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def _rotate(quat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate body-frame vectors ``v`` (``(..., 3)``) by ``quat`` (xyzw, ``(..., 4)``) into the world."""
-    q_vec = quat[..., :3]
-    w = quat[..., 3:4]
-    t = 2.0 * torch.cross(q_vec, v, dim=-1)
-    return v + w * t + torch.cross(q_vec, t, dim=-1)
-
-
-def _rotate_inverse(quat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate world vectors ``v`` into the frame of ``quat`` (xyzw)."""
-    q_vec = -quat[:, :3]
-    w = quat[:, 3:4]
-    t = 2.0 * torch.cross(q_vec, v, dim=1)
-    return v + w * t + torch.cross(q_vec, t, dim=1)
 
 
 class MentorEnv:
@@ -176,6 +151,7 @@ class MentorEnv:
         self._new_gap_size = wp.to_torch(self._new_gap_size_wp)
         self._gap_start = wp.to_torch(self.course.gap_start)
         self._gap_size = wp.to_torch(self.course.gap_size)
+        self._hurdle_height = wp.to_torch(self.course.hurdle_height)
         self._mask_wp = wp.zeros(num_envs, dtype=bool, device=self.sim.device)
         self._mask = wp.to_torch(self._mask_wp)
 
@@ -240,12 +216,15 @@ class MentorEnv:
         return torch.stack((cx, torch.zeros_like(cx), cz), dim=1)
 
     def _in_flight(self) -> torch.Tensor:
-        """``(E,)`` bool: no toe sphere within :data:`FOOT_CONTACT_CLEARANCE` of the ground below it."""
-        pose = self._body_q[:, self._foot_body]  # (E, F, 7)
-        feet = pose[..., :3] + _rotate(pose[..., 3:7], self._foot_offset.expand_as(pose[..., :3]))
-        start = self._gap_start[:, None]
-        over_gap = (feet[..., 0] > start) & (feet[..., 0] < start + self._gap_size[:, None])
-        touching = ~over_gap & (feet[..., 2] - self._foot_radius <= FOOT_CONTACT_CLEARANCE)
+        """``(E,)`` bool: no toe sphere touches the course (:func:`~agile_newton.feet.foot_contacts`)."""
+        feet = transform_points(self._body_q[:, self._foot_body], self._foot_offset)  # (E, F, 3)
+        touching = foot_contacts(
+            feet,
+            self._foot_radius,
+            gap_start=self._gap_start[:, None],
+            gap_size=self._gap_size[:, None],
+            hurdle_height=self._hurdle_height[:, None],
+        )
         return ~touching.any(dim=1)
 
     def _reset_episode_statistics(self) -> None:
@@ -485,8 +464,8 @@ class MentorEnv:
         self.lidar.compute(self.sim.state.body_q, env_mask=self._mask_wp if reset_only else None)
         q, qd = self._q, self._qd
         pos, quat = q[:, :3], q[:, 3:7]
-        roll, pitch, yaw = _quat_to_rpy(quat)
-        omega_body = _rotate_inverse(quat, qd[:, 3:6])
+        roll, pitch, yaw = quat_to_rpy(quat)
+        omega_body = quat_rotate_inverse(quat, qd[:, 3:6])
         delta = self.target - pos
         heading = torch.atan2(delta[:, 1], delta[:, 0]) - yaw
         heading = torch.remainder(heading + math.pi, 2.0 * math.pi) - math.pi
