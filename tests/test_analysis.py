@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
+from agile_newton.feet import foot_contacts
 from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import A1Sim, SimConfig
@@ -17,27 +19,23 @@ from train.analyze import (
     RobotGeometry,
     analyze,
     cost_of_transport,
-    course_surface_height,
     flight_phases,
-    foot_contacts,
     format_summary,
-    quat_rotate,
     range_once_faster,
     robot_com,
-    transform_points,
+    world_points,
 )
 
 DT = 0.01
 RADIUS = np.full(4, 0.02)
 
 
-def test_quaternion_rotation_and_transform():
+def test_world_points_of_numpy_poses():
     half = math.sqrt(0.5)
-    about_z = np.array([0.0, 0.0, half, half])  # +90 deg about z, xyzw
-    np.testing.assert_allclose(quat_rotate(about_z, np.array([1.0, 0.0, 0.0])), [0.0, 1.0, 0.0], atol=1e-12)
-    pose = np.array([1.0, 2.0, 3.0, *about_z])
-    point = transform_points(pose, np.array([0.0, -1.0, 0.5]))
-    np.testing.assert_allclose(point, [2.0, 2.0, 3.5], atol=1e-12)
+    pose = np.array([1.0, 2.0, 3.0, 0.0, 0.0, half, half], np.float32)  # +90 deg about z, xyzw
+    point = world_points(pose, np.array([0.0, -1.0, 0.5]))
+    assert isinstance(point, np.ndarray)
+    np.testing.assert_allclose(point, [2.0, 2.0, 3.5], atol=1e-6)
 
 
 def test_robot_com_weights_body_coms():
@@ -47,12 +45,9 @@ def test_robot_com_weights_body_coms():
     np.testing.assert_allclose(com, [[0.25, 0.0, 0.3]])
 
 
-def test_course_surface_height():
-    x = np.array([0.0, 1.99, 2.05, 2.225, 2.44, 3.0])
-    gap = course_surface_height(x, gap_start=2.0, gap_size=0.45)
-    np.testing.assert_array_equal(gap, [0.0, 0.0, -np.inf, -np.inf, -np.inf, 0.0])
-    hurdle = course_surface_height(x, gap_start=2.0, gap_size=0.45, hurdle_height=0.2)
-    np.testing.assert_array_equal(hurdle, [0.0, 0.0, -np.inf, 0.2, -np.inf, 0.0])
+def contacts_of(feet: np.ndarray, **kwargs) -> np.ndarray:
+    """:func:`~agile_newton.feet.foot_contacts` of NumPy feet with :data:`RADIUS`."""
+    return foot_contacts(torch.as_tensor(feet), torch.as_tensor(RADIUS), **kwargs).numpy()
 
 
 def synthetic_run(steps=300, flight=(155, 170)):
@@ -70,7 +65,7 @@ def synthetic_run(steps=300, flight=(155, 170)):
 
 def test_flight_phase_detection_on_a_synthetic_trot():
     t, feet = synthetic_run()
-    contacts = foot_contacts(feet, RADIUS, gap_start=5.0, gap_size=0.5, threshold=0.01)
+    contacts = contacts_of(feet, gap_start=5.0, gap_size=0.5, clearance=0.01)
     assert contacts[:150].sum(axis=1).tolist() == [2] * 150  # a diagonal pair always touches
     phases = flight_phases(~contacts.any(axis=1), t, DT)
     assert len(phases) == 1
@@ -80,13 +75,13 @@ def test_flight_phase_detection_on_a_synthetic_trot():
 def test_feet_over_the_gap_are_not_in_contact():
     _, feet = synthetic_run(flight=(0, 0))
     feet[:, :, 2] = 0.02
-    contacts = foot_contacts(feet, RADIUS, gap_start=1.0, gap_size=0.9, threshold=0.01)
+    contacts = contacts_of(feet, gap_start=1.0, gap_size=0.9, clearance=0.01)
     over = (feet[..., 0] > 1.0) & (feet[..., 0] < 1.9)
     assert not contacts[over].any() and contacts[~over].all()
     # a foot just above the ground is in contact within the threshold, not beyond it
     feet[:, 0, 2] = 0.029
-    assert foot_contacts(feet[:1], RADIUS, gap_start=9.0, gap_size=0.5, threshold=0.01)[0, 0]
-    assert not foot_contacts(feet[:1], RADIUS, gap_start=9.0, gap_size=0.5, threshold=0.005)[0, 0]
+    assert contacts_of(feet[:1], gap_start=9.0, gap_size=0.5, clearance=0.01)[0, 0]
+    assert not contacts_of(feet[:1], gap_start=9.0, gap_size=0.5, clearance=0.005)[0, 0]
 
 
 def test_flight_phases_at_the_edges():

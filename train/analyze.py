@@ -20,7 +20,8 @@ Definitions:
   ``model.body_mass`` / ``model.body_com``;
 * foot: the centre of the toe sphere (the collision sphere of each lower-leg body);
 * contact: a foot whose sphere is within ``--contact-threshold`` of the course surface below it
-  (the ground, the hurdle top; nothing over the gap); flight: no foot in contact;
+  (the ground, the hurdle top; nothing over the gap), the env's rule
+  (:func:`agile_newton.feet.foot_contacts`); flight: no foot in contact;
 * cost of transport: ``sum_motors max(P_mech, 0) / (m g v)``: the positive part of each motor's
   mechanical output power (torque x joint speed; negative, braking power is not recovered),
   summed, over the robot's weight times its forward speed ``v`` (undefined where ``v <= 0``).
@@ -34,10 +35,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import torch
 import tyro
 
 from agile_newton.course import GAP_SIZE, HURDLE_THICKNESS, check_gap
+from agile_newton.feet import FOOT_CONTACT_CLEARANCE, foot_contacts
 from agile_newton.robot import toe_spheres
+from agile_newton.rotation import transform_points
 from agile_newton.task import CourseName
 from train import checkpoint as ckpt
 from train.episode import (
@@ -72,16 +76,14 @@ _JOINT_STYLES = (":", "--", "-")  # abduction, hip, knee
 
 
 # ---------------------------------------------------------------------------------------------- kinematics
-def quat_rotate(quat_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v`` (..., 3) by unit quaternions (..., 4) in xyzw order (broadcasting)."""
-    q, w = quat_xyzw[..., :3], quat_xyzw[..., 3:4]
-    t = 2.0 * np.cross(q, v)
-    return v + w * t + np.cross(q, t)
+def _tensor(a: np.ndarray) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(a, dtype=np.float64))
 
 
-def transform_points(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """World positions of points ``local`` (..., 3) given in frames ``pose`` (..., 7: position, xyzw)."""
-    return pose[..., :3] + quat_rotate(pose[..., 3:7], local)
+def world_points(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """World positions of points ``local`` (..., 3) given in frames ``pose`` (..., 7: position, xyzw),
+    by :func:`agile_newton.rotation.transform_points` (broadcasting)."""
+    return transform_points(_tensor(pose), _tensor(local)).numpy()
 
 
 def robot_com(body_q: np.ndarray, body_mass: np.ndarray, body_com: np.ndarray) -> np.ndarray:
@@ -95,7 +97,7 @@ def robot_com(body_q: np.ndarray, body_mass: np.ndarray, body_com: np.ndarray) -
     Returns:
         CoM positions ``(T, 3)`` [m].
     """
-    com = transform_points(body_q, body_com[None])
+    com = world_points(body_q, body_com[None])
     return (com * body_mass[None, :, None]).sum(axis=1) / body_mass.sum()
 
 
@@ -144,56 +146,10 @@ class RobotGeometry:
 
     def feet(self, body_q: np.ndarray) -> np.ndarray:
         """Foot (toe sphere centre) positions ``(T, F, 3)`` from body poses ``(T, B, 7)``."""
-        return transform_points(body_q[:, self.foot_body], self.foot_offset[None])
+        return world_points(body_q[:, self.foot_body], self.foot_offset[None])
 
 
 # ---------------------------------------------------------------------------------------------- contact
-def course_surface_height(
-    x: np.ndarray, *, gap_start: float, gap_size: float, hurdle_height: float = 0.0
-) -> np.ndarray:
-    """Height of the course top below ``x`` [m].
-
-    0 on the ground, ``hurdle_height`` over the hurdle wall (centred in the gap,
-    :data:`~agile_newton.course.HURDLE_THICKNESS` thick; only if ``hurdle_height > 0``) and
-    ``-inf`` over the open gap.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    in_gap = (x > gap_start) & (x < gap_start + gap_size)
-    z = np.where(in_gap, -np.inf, 0.0)
-    if hurdle_height > 0.0:
-        centre = gap_start + 0.5 * gap_size
-        z = np.where(np.abs(x - centre) <= 0.5 * HURDLE_THICKNESS, hurdle_height, z)
-    return z
-
-
-def foot_contacts(
-    feet: np.ndarray,
-    radius: np.ndarray,
-    *,
-    gap_start: float,
-    gap_size: float,
-    hurdle_height: float = 0.0,
-    threshold: float = 0.01,
-) -> np.ndarray:
-    """Which feet touch the course: sphere bottom within ``threshold`` of the surface below.
-
-    Args:
-        feet: Foot sphere centres ``(T, F, 3)`` [m].
-        radius: Foot sphere radii ``(F,)`` [m].
-        gap_start: Gap start [m].
-        gap_size: Gap size [m].
-        hurdle_height: Hurdle height [m], 0 without a hurdle.
-        threshold: Largest clearance that counts as contact [m].
-
-    Returns:
-        ``(T, F)`` bool.
-    """
-    surface = course_surface_height(
-        feet[..., 0], gap_start=gap_start, gap_size=gap_size, hurdle_height=hurdle_height
-    )
-    return feet[..., 2] - radius - surface <= threshold
-
-
 def flight_phases(flight: np.ndarray, time: np.ndarray, dt: float) -> list[tuple[float, float]]:
     """Intervals of consecutive flight samples.
 
@@ -282,13 +238,13 @@ def analyze_episode(
     """Compute CoM, feet, contacts, flight phases and cost of transport of an episode."""
     feet = robot.feet(record.body_q)
     contacts = foot_contacts(
-        feet,
-        robot.foot_radius,
+        _tensor(feet),
+        _tensor(robot.foot_radius),
         gap_start=record.gap_start,
         gap_size=record.gap_size,
         hurdle_height=record.hurdle_height,
-        threshold=contact_threshold,
-    )
+        clearance=contact_threshold,
+    ).numpy()
     flight = ~contacts.any(axis=1)
     # the robot starts in the air above its standing height: that drop is no flight phase of the gait
     phases = [p for p in flight_phases(flight, record.pose_time, record.dt) if p[0] > 0.0]
@@ -481,8 +437,8 @@ class AnalyzeArgs(EpisodeOptions):
     """Checkpoint or run directory of a hurdle-course policy: adds its episode over the hurdle."""
     hurdle_gap_start: float = 2.5
     """Gap start of the hurdle episode [m]."""
-    contact_threshold: float = 0.01
-    """Largest gap between toe sphere and course surface that counts as contact [m]."""
+    contact_threshold: float = FOOT_CONTACT_CLEARANCE
+    """Largest gap between toe sphere and course surface that counts as contact [m] (the env's)."""
 
 
 def _episode(
