@@ -29,6 +29,14 @@ the standing pose ``[0, 0.9, -1.8]`` per leg. The ranges are centred on a fast o
 benchmarks.pmtg_sweep`` under the default ``SimConfig``, its six grid neighbours upright at
 0.46-0.96 m/s), so a policy whose actions start near zero starts from a running gait.
 The TG state observation is ``((cos phi + 1) / 2, (sin phi + 1) / 2)``.
+
+**Gait program.** ``PMTGConfig.gait`` (empty by default: the paper's PMTG) holds an open-loop
+program of :data:`GAIT_DIM` numbers in action units that is added to the policy's action
+before the map above, so a zero action runs the program instead of the TG's own trot (``python
+-m train.gait_search`` finds one). Its layout (:data:`GAIT_LAYOUT`): the TG actions ``(f, I,
+h)``, then the hip and the knee residual of the front legs (FR, FL) and of the rear legs (RR,
+RL), each a first-order Fourier series ``c + a cos(psi) + b sin(psi)`` of the leg's phase ``psi``
+(after this step's advance); abduction residuals stay 0. The sum is clipped to [-1, 1].
 """
 
 from __future__ import annotations
@@ -42,6 +50,20 @@ from .robot import STANDING_POSE, joint_limits
 
 ACTION_DIM = 15
 TG_STATE_DIM = 2
+GAIT_DIM = 15
+"""Numbers of a gait program (see the module docstring)."""
+GAIT_LAYOUT: tuple[str, ...] = (
+    "frequency",
+    "amplitude",
+    "height",
+    *(
+        f"{pair}_{joint}_{term}"
+        for pair in ("front", "rear")
+        for joint in ("hip", "knee")
+        for term in ("c", "cos", "sin")
+    ),
+)
+"""Names of the gait program's numbers, in order."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -60,6 +82,13 @@ class PMTGConfig:
     """r: swing speed over stance speed."""
     leg_offsets: tuple[float, float, float, float] = (0.5, 0.0, 0.0, 0.5)
     """Phase offsets of FR, FL, RR, RL as fractions of a cycle (a trot)."""
+    gait: tuple[float, ...] = dataclasses.field(default=(), metadata={"added": True})
+    """Gait program added to every action, :data:`GAIT_DIM` numbers in action units in the order
+    of :data:`GAIT_LAYOUT`; empty (the paper's PMTG): the zero action is the TG's own gait."""
+
+    def __post_init__(self):
+        if self.gait and (len(self.gait) != GAIT_DIM or not all(math.isfinite(v) for v in self.gait)):
+            raise ValueError(f"gait takes {GAIT_DIM} finite numbers (or none), got {len(self.gait)}")
 
 
 def _affine(a: torch.Tensor, bounds: tuple[float, float]) -> torch.Tensor:
@@ -86,6 +115,31 @@ class PMTG:
         self._upper = torch.as_tensor(upper, device=device)
         self._stand = torch.tensor(STANDING_POSE, device=device).view(4, 3)
         self._offsets = 2.0 * math.pi * torch.tensor(config.leg_offsets, device=device)
+        self.gait: torch.Tensor | None = None
+        """Gait program per env, ``(num_envs, GAIT_DIM)``, or ``None`` (no program)."""
+        if config.gait:
+            self.set_gait(torch.tensor(config.gait, device=device))
+
+    def set_gait(self, gait: torch.Tensor | None) -> None:
+        """Set the gait program: ``(GAIT_DIM,)`` for every env, ``(num_envs, GAIT_DIM)``, or ``None``."""
+        if gait is None:
+            self.gait = None
+            return
+        gait = torch.as_tensor(gait, dtype=torch.float32, device=self.device)
+        self.gait = gait.expand(self.phase.shape[0], GAIT_DIM).clone()
+
+    def _gait_residuals(self, psi: torch.Tensor) -> torch.Tensor:
+        """The program's residual actions at leg phases ``psi`` ``(E, 4)``: ``(E, 12)``."""
+        series = self.gait[:, 3:].view(-1, 2, 2, 3)  # (E, front/rear, hip/knee, c/cos/sin)
+        series = series.repeat_interleave(2, dim=1)  # legs FR, FL, RR, RL
+        value = (
+            series[..., 0]
+            + series[..., 1] * torch.cos(psi)[..., None]
+            + series[..., 2] * torch.sin(psi)[..., None]
+        )
+        residual = torch.zeros(psi.shape[0], 4, 3, device=psi.device)
+        residual[:, :, 1:] = value
+        return residual.view(-1, 12)
 
     def reset(self, mask: torch.Tensor) -> None:
         """Set the phase of the masked envs to 0."""
@@ -108,6 +162,11 @@ class PMTG:
             dt: Time step of the policy [s].
             out: Joint-target tensor to fill, shape ``(num_envs, 12)`` [rad].
         """
+        residual = action[:, 3:]
+        if self.gait is not None:
+            action = (action + torch.nn.functional.pad(self.gait[:, :3], (0, ACTION_DIM - 3))).clamp(
+                -1.0, 1.0
+            )
         frequency, amplitude, height = self.tg_parameters(action)
         r = self.config.swing_stance_ratio
         k = torch.where(self.phase < math.pi, (r + 1.0) / (2.0 * r), (r + 1.0) / 2.0)
@@ -117,10 +176,12 @@ class PMTG:
         lift = torch.where(psi < math.pi, -0.02, 0.9)
         swing = amplitude[:, None] * 0.5 * torch.cos(psi)
         extend = height[:, None] + amplitude[:, None] * lift * torch.sin(psi)
+        if self.gait is not None:
+            residual = (residual + self._gait_residuals(psi)).clamp(-1.0, 1.0)
         targets = self._stand.expand(action.shape[0], 4, 3).clone()
         targets[:, :, 1] += -swing - 0.5 * extend
         targets[:, :, 2] += extend
-        targets = targets.view(-1, 12) + self.config.residual * action[:, 3:]
+        targets = targets.view(-1, 12) + self.config.residual * residual
         torch.clamp(targets, self._lower, self._upper, out=out)
 
     def observation(self) -> torch.Tensor:

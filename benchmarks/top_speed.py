@@ -5,7 +5,7 @@ paper's robot peaked at 3.2 m/s; ``python -m benchmarks.pmtg_sweep --motion leap
 from the 1 m/s trot falls 0.4 m short). This measures whether running speed itself is learned
 here, and how fast, apart from the gap: the baseline task (no mentor; the reward is the progress
 toward the track end, as in the paper) with its gap moved to the end of the track
-(:data:`GAP_START`, :data:`GAP_SIZE`), so the first 5.9 m are flat, trained with PPO (the paper's
+(:mod:`train.flat_track`), so the first 5.9 m are flat, trained with PPO (the paper's
 networks, the project's defaults but ``--init-noise-std``), ``--population`` members of
 ``--envs-per-member`` envs in one process.
 
@@ -34,12 +34,7 @@ import numpy as np
 import torch
 import tyro
 
-GAP_START = 5.9
-"""Gap start of the flat course [m]: the gap rule needs a gap within the 6 m track."""
-GAP_SIZE = 0.1
-"""Gap size of the flat course [m]."""
-PEAK_WINDOW_S = 0.1
-"""Window of the peak speed [s]."""
+from train.flat_track import flat_task, speeds
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -67,51 +62,6 @@ class Args:
     """Also write the results to this JSON file."""
 
 
-def flat_task():
-    """The baseline task with the gap at the end of the track."""
-    from agile_newton.task import UniformCurriculum, fixed, make_task
-
-    return dataclasses.replace(
-        make_task("baseline"),
-        gap_start=UniformCurriculum(low=GAP_START, high=fixed(GAP_START)),
-        gap_size=UniformCurriculum(low=GAP_SIZE, high=fixed(GAP_SIZE)),
-    )
-
-
-@torch.no_grad()
-def speeds(trainer, env, *, seed: int) -> dict[str, np.ndarray]:
-    """Deterministic first episodes of every env: per-env mean and peak speed [m/s] and ending."""
-    n, dt = env.num_envs, env.dt
-    window = max(1, round(PEAK_WINDOW_S / dt))
-    obs = env.reset(seed=seed)
-    xs = [torch.zeros(n, device=env.device)]  # the trunk starts at x = 0
-    alive = torch.ones(n, dtype=torch.bool, device=env.device)
-    end_x = torch.zeros(n, device=env.device)
-    end_t = torch.full((n,), env.max_episode_steps * dt, device=env.device)
-    fell = torch.zeros(n, dtype=torch.bool, device=env.device)
-    reached = torch.zeros(n, dtype=torch.bool, device=env.device)
-    for step in range(env.max_episode_steps):
-        obs, _, terminated, truncated, info = env.step(trainer.act_deterministic(obs))
-        x = torch.where(alive, info["trunk_x"], xs[-1])
-        xs.append(x)
-        done = alive & (terminated | truncated)
-        end_x = torch.where(alive, x, end_x)
-        end_t = torch.where(done, (step + 1) * dt, end_t)
-        fell |= done & (info["fell_over"] | info["fell_into_gap"])
-        reached |= done & (x >= GAP_START)
-        alive &= ~done
-        if not alive.any():
-            break
-    trace = torch.stack(xs)  # (steps + 1, n); frozen after the episode ends
-    peak = ((trace[window:] - trace[:-window]) / (window * dt)).amax(dim=0)
-    return {
-        "mean_speed": (end_x / end_t).cpu().numpy(),  # every episode starts with the trunk at x = 0
-        "peak_speed": peak.cpu().numpy(),
-        "fell": fell.cpu().numpy(),
-        "reached_end": reached.cpu().numpy(),
-    }
-
-
 def run(args: Args) -> dict:
     """Train and evaluate; returns the evaluations and the run's settings."""
     from agile_newton.env import MentorEnv
@@ -128,7 +78,7 @@ def run(args: Args) -> dict:
     evaluations, start = [], time.perf_counter()
 
     def evaluate(iteration: int) -> None:
-        s = speeds(trainer, eval_env, seed=args.seed + 1000)
+        s = speeds(trainer.act_deterministic, eval_env, seed=args.seed + 1000)
         row = {
             "iteration": iteration,
             "env_steps_per_member": env.total_env_steps // args.population,

@@ -7,10 +7,18 @@ Ray actors of one CPU each), trained for ``--warmup`` untimed and ``--iterations
 iterations, then evaluated twice (``--eval-envs-per-member`` episodes per member on the end of
 the curriculum; the first call builds the evaluation world, the second reuses it).
 
+Beside each training figure the same run measures its ceiling: ``physics_steps_per_s``, the
+policy env-steps per second of the same worlds (the stage-1 course, the worker's env count)
+stepped by :meth:`agile_newton.sim.A1Sim.step` alone with a fixed action (the standing pose's
+PD targets; no env, no learner), in as many processes at once as there are workers.
+``physics_share`` is training env steps/s over that rate. ``machine_scaling`` is what the
+machine gives right now: bare physics in 2 processes against 1 (the ceiling of ``speedup``).
+
 Printed as a table and written with ``--json``::
 
-    {"by_workers": {"1": {"env_steps_per_s": ..., "iteration_s": ..., ...}, "2": {...}},
-     "speedup": ...}
+    {"by_workers": {"1": {"env_steps_per_s": ..., "physics_steps_per_s": ...,
+                          "physics_share": ..., "iteration_s": ..., ...}, "2": {...}},
+     "speedup": ..., "machine_scaling": ...}
 
 ``evaluation_share`` is what one evaluation costs in a ``cpu``-preset stage, where every
 member is evaluated every 40 iterations: ``evaluation_s / (40 * iteration_s + evaluation_s)``.
@@ -51,6 +59,8 @@ class Args:
     """Untimed iterations first (kernel loading, first episodes)."""
     iterations: int = 3
     """Timed iterations."""
+    physics_steps: int = 48
+    """Timed policy steps of the physics-only ceiling per process."""
     device: str = "cpu"
     """Device: cpu or cuda:N."""
     seed: int = 0
@@ -116,11 +126,66 @@ def measure(args: Args, worker_count: int) -> dict[str, float]:
     }
 
 
+def _step_physics(num_envs: int, device: str, warmup: int, steps: int, barrier, queue) -> None:
+    """One process of the physics-only ceiling: build the worlds, wait for the others, time ``steps``."""
+    import warp as wp
+
+    from agile_newton.course import read_course, scene_path
+    from agile_newton.sim import A1Sim
+
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
+    sim = A1Sim(num_envs, device=device, course=read_course(scene_path("gap")))
+    for _ in range(warmup):
+        sim.step()
+    wp.synchronize()
+    barrier.wait()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    wp.synchronize()
+    queue.put(time.perf_counter() - t0)
+
+
+def physics_rate(args: Args, *, envs_per_process: int, processes: int) -> float:
+    """Policy env-steps/s of bare physics in ``processes`` processes at once, ``envs_per_process`` each."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    barrier, queue = ctx.Barrier(processes), ctx.Queue()
+    workers = [
+        ctx.Process(
+            target=_step_physics,
+            args=(envs_per_process, args.device, max(1, args.warmup), args.physics_steps, barrier, queue),
+        )
+        for _ in range(processes)
+    ]
+    for w in workers:
+        w.start()
+    seconds = [queue.get() for _ in workers]
+    for w in workers:
+        w.join()
+        if w.exitcode != 0:
+            raise RuntimeError(f"a physics process failed with exit code {w.exitcode}")
+    return processes * envs_per_process * args.physics_steps / max(seconds)
+
+
 def run(args: Args) -> dict:
     """Measure every worker count; the result dictionary."""
-    if args.population <= 0 or args.envs_per_member <= 0 or args.iterations <= 0:
-        raise ValueError("--population, --envs-per-member and --iterations must be positive")
-    by_workers = {str(w): measure(args, w) for w in args.workers}
+    if min(args.population, args.envs_per_member, args.iterations, args.physics_steps) <= 0:
+        raise ValueError("--population, --envs-per-member, --iterations and --physics-steps must be positive")
+    from train.worker import split_members
+
+    by_workers = {}
+    for w in args.workers:
+        training = measure(args, w)
+        envs = max(len(r) for r in split_members(args.population, w)) * args.envs_per_member
+        physics = physics_rate(args, envs_per_process=envs, processes=w)
+        by_workers[str(w)] = {
+            **training,
+            "physics_steps_per_s": physics,
+            "physics_share": training["env_steps_per_s"] / physics,
+        }
     result: dict = {
         "device": args.device,
         "population": args.population,
@@ -131,6 +196,9 @@ def run(args: Args) -> dict:
     }
     if "1" in by_workers and "2" in by_workers:
         result["speedup"] = by_workers["2"]["env_steps_per_s"] / by_workers["1"]["env_steps_per_s"]
+        result["machine_scaling"] = (
+            by_workers["2"]["physics_steps_per_s"] / by_workers["1"]["physics_steps_per_s"]
+        )
     return result
 
 
@@ -140,16 +208,22 @@ def format_table(result: dict) -> str:
         f"{result['population']} members x {result['envs_per_member']} envs, PPO, "
         f"{result['num_steps_per_env']} steps per env per iteration, "
         f"{result['timed_iterations']} timed iterations",
-        f"{'workers':>7} {'env steps/s':>12} {'iteration [s]':>14} {'update [s]':>11} "
+        f"{'workers':>7} {'env steps/s':>12} {'physics':>8} {'share':>6} "
+        f"{'iteration [s]':>14} {'update [s]':>11} "
         f"{'eval (first) [s]':>17} {'eval [s]':>9} {'eval share':>11}",
     ]
     for workers, r in result["by_workers"].items():
         lines.append(
-            f"{workers:>7} {r['env_steps_per_s']:12.0f} {r['iteration_s']:14.2f} {r['update_s']:11.2f} "
+            f"{workers:>7} {r['env_steps_per_s']:12.0f} {r['physics_steps_per_s']:8.0f} "
+            f"{r['physics_share']:6.2f} "
+            f"{r['iteration_s']:14.2f} {r['update_s']:11.2f} "
             f"{r['first_evaluation_s']:17.1f} {r['evaluation_s']:9.1f} {r['evaluation_share']:11.1%}"
         )
     if "speedup" in result:
-        lines.append(f"2 workers / 1 worker: {result['speedup']:.2f}x")
+        lines.append(
+            f"2 workers / 1 worker: {result['speedup']:.2f}x "
+            f"(bare physics, 2 processes / 1: {result['machine_scaling']:.2f}x)"
+        )
     return "\n".join(lines)
 
 

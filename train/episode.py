@@ -192,7 +192,9 @@ def config_from_dict(cls, values: Any, *, where: str) -> Any:
     """Rebuild the (nested) dataclass ``cls`` from its :func:`dataclasses.asdict` form.
 
     Every field must be present and no other: a saved config that lacks a field was written by
-    code that did not have the option, so what it did instead is not known.
+    code that did not have the option, so what it did instead is not known. The exception is a
+    field marked ``metadata={"added": True}``: one whose default is what the code before it did,
+    so a saved config without it takes the default.
 
     Args:
         cls: The dataclass.
@@ -210,7 +212,8 @@ def config_from_dict(cls, values: Any, *, where: str) -> Any:
     types = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(values) - set(names))
-    missing = [n for n in names if n not in values]
+    added = {f.name for f in dataclasses.fields(cls) if f.metadata.get("added")}
+    missing = [n for n in names if n not in values and n not in added]
     if unknown or missing:
         detail = "; ".join(
             [f"unknown fields {unknown}"] * bool(unknown) + [f"missing fields {missing}"] * bool(missing)
@@ -218,6 +221,8 @@ def config_from_dict(cls, values: Any, *, where: str) -> Any:
         raise ckpt.CheckpointError(f"{where}: this code cannot honour the saved {cls.__name__} ({detail})")
     kwargs = {}
     for name in names:
+        if name not in values:
+            continue  # an added field, at its default
         value, kind = values[name], types[name]
         if dataclasses.is_dataclass(kind):
             value = config_from_dict(kind, value, where=f"{where}.{name}")
