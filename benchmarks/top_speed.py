@@ -17,9 +17,19 @@ windows) and how they ended. Printed as a table per evaluation, and written with
     {"evaluations": [{"iteration": ..., "env_steps_per_member": ..., "mean_speed": ...,
                       "peak_speed": ..., "fell": ..., "reached_end": ...}, ...], ...}
 
+With ``--out DIR`` the fastest member of the fastest evaluation is kept as ``DIR/best.pt``, a stage
+result of the baseline stage that ``train.eval`` and ``train.stage --init-from`` read.
+``--evaluate PATH`` runs such a file instead of training: ``--eval-envs-per-member``
+deterministic episodes from rest, with ``mean_speed``, ``peak_speed`` and ``fell`` (the fraction
+that fell) in its JSON.
+
+``--pmtg`` takes a gait program (``--pmtg.leg-offsets``, ``--pmtg.gait``: the ``"pmtg"`` of a
+``train.gait_search`` result) as the zero action; ``--ppo`` takes every PPO option.
+
 Usage::
 
-    python -m benchmarks.top_speed --iterations 300 --json top_speed.json
+    python -m benchmarks.top_speed --iterations 300 --json top_speed.json --out runs/top_speed
+    python -m benchmarks.top_speed --evaluate results/top_speed/best.pt --json speed.json
     python -m benchmarks.top_speed --iterations 2 --envs-per-member 8 --eval-envs-per-member 2
 """
 
@@ -34,6 +44,8 @@ import numpy as np
 import torch
 import tyro
 
+from agile_newton.learn import PPOConfig
+from agile_newton.pmtg import PMTGConfig
 from train.flat_track import flat_task, speeds
 
 
@@ -52,8 +64,14 @@ class Args:
     the policy acts deterministically, so more episodes repeat the first."""
     eval_every: int = 50
     """Iterations between evaluations (and one at the end)."""
-    init_noise_std: float | tuple[float, ...] = 0.1
-    """PPO's initial action std, one value or one per action (``--ppo.init-noise-std`` of ``train.stage``)."""
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(init_noise_std=0.1))
+    """PPO hyperparameters (the project's defaults, but an initial action std of 0.1)."""
+    pmtg: PMTGConfig = PMTGConfig()
+    """Trajectory-generator settings, a gait program among them."""
+    out: Path | None = None
+    """Keep the fastest member as ``OUT/best.pt``."""
+    evaluate: Path | None = None
+    """Evaluate this stage result instead of training."""
     device: str = "cpu"
     """Device: cpu or cuda:N."""
     seed: int = 0
@@ -65,17 +83,59 @@ class Args:
 def run(args: Args) -> dict:
     """Train and evaluate; returns the evaluations and the run's settings."""
     from agile_newton.env import MentorEnv
-    from agile_newton.learn import PPOConfig, make_trainer
+    from agile_newton.learn import make_trainer
+    from agile_newton.sim import SimConfig
+    from train import checkpoint
+    from train.episode import stage_result
+    from train.provenance import code_revision
 
     torch.set_num_threads(1)
     task = flat_task()
-    env = MentorEnv(args.population * args.envs_per_member, population=args.population, task=task,
-                    device=args.device, seed=args.seed)
-    eval_env = MentorEnv(args.population * args.eval_envs_per_member, population=args.population,
-                         task=task, device=args.device, seed=args.seed + 1000)
-    trainer = make_trainer("ppo", env, config=PPOConfig(init_noise_std=args.init_noise_std), seed=args.seed)
+    if args.out is not None:
+        checkpoint.check_writable(args.out)
+    env = MentorEnv(
+        args.population * args.envs_per_member,
+        population=args.population,
+        task=task,
+        device=args.device,
+        seed=args.seed,
+        pmtg_config=args.pmtg,
+    )
+    eval_env = MentorEnv(
+        args.population * args.eval_envs_per_member,
+        population=args.population,
+        task=task,
+        device=args.device,
+        seed=args.seed + 1000,
+        pmtg_config=args.pmtg,
+    )
+    trainer = make_trainer("ppo", env, config=args.ppo, seed=args.seed)
     obs = env.reset(seed=args.seed)
     evaluations, start = [], time.perf_counter()
+    fastest = {"mean_speed": -np.inf}
+    code = code_revision()
+
+    def keep_fastest(iteration: int, by_member: np.ndarray) -> None:
+        member = int(np.argmax(by_member))
+        if args.out is None or not by_member[member] > fastest["mean_speed"]:
+            return
+        fastest.update(mean_speed=float(by_member[member]), iteration=iteration, member=member)
+        result = stage_result(
+            algo="ppo",
+            stage="baseline",
+            course="gap",
+            member=member,
+            policy=trainer.member_state_dict(member),
+            mentor=None,
+            config=args.ppo,
+            sim=SimConfig(),
+            pmtg=args.pmtg,
+            eval_return=float("nan"),
+            code=code,
+        )
+        checkpoint.save(
+            {**result, "mean_speed": fastest["mean_speed"], "iteration": iteration}, args.out / "best.pt"
+        )
 
     def evaluate(iteration: int) -> None:
         s = speeds(trainer.act_deterministic, eval_env, seed=args.seed + 1000)
@@ -88,6 +148,7 @@ def run(args: Args) -> dict:
             "peak_speed_max": float(np.max(s["peak_speed"])),
         }
         evaluations.append(row)
+        keep_fastest(iteration, np.asarray(row["mean_speed_by_member"]))
         print(
             f"it {iteration:4d}  steps/member {row['env_steps_per_member']:>9,}  "
             f"mean {row['mean_speed']:.2f} m/s  peak {row['peak_speed']:.2f} "
@@ -103,13 +164,53 @@ def run(args: Args) -> dict:
         train_returns.append(metrics["return_mean"].cpu().numpy().tolist())
         if iteration % args.eval_every == 0 or iteration == args.iterations:
             evaluate(iteration)
-    return {"args": {k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(args).items()},
-            "evaluations": evaluations, "train_return": train_returns}
+    return {
+        "args": json.loads(json.dumps(dataclasses.asdict(args), default=str)),
+        "evaluations": evaluations,
+        "train_return": train_returns,
+        "fastest": {k: v for k, v in fastest.items() if k != "mean_speed" or np.isfinite(v)},
+        "env_steps_per_member": env.total_env_steps // args.population,
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def evaluate_file(args: Args) -> dict:
+    """Run the stage result ``args.evaluate`` from rest on the flat track: its speeds."""
+    from train.episode import load_checkpoint
+
+    torch.set_num_threads(1)
+    policy = load_checkpoint(args.evaluate)
+    env = policy.env(args.eval_envs_per_member, task=flat_task(), device=args.device, seed=args.seed + 1000)
+    trainer = policy.trainer(env.device)
+    s = speeds(trainer.act_deterministic, env, seed=args.seed + 1000)
+    return {
+        "checkpoint": str(args.evaluate),
+        "episodes": args.eval_envs_per_member,
+        **{key: float(np.mean(value)) for key, value in s.items()},
+        "mean_speed_by_episode": s["mean_speed"].tolist(),
+        "peak_speed_by_episode": s["peak_speed"].tolist(),
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
+    import warp as wp
+
+    from train.errors import INPUT_ERRORS, exit_on_error
+
     args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
-    result = run(args)
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
+    with exit_on_error(catch=INPUT_ERRORS):
+        if args.evaluate is None:
+            result = run(args)
+        else:
+            result = evaluate_file(args)
+            print(
+                f"{args.evaluate}: mean speed {result['mean_speed']:.2f} m/s, "
+                f"peak {result['peak_speed']:.2f} m/s, fell {result['fell']:.0%} of "
+                f"{result['episodes']} episodes from rest",
+                flush=True,
+            )
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
 

@@ -151,6 +151,56 @@ class PolicyCheckpoint:
         return trainer
 
 
+def stage_result(
+    *,
+    algo: Algorithm,
+    stage: Stage,
+    course: CourseName,
+    member: int,
+    policy: dict,
+    mentor: np.ndarray | None,
+    config: TrainerConfig,
+    sim: SimConfig,
+    pmtg: PMTGConfig,
+    eval_return: float,
+    code: dict,
+) -> dict:
+    """A stage result (the content of a ``best.pt``), which :func:`load_checkpoint` reads.
+
+    Args:
+        algo: The learner.
+        stage: Stage it is the result of.
+        course: Course it was trained on.
+        member: Index of the member in its population.
+        policy: The member's state (:meth:`~agile_newton.learn.Trainer.member_state_dict`).
+        mentor: Its mentor ``M1..M5``; ``None`` for a task without one (the default mentor is kept).
+        config: Hyperparameters of its trainer.
+        sim: Simulation settings it was trained with.
+        pmtg: Trajectory-generator settings it was trained with.
+        eval_return: Its mean evaluation return (NaN if none was measured).
+        code: The code revision that trained it (:func:`train.provenance.code_revision`).
+    """
+    from agile_newton.env import MentorEnv
+    from agile_newton.task import DEFAULT_MENTOR
+    from train.provenance import CODE_KEY
+
+    return {
+        "algo": algo,
+        "stage": stage,
+        "course": course,
+        "member": int(member),
+        "policy": policy,
+        "mentor": [float(v) for v in (DEFAULT_MENTOR if mentor is None else mentor)],
+        "config": dataclasses.asdict(config),
+        "sim": dataclasses.asdict(sim),
+        "pmtg": dataclasses.asdict(pmtg),
+        "obs_layout": {name: list(span) for name, span in MentorEnv.obs_layout.items()},
+        "action_dim": MentorEnv.action_dim,
+        "eval_return": float(eval_return),
+        CODE_KEY: code,
+    }
+
+
 def resolve_checkpoint(source: Path, *, stage: Stage | None = None, name: str = "best.pt") -> Path:
     """The checkpoint file a path names: the file itself, or a run directory's ``stage_<s>/<name>``.
 
