@@ -8,23 +8,21 @@ import numpy as np
 import pytest
 import torch
 
+from agile_newton.analysis import (
+    RobotGeometry,
+    cost_of_transport,
+    flight_phases,
+    range_once_faster,
+    robot_com,
+    world_points,
+)
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
 from agile_newton.feet import foot_contacts
 from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import A1Sim, SimConfig
 from train import checkpoint
-from train.analyze import (
-    AnalyzeArgs,
-    RobotGeometry,
-    analyze,
-    cost_of_transport,
-    flight_phases,
-    format_summary,
-    range_once_faster,
-    robot_com,
-    world_points,
-)
+from train.analyze import AnalyzeArgs, analyze, format_summary
 
 DT = 0.01
 RADIUS = np.full(4, 0.02)
