@@ -40,6 +40,7 @@ from agile_newton.learn import (
     TrainerConfig,
     make_trainer,
     run_first_episodes,
+    slice_member_state,
 )
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
@@ -378,21 +379,21 @@ def _member_result(path: Path, state: dict, member: int) -> dict:
         obs_layout=MentorEnv.obs_layout,
         obs_dim=MentorEnv.obs_dim,
         action_dim=MentorEnv.action_dim,
-        population=population,
-        num_envs=int(args["num_envs"]),
+        population=1,
+        num_envs=int(args["num_envs"]) // population,
         device=torch.device("cpu"),
     )
-    trainer = make_trainer(algo, spec, config=config, seed=0)
+    trainer = make_trainer(algo, spec, config=config, seed=0)  # the one member only
     try:
-        trainer.load_state_dict(state["trainer"])
-    except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+        trainer.load_state_dict(slice_member_state(state["trainer"], range(member, member + 1)))
+    except (KeyError, RuntimeError, TypeError, ValueError, IndexError) as exc:
         raise ckpt.CheckpointError(f"{path}: training state does not match its options ({exc})") from exc
     return {
         "algo": algo,
         "stage": args["stage"],
         "course": args["course"],
         "member": member,
-        "policy": trainer.member_state_dict(member),
+        "policy": trainer.member_state_dict(0),
         "mentor": np.asarray(state["mentors"][member], dtype=np.float32),
         "config": args[algo],
         "sim": args["sim"],
