@@ -9,6 +9,7 @@ from toy_env import PointMassEnv
 from agile_newton.learn.first_episodes import run_first_episodes
 from agile_newton.learn.optimizer import PopulationAdam, clip_grad_norm_per_member_
 from agile_newton.learn.ppo import PPO, PPOConfig
+from agile_newton.learn.runner import ppo_rollout
 
 torch.set_num_threads(1)
 
@@ -54,7 +55,7 @@ def test_members_learn_only_from_their_own_envs(device):
     for perturb in (False, True):
         env = PointMassEnv(8, population=2, seed=0, device=device)
         ppo = make_ppo(env)
-        obs = ppo.rollout(env, env.reset(seed=0))
+        obs = ppo_rollout(ppo, env, env.reset(seed=0))
         if perturb:
             ppo.storage.rewards[:, :4] += 5.0 * torch.randn(
                 8, 4, generator=torch.Generator().manual_seed(1)
@@ -73,7 +74,7 @@ def test_members_learn_only_from_their_own_envs(device):
 def test_adaptive_learning_rate_is_per_member(device):
     env = PointMassEnv(8, population=2, seed=0, device=device)
     ppo = make_ppo(env, num_learning_epochs=1, num_mini_batches=1)
-    ppo.rollout(env, env.reset(seed=0))
+    ppo_rollout(ppo, env, env.reset(seed=0))
     ppo.storage.action_mean[:, :4] += 1.0  # member 0's behaviour policy looks far from its current one
     metrics = ppo.update()
     lr = ppo.config.learning_rate

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from agile_newton.learn import runner
 from agile_newton.learn.ppo import PPO
 from agile_newton.task import make_task
 from train import checkpoint, pipeline, stage
@@ -42,15 +43,15 @@ def _clone(state):
 
 
 class RolloutSpy:
-    """Wraps ``PPO.rollout``: keeps each trainer's state at its first rollout, can interrupt one
-    (with Ctrl-C's ``KeyboardInterrupt``, or with a SIGTERM to this process)."""
+    """Wraps :func:`~agile_newton.learn.runner.ppo_rollout`: keeps each trainer's state at its first
+    rollout, can interrupt one (with Ctrl-C's ``KeyboardInterrupt``, or with a SIGTERM to this process)."""
 
     def __init__(self, monkeypatch, *, interrupt_at: int | None = None, sigterm: bool = False):
         self.calls = 0
         self.trainers: list[PPO] = []
         self.first_states: list[dict] = []
         self.interrupt_at = interrupt_at
-        original = PPO.rollout
+        original = runner.ppo_rollout
 
         def rollout(trainer, env, obs):
             self.calls += 1
@@ -64,7 +65,7 @@ class RolloutSpy:
                 self.first_states.append(_clone(trainer.state_dict()))
             return original(trainer, env, obs)
 
-        monkeypatch.setattr(PPO, "rollout", rollout)
+        monkeypatch.setattr(runner, "ppo_rollout", rollout)
 
 
 def _assert_equal_states(a, b):

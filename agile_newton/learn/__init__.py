@@ -3,6 +3,8 @@
 One concern per module, as rsl_rl splits algorithm, storage and runner:
 
 * :mod:`~agile_newton.learn.ppo` and :mod:`~agile_newton.learn.ars`, the algorithms;
+* :mod:`~agile_newton.learn.runner`, how they step the env in a training iteration and an
+  evaluation;
 * :mod:`~agile_newton.learn.storage`, PPO's rollout storage;
 * :mod:`~agile_newton.learn.optimizer`, Adam and gradient clipping per member;
 * :mod:`~agile_newton.learn.networks` and :mod:`~agile_newton.learn.normalizer`, the stacked
@@ -14,7 +16,7 @@ One concern per module, as rsl_rl splits algorithm, storage and runner:
 * :mod:`~agile_newton.learn.vec_env`, the environment interface they expect;
 * :mod:`~agile_newton.learn.options`, the checks of their options.
 
-The runner (workers, stages, the pipeline) is in ``train/``.
+The training runs (workers, stages, the pipeline) are in ``train/``.
 """
 
 from agile_newton.learn.ars import ARS, ARSConfig

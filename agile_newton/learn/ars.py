@@ -24,10 +24,10 @@ import torch
 from torch import nn
 
 from agile_newton.errors import OptionError
-from agile_newton.learn.first_episodes import run_first_episodes
 from agile_newton.learn.networks import ARSPolicy, load_member_state_dict, member_state_dict
 from agile_newton.learn.normalizer import RunningNormalizer
 from agile_newton.learn.options import POSITIVE, POSITIVE_INT, WIDTHS, check_fields, flag
+from agile_newton.learn.runner import ars_iteration, evaluate
 from agile_newton.learn.vec_env import VecEnv
 from agile_newton.seeding import MemberStreams
 
@@ -157,7 +157,7 @@ class ARS:
         """Envs the training env must have: ``P * 2N``."""
         return self.population * self.config.envs_per_member
 
-    def _policy_actions(self, params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+    def policy_actions(self, params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         """Actions of ``M`` parameter sets, each driving ``E / M`` consecutive envs.
 
         Args:
@@ -180,51 +180,41 @@ class ARS:
         Returns:
             Actions of shape ``(E, action_dim)``.
         """
-        return self._policy_actions(self.params, obs)
+        return self.policy_actions(self.params, obs)
 
     @torch.no_grad()
-    def train_iteration(
-        self, env: VecEnv, obs: torch.Tensor | None = None, *, seed: int | None = None
-    ) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
-        """Runs the 2N perturbed rollouts of every member and updates every member.
-
-        Args:
-            env: Batched environment with exactly :attr:`num_envs` envs and ``population == P``.
-            obs: Unused and returned as given: every iteration starts from ``env.reset(seed=seed)``.
-            seed: Passed to ``env.reset``.
+    def perturbations(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Draws every member's N directions of this iteration and the parameters they perturb.
 
         Returns:
-            ``obs`` and per-member metrics of shape ``(P,)``: ``return_mean`` / ``return_max`` over
-            the 2N perturbed rollouts, ``length_mean``, ``success_rate``, ``env_steps`` (policy steps
-            taken inside first episodes), ``reward_std`` (sigma_R) and ``update_norm`` (norm of the
-            parameter change).
+            Directions ``(P, N, num_params)`` and the ``P * 2N`` perturbed parameter sets
+            ``(P * 2N, num_params)``, in the env order of the module docstring.
         """
         cfg = self.config
-        if env.num_envs != self.num_envs or env.population != self.population:
-            raise ValueError(
-                f"ARS needs {self.num_envs} envs in {self.population} member blocks, "
-                f"env has {env.num_envs} in {env.population}"
-            )
-        p, n, b = self.population, cfg.num_directions, cfg.num_top_directions
+        p, n = self.population, cfg.num_directions
         deltas = self.streams.randn(n, self.policy.num_params)
         signs = torch.tensor([1.0, -1.0], device=self.device).view(1, 1, 2, 1)
         perturbed = self.params.view(p, 1, 1, -1) + cfg.noise_std * signs * deltas.unsqueeze(2)
-        perturbed = perturbed.reshape(p * n * 2, -1)
+        return deltas, perturbed.reshape(p * n * 2, -1)
 
-        visited = RunningNormalizer(p, self.obs_dim, device=self.device)
+    @torch.no_grad()
+    def update(
+        self, deltas: torch.Tensor, returns: torch.Tensor, visited: RunningNormalizer
+    ) -> dict[str, torch.Tensor]:
+        """Steps every member along its top directions and merges the statistics of the visited states.
 
-        def observe(obs: torch.Tensor, alive: torch.Tensor) -> None:
-            visited.update(obs.view(p, -1, self.obs_dim), alive.view(p, -1))
+        Args:
+            deltas: Directions of :meth:`perturbations`, ``(P, N, num_params)``.
+            returns: Return of each perturbed rollout, ``(P * 2N,)`` in the env order.
+            visited: Per-member statistics of the observations of those rollouts.
 
-        outcome = run_first_episodes(
-            env,
-            lambda obs: self._policy_actions(perturbed, obs),
-            horizon=cfg.horizon,
-            observe=observe,
-            seed=seed,
-        )
-
-        returns = outcome.returns.view(p, n, 2)
+        Returns:
+            Per-member ``reward_std`` (sigma_R) and ``update_norm`` (norm of the parameter change),
+            each ``(P,)``.
+        """
+        cfg = self.config
+        p, n, b = self.population, cfg.num_directions, cfg.num_top_directions
+        returns = returns.view(p, n, 2)
         r_plus, r_minus = returns[..., 0], returns[..., 1]
         top = torch.maximum(r_plus, r_minus).topk(b, dim=1).indices
         r_plus, r_minus = r_plus.gather(1, top), r_minus.gather(1, top)
@@ -234,12 +224,17 @@ class ARS:
         step = scale.unsqueeze(-1) * ((r_plus - r_minus).unsqueeze(-1) * top_deltas).sum(dim=1)
         self.params += step
         self.normalizer.merge(visited.mean, visited.var, visited.count)
+        return {"reward_std": reward_std, "update_norm": step.norm(dim=1)}
 
-        metrics = outcome.per_member(p)
-        metrics["env_steps"] = outcome.lengths.view(p, -1).sum(dim=1).float()
-        metrics["reward_std"] = reward_std
-        metrics["update_norm"] = step.norm(dim=1)
-        return obs, metrics
+    def train_iteration(
+        self, env: VecEnv, obs: torch.Tensor | None = None, *, seed: int | None = None
+    ) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
+        """The perturbed rollouts of every member, then the update
+        (:func:`~agile_newton.learn.runner.ars_iteration`).
+
+        ``obs`` is unused and returned as given: every iteration starts from ``env.reset(seed=seed)``.
+        """
+        return obs, ars_iteration(self, env, seed=seed)
 
     def nonfinite_loss(self) -> torch.Tensor:
         """``(P,)`` bool, all false: random search has no loss."""
@@ -253,23 +248,9 @@ class ARS:
     def evaluate(
         self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None
     ) -> dict[str, torch.Tensor]:
-        """Runs the unperturbed policies for one episode per env (resets ``env``).
-
-        Args:
-            env: Batched environment whose ``population`` equals P (any number of envs per member).
-            horizon: Maximum policy steps (default ``config.horizon``).
-            seed: Passed to ``env.reset``.
-
-        Returns:
-            ``return_mean``, ``return_max``, ``length_mean``, ``success_rate``, each ``(P,)``.
-        """
-        outcome = run_first_episodes(
-            env,
-            self.act_deterministic,
-            horizon=self.config.horizon if horizon is None else horizon,
-            seed=seed,
-        )
-        return outcome.per_member(self.population)
+        """The unperturbed policies' first episode in every env, at most ``horizon`` steps (default
+        ``config.horizon``) long (:func:`~agile_newton.learn.runner.evaluate`)."""
+        return evaluate(self, env, horizon=self.config.horizon if horizon is None else horizon, seed=seed)
 
     def state_dict(self) -> dict[str, Any]:
         """Full trainer state (parameters, normaliser, random streams); every tensor is member-first."""

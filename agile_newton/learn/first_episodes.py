@@ -1,7 +1,7 @@
 """First-episode rollouts of a batched environment, shared by ARS training and policy evaluation.
 
 Not PPO's rollout: PPO collects fixed-length rollouts across episode boundaries
-(:meth:`~agile_newton.learn.ppo.PPO.rollout`); these run every env until its first episode ends.
+(:func:`~agile_newton.learn.runner.ppo_rollout`); these run every env until its first episode ends.
 """
 
 from __future__ import annotations

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
@@ -32,7 +31,6 @@ import torch
 from torch import nn
 
 from agile_newton.errors import OptionError
-from agile_newton.learn.first_episodes import run_first_episodes
 from agile_newton.learn.networks import PopulationActorCritic, load_member_state_dict, member_state_dict
 from agile_newton.learn.normalizer import RunningNormalizer
 from agile_newton.learn.optimizer import PopulationAdam, clip_grad_norm_per_member_
@@ -46,6 +44,7 @@ from agile_newton.learn.options import (
     check_fields,
     flag,
 )
+from agile_newton.learn.runner import evaluate, ppo_iteration
 from agile_newton.learn.storage import RolloutStorage
 from agile_newton.learn.vec_env import VecEnv
 from agile_newton.seeding import MemberStreams
@@ -459,48 +458,14 @@ class PPO:
             "grad_norm": grad_norm,
         }
 
-    def rollout(self, env: VecEnv, obs: torch.Tensor) -> torch.Tensor:
-        """Collects ``num_steps_per_env`` steps from ``env`` and computes returns.
-
-        Args:
-            env: Batched environment with ``population * envs_per_member`` envs.
-            obs: Current observations of shape ``(E, obs_dim)``.
-
-        Returns:
-            Observations after the rollout (pass them to the next call).
-        """
-        for _ in range(self.config.num_steps_per_env):
-            actions = self.act(obs)
-            obs, rewards, terminated, truncated, info = env.step(actions)
-            self.process_step(rewards, terminated, truncated, info)
-        self.compute_returns(obs)
-        return obs
-
     def train_iteration(
         self, env: VecEnv, obs: torch.Tensor, *, seed: int | None = None
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """One rollout followed by one update (:class:`~agile_newton.learn.trainer.Trainer`).
+        """One rollout followed by one update (:func:`~agile_newton.learn.runner.ppo_iteration`).
 
-        Args:
-            env: Batched environment.
-            obs: Current observations of shape ``(E, obs_dim)``; the rollout continues the
-                episodes under way.
-            seed: Unused: PPO never resets the env itself.
-
-        Returns:
-            The observations after the rollout and per-member metrics ``(P,)``: those of
-            :meth:`update`, those of :meth:`episode_statistics` (the training episodes that
-            ended in the rollout) and ``update_s``, the update's wall time [s].
+        ``seed`` is unused: PPO never resets the env itself.
         """
-        obs = self.rollout(env, obs)
-        start = time.perf_counter()
-        metrics = self.update()
-        update_s = time.perf_counter() - start
-        return obs, {
-            **metrics,
-            **self.episode_statistics(),
-            "update_s": torch.full((self.population,), update_s, device=self.device),
-        }
+        return ppo_iteration(self, env, obs)
 
     def nonfinite_loss(self) -> torch.Tensor:
         """``(P,)`` bool: whether each member's surrogate or value loss of the last update held a
@@ -516,18 +481,8 @@ class PPO:
         return _InferencePolicy(self)
 
     def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
-        """Runs the deterministic policies for one episode per env (resets ``env``).
-
-        Args:
-            env: Batched environment whose ``population`` equals P (any number of envs per member).
-            horizon: Maximum policy steps.
-            seed: Passed to ``env.reset``.
-
-        Returns:
-            ``return_mean``, ``return_max``, ``length_mean``, ``success_rate``, each ``(P,)``.
-        """
-        outcome = run_first_episodes(env, self.act_deterministic, horizon=horizon, seed=seed)
-        return outcome.per_member(self.population)
+        """Deterministic first episodes of every env (:func:`~agile_newton.learn.runner.evaluate`)."""
+        return evaluate(self, env, horizon=horizon, seed=seed)
 
     def _reset_episode_statistics(self) -> None:
         zeros = torch.zeros(self.population, device=self.device)
