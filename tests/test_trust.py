@@ -1,14 +1,14 @@
-"""What a new user can get wrong, or what can go wrong under them: unsafe or non-finite checkpoints,
-failed exports and writes, resumes with other options, bad hyperparameters, and replaying a
-policy under the env it was trained in.
+"""What a new user can get wrong, or what can go wrong under them: non-finite checkpoints, failed
+exports and writes, resumes with other options, bad hyperparameters, and replaying a policy under
+the env it was trained in, by the code it names. Unsafe checkpoint files: ``test_checkpoint.py``.
 
 Stage runs are tiny (4 envs, 4-step rollouts, 5-step episodes) as in ``test_stage.py``.
 """
 
-import builtins
 import csv
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -21,7 +21,7 @@ from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import make_task
-from train import checkpoint, export_onnx, export_usd, stage
+from train import checkpoint, export_onnx, export_usd, provenance, stage
 from train import eval as evaluation
 from train.episode import load_checkpoint
 
@@ -79,94 +79,6 @@ def no_simulation(monkeypatch, *modules):
     monkeypatch.setattr(agile_newton.env.MentorEnv, "__init__", refuse)
     for module in modules:
         monkeypatch.setattr(module, "WorkerGroup", refuse)
-
-
-# 1 -----------------------------------------------------------------------------------------------
-class Payload:
-    def __init__(self, marker):
-        self.marker = str(marker)
-
-    def __reduce__(self):
-        return builtins.exec, (f"open({self.marker!r}, 'w').write('ran')",)
-
-
-def test_crafted_checkpoint_is_refused_without_running_it(tmp_path, capsys):
-    marker = tmp_path / "payload_ran"
-    path = tmp_path / "best.pt"
-    torch.save({"algo": "ppo", "stage": "1", "task": "gap", "policy": Payload(marker)}, path)
-    expect_exit(2, evaluation.main, ["--checkpoint", str(path), "--episodes", "1"])
-    assert "not plain data" in error_line(capsys)
-    assert not marker.exists()
-
-
-def test_numpy_values_are_saved_as_plain_data(tmp_path):
-    path = tmp_path / "x.pt"
-    checkpoint.save({"mentors": np.ones((2, 5), np.float32), "n": np.int64(3)}, path)
-    loaded = torch.load(path, weights_only=True)
-    assert torch.equal(loaded["mentors"], torch.ones(2, 5)) and loaded["n"] == 3
-
-
-def _member_first_state(population: int, offset: float = 0.0) -> dict:
-    return {
-        "trainer": {"w": torch.arange(population * 6.0).reshape(population, 2, 3) + offset,
-                    "moments": [torch.ones(population, 4) * offset], "steps": 7},
-        "iteration": 3,
-    }
-
-
-def test_a_state_saved_per_member_loads_whole_and_keeps_only_its_own_files(tmp_path):
-    path = tmp_path / "last.pt"
-    checkpoint.save(_member_first_state(3), path, per_member="trainer", population=3)
-    first = sorted(p.name for p in tmp_path.iterdir())
-    assert len(first) == 4 and "last.pt" in first  # the main file and one file per member
-    checkpoint.save(_member_first_state(3, offset=1.0), path, per_member="trainer", population=3)
-    second = sorted(p.name for p in tmp_path.iterdir())
-    assert len(second) == 4 and set(first) & set(second) == {"last.pt"}  # the first save's members are gone
-    loaded = checkpoint.load(path)
-    expected = _member_first_state(3, offset=1.0)
-    assert torch.equal(loaded["trainer"]["w"], expected["trainer"]["w"])
-    assert torch.equal(loaded["trainer"]["moments"][0], expected["trainer"]["moments"][0])
-    assert loaded["trainer"]["steps"] == 7 and loaded["iteration"] == 3
-    assert "trainer" not in torch.load(path, weights_only=True)  # the main file holds no member's data
-    with pytest.raises(ValueError, match="not member-first for 2 members"):
-        checkpoint.save(_member_first_state(3), path, per_member="trainer", population=2)
-
-
-def test_a_crash_while_saving_per_member_leaves_the_previous_save_whole(tmp_path, monkeypatch):
-    path = tmp_path / "last.pt"
-    checkpoint.save(_member_first_state(2), path, per_member="trainer", population=2)
-    real_save = torch.save
-    def crash_on_second_member(obj, f):
-        if isinstance(obj, dict) and obj.get("member") == 1:
-            raise KeyboardInterrupt
-        real_save(obj, f)
-
-    monkeypatch.setattr(torch, "save", crash_on_second_member)
-    with pytest.raises(KeyboardInterrupt):
-        checkpoint.save(_member_first_state(2, offset=5.0), path, per_member="trainer", population=2)
-    monkeypatch.setattr(torch, "save", real_save)
-    loaded = checkpoint.load(path)
-    assert torch.equal(loaded["trainer"]["w"], _member_first_state(2)["trainer"]["w"])
-
-
-def test_missing_or_foreign_member_files_are_refused(tmp_path):
-    path = tmp_path / "last.pt"
-    checkpoint.save(_member_first_state(2), path, per_member="trainer", population=2)
-    members = sorted(tmp_path.glob("last.*.member*.pt"))
-    other = tmp_path / "other"
-    checkpoint.save(_member_first_state(2), other / "last.pt", per_member="trainer", population=2)
-    foreign = sorted(other.glob("last.*.member*.pt"))[1]
-    members[1].write_bytes(foreign.read_bytes())  # a member file of another save, under this save's name
-    with pytest.raises(checkpoint.CheckpointError, match="belongs to another save"):
-        checkpoint.load(path)
-    members[1].unlink()
-    with pytest.raises(checkpoint.CheckpointError, match=f"needs its member file {members[1].name}"):
-        checkpoint.load(path)
-    state = torch.load(path, weights_only=True)
-    state["member_files"]["names"][0] = "../elsewhere.pt"
-    torch.save(state, path)
-    with pytest.raises(checkpoint.CheckpointError, match="outside its directory"):
-        checkpoint.load(path)
 
 
 # 2 -----------------------------------------------------------------------------------------------
@@ -273,6 +185,7 @@ def test_eval_prints_the_table_before_a_failed_json_write(tmp_path, capsys, monk
     expect_exit(2, evaluation.main, [*argv, "--json", str(tmp_path / "eval.json")])
     captured = capsys.readouterr()
     assert "mean return" in captured.out
+    assert re.search(r"^commit +unknown \(not recorded\)$", captured.out, re.M)  # an older result
     err = without_progress(captured.err)
     assert len(err) == 1 and err[0].startswith("error: ") and "eval.json" in err[0]
 
@@ -361,7 +274,7 @@ def test_replay_uses_the_saved_env_config(tmp_path, monkeypatch):
 @pytest.mark.parametrize("change, match", [
     (lambda d: d.pop("sim"), "does not record"),
     (lambda d: d.pop("pmtg"), "does not record"),
-    (lambda d: d["pmtg"].update(gait="bound"), "unknown fields \\['gait'\\]"),
+    (lambda d: d["pmtg"].update(stride_shape="bound"), "unknown fields \\['stride_shape'\\]"),
     (lambda d: d["sim"].pop("contact_gap"), "missing fields \\['contact_gap'\\]"),
     (lambda d: d["sim"].update(robot_inertia="cad"), "cannot honour 'cad'"),
     (lambda d: d["sim"]["robot_contact"].update(mu=-1.0), "cannot honour"),
@@ -382,6 +295,12 @@ def test_stage_files_record_the_env_config(tmp_path, short):
     assert policy.sim == SimConfig(contact_gap=0.02) and policy.pmtg == PMTGConfig()
     assert json.loads((out / "config.json").read_text())["args"]["sim"]["contact_gap"] == 0.02
     assert checkpoint.load(out / "last.pt")["args"]["sim"]["contact_gap"] == 0.02
+    # ... and the code that wrote them
+    code = json.loads((out / "config.json").read_text())["code"]
+    assert checkpoint.load(out / "last.pt")["code"] == code == checkpoint.load(out / "best.pt")["code"]
+    assert set(code) == {"commit", "dirty", "diff_sha256"}
+    if (provenance.PROJECT_ROOT / ".git").exists():  # the tests run in a checkout
+        assert re.fullmatch(r"[0-9a-f]{40}", code["commit"]) and isinstance(code["dirty"], bool)
 
 
 def test_ctrl_c_prints_a_resume_hint(tmp_path, capsys, monkeypatch, short):
@@ -427,7 +346,10 @@ def test_a_member_of_a_running_stage_evaluates_from_its_training_state(tmp_path,
     capsys.readouterr()
     evaluation.main(["--checkpoint", str(last), "--member", "1", "--episodes", "1", "--episode-seconds",
                      "0.02"])
-    assert "member 1)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "member 1)" in printed
+    commit = provenance.describe(checkpoint.load(last)["code"])
+    assert re.search(rf"^commit +{re.escape(commit)}$", printed, re.M)
 
 
 def test_resume_keeps_the_columns_of_an_older_metrics_log_aligned(tmp_path, short):

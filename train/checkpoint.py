@@ -9,11 +9,15 @@ A training state can be saved with one file per member (:func:`save` with ``per_
 main file then holds everything else and names the member files, which :func:`load` joins back.
 Each file stays small (one PPO member of the paper's networks with its optimiser: 3.3 MB), so the
 state of a running stage can be kept in a repository that takes small files only.
+
+A stage's files also record the revision of the code that wrote them (:mod:`train.provenance`);
+:func:`recorded_code` reads it back, and files of older versions, which have none, load as before.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import pickle
 import re
@@ -28,6 +32,7 @@ import torch
 
 from agile_newton.learn import concat_member_states, slice_member_state
 from train.errors import CheckpointError, OutputError
+from train.provenance import CODE_KEY
 
 __all__ = [
     "CheckpointError",
@@ -40,6 +45,7 @@ __all__ = [
     "nonfinite_entries",
     "nonfinite_members",
     "plain",
+    "recorded_code",
     "remove_temporaries",
     "save",
     "save_json",
@@ -259,6 +265,34 @@ def current_names(saved: Any) -> Any:
     return out
 
 
+def recorded_code(path: str | Path) -> dict | None:
+    """The code revision (:func:`train.provenance.code_revision`) a stage file records.
+
+    Read from the file's own :data:`~train.provenance.CODE_KEY` entry (its main file only, for a
+    save with ``per_member``), else from the ``config.json`` beside it. Files of older versions
+    (as in ``results/``) record none.
+
+    Args:
+        path: A ``best.pt`` or ``last.pt`` file.
+
+    Returns:
+        The revision, or ``None`` where neither file records one.
+
+    Raises:
+        CheckpointError: The file is missing, unreadable or unsafe (as for :func:`load`).
+    """
+    path = Path(path)
+    data = _load_file(path, what="checkpoint")
+    if isinstance(data, dict) and isinstance(data.get(CODE_KEY), dict):
+        return data[CODE_KEY]
+    try:
+        config = json.loads((path.parent / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    code = config.get(CODE_KEY) if isinstance(config, dict) else None
+    return code if isinstance(code, dict) else None
+
+
 def _tensors(obj: Any, prefix: str = ""):
     if isinstance(obj, torch.Tensor):
         yield prefix, obj
@@ -283,6 +317,8 @@ def nonfinite_members(state: Any, population: int) -> np.ndarray:
     """Which members of a member-first trainer state hold a non-finite tensor, ``(population,)`` bool."""
     bad = torch.zeros(population, dtype=torch.bool)
     for _, t in _tensors(state):
-        if t.is_floating_point() and t.dim() >= 1 and t.shape[0] == population:
-            bad |= ~torch.isfinite(t.reshape(population, -1)).all(dim=1).cpu()
+        if t.is_floating_point() and t.dim() >= 1 and t.shape[0] == population and t.numel():
+            # the largest magnitude is NaN or infinite exactly where an entry is: one vectorised
+            # reduction, several times faster on the CPU than an elementwise isfinite
+            bad |= ~(t.reshape(population, -1).abs().amax(dim=1) < math.inf).cpu()
     return bad.numpy()

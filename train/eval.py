@@ -33,6 +33,7 @@ from train.episode import (
     run_episodes,
 )
 from train.errors import INPUT_ERRORS, OutputError, exit_on_error
+from train.provenance import CODE_KEY, describe
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -86,7 +87,9 @@ def evaluate(args: EvalArgs) -> dict:
     Returns:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
         ``trained_stage``, ``stage`` (protocol), ``course``, ``gap_start_range``, ``gap_size``,
-        ``mentor_target_observed``, ``episode_seconds`` and ``seed``; and ``per_episode``, a list of
+        ``mentor_target_observed``, ``episode_seconds``, ``seed`` and ``code`` (the revision of the
+        code that trained it, :func:`~train.checkpoint.recorded_code`; ``None`` for results of
+        versions that did not record it); and ``per_episode``, a list of
         ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps] and ``max_x`` [m]
         per episode.
 
@@ -99,6 +102,7 @@ def evaluate(args: EvalArgs) -> dict:
     if args.num_envs <= 0:
         raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
     policy = load_checkpoint(args.checkpoint, stage=args.stage, member=args.member)
+    code = ckpt.recorded_code(policy.path)
     if args.json is not None:
         ckpt.check_writable(args.json.parent, what="--json directory")
     stage = args.stage or policy.stage
@@ -130,6 +134,7 @@ def evaluate(args: EvalArgs) -> dict:
         "mentor_target_observed": task.dropout.end < 0.5 and task.use_mentor,
         "episode_seconds": task.episode_seconds,
         "seed": args.seed,
+        CODE_KEY: code,
         **summarize(results),
         "per_episode": [
             {
@@ -160,6 +165,7 @@ def format_table(result: dict) -> str:
             f"{result['checkpoint']} ({result['algo']}, stage {result['trained_stage']}, "
             f"member {result['member']})",
         ),
+        ("commit", describe(result.get(CODE_KEY))),
         (
             "protocol",
             f"stage {result['stage']}, {result['course']} course: gap {result['gap_size']:.2f} m "

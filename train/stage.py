@@ -15,12 +15,20 @@ Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``m
 (per member and iteration, with the iteration's wall time and, for PPO, the update's share
 of it in seconds), ``last.pt`` (full trainer state and the options, for ``--resume``), ``best.pt``
 (the best member's policy, normaliser, mentor, config and the simulation and PMTG settings) and
-``summary.json``.
+``summary.json``. ``config.json``, ``last.pt`` and ``best.pt`` also record the code that wrote
+them: its git commit, whether the checkout differed from it, and a hash of the difference
+(``"code"``, :func:`train.provenance.code_revision`).
+
+``metrics.csv`` also holds the learner's figures of every iteration
+(:data:`train.worker.LEARNING_METRICS`: PPO's learning rate, KL divergence, entropy, losses, clip
+fraction, gradient norm and the action std of the TG and of the residual actions; ARS's step size
+and noise std; NaN where the learner has none). ``--logger tensorboard`` also writes its columns
+to TensorBoard event files in ``RUN_DIR/stage_<stage>/tensorboard/`` (:mod:`train.tensorboard_log`).
 
 ``--resume`` continues from ``last.pt`` with the options the run was started with: it refuses
 any other option that would change the results (naming it); ``--iterations`` may only grow, and
-``--workers`` and ``--ray-address`` may change. Training stops with an error when a member's
-loss or parameters become non-finite; ``last.pt`` then keeps the last finite iteration.
+``--workers``, ``--ray-address`` and ``--logger`` may change. Training stops with an error when a
+member's loss or parameters become non-finite; ``last.pt`` then keeps the last finite iteration.
 """
 
 from __future__ import annotations
@@ -46,11 +54,13 @@ from agile_newton.sim import SimConfig
 from agile_newton.task import GAP_SIZE_BINS, CourseName, MentorRanges, Stage, make_task
 from train import checkpoint
 from train.errors import TrainingError, exit_on_error
+from train.provenance import CODE_KEY, code_revision
 from train.search import SearchConfig, plan_exploits
-from train.worker import WorkerGroup, WorkerSpec
+from train.tensorboard_log import EVENT_DIR, Logger, TensorBoardLog, check_logger
+from train.worker import LEARNING_METRICS, WorkerGroup, WorkerSpec, check_ray_address
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
-RESUME_MAY_CHANGE = ("resume", "workers", "ray_address", "run_dir")
+RESUME_MAY_CHANGE = ("resume", "workers", "ray_address", "run_dir", "logger")
 """Options a resumed run may give differently (they do not change its results)."""
 METRIC_FIELDS = (
     "iteration",
@@ -69,11 +79,13 @@ METRIC_FIELDS = (
     "reached_gap",
     "edge_speed",
     "longest_flight",
+    *LEARNING_METRICS,
 )
-"""Columns of ``metrics.csv``. The last ones describe the training episodes that ended in the
-iteration (:meth:`agile_newton.env.MentorEnv.episode_statistics`): the rate of clearing the gap,
-by gap size (``cleared_<lower edge of the bin>``), of reaching the mentor target and of reaching
-the gap's near edge, the mean trunk speed there [m/s] and the longest flight [s]."""
+"""Columns of ``metrics.csv``. From ``cleared_gap`` to ``longest_flight`` they describe the
+training episodes that ended in the iteration (:meth:`agile_newton.env.MentorEnv.episode_statistics`):
+the rate of clearing the gap, by gap size (``cleared_<lower edge of the bin>``), of reaching the
+mentor target and of reaching the gap's near edge, the mean trunk speed there [m/s] and the
+longest flight [s]; the last ones are the learner's (:data:`~train.worker.LEARNING_METRICS`)."""
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -117,6 +129,9 @@ class RunOptions:
     local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
     ray_address: str | None = None
     """Address of a running Ray cluster (e.g. ray://head:10001 or auto) to run the workers on."""
+    logger: Logger = "csv"
+    """Where the metrics go: metrics.csv only (csv), or also TensorBoard event files in
+    RUN_DIR/stage_<s>/tensorboard/ (tensorboard; needs the tensorboard package)."""
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -187,6 +202,7 @@ def validate(args: StageArgs) -> None:
         )
     if args.stage == "baseline" and args.algo != "ppo":
         raise OptionError("the baseline trains with PPO (--algo ppo)")
+    check_logger(args.logger)
 
 
 def _validate_sim(sim: SimConfig) -> None:
@@ -321,6 +337,13 @@ def _write_metrics(path: Path, rows: list[dict]) -> None:
         writer.writerows(rows)
 
 
+def _log_metrics(run: _StageRun, rows: list[dict]) -> None:
+    """Write ``rows`` to ``metrics.csv`` and, with ``--logger tensorboard``, to the event files."""
+    _write_metrics(run.out / "metrics.csv", rows)
+    if run.events is not None:
+        run.events.write(rows)
+
+
 def _truncate_log(path: Path, iterations_done: int, fields: tuple[str, ...] = ()) -> None:
     """Drop the rows of a CSV log past the checkpoint (all on a fresh start): no iteration twice.
 
@@ -355,11 +378,17 @@ class _StageRun:
     env_steps: int
     search_returns: list[np.ndarray] = dataclasses.field(default_factory=list)
     """Training returns of the iterations since the last PBT step."""
+    events: TensorBoardLog | None = None
+    """The TensorBoard copy of ``metrics.csv`` (``--logger tensorboard``)."""
+    code: dict = dataclasses.field(default_factory=dict)
+    """The code revision the run records in its files (:func:`~train.provenance.code_revision`)."""
 
 
 def _setup(args: StageArgs) -> _StageRun:
     """Check the options and the run dir, start the workers from scratch, a warm start or ``last.pt``."""
     validate(args)
+    if args.ray_address is not None:
+        check_ray_address(args.ray_address)  # before any file is read or written
     out = args.stage_dir
     task = dataclasses.replace(
         make_task(args.stage, args.course),
@@ -384,6 +413,7 @@ def _setup(args: StageArgs) -> _StageRun:
     checkpoint.check_writable(out, what="run directory")  # before any world is built
     checkpoint.remove_temporaries(out)  # left by a save that was killed
 
+    code = code_revision()
     mentors = resumed["mentors"] if resumed is not None else _initial_mentors(args, previous)
     spec = WorkerSpec(
         algo=args.algo,
@@ -405,7 +435,7 @@ def _setup(args: StageArgs) -> _StageRun:
         worker_count=args.workers,
         ray_address=args.ray_address,
     )
-    run = _StageRun(out=out, group=group, start_iteration=0, env_steps=0)
+    run = _StageRun(out=out, group=group, start_iteration=0, env_steps=0, code=code)
     try:
         if resumed is not None:
             try:
@@ -422,10 +452,17 @@ def _setup(args: StageArgs) -> _StageRun:
         _truncate_log(out / "pbt.csv", run.start_iteration)
         out.mkdir(parents=True, exist_ok=True)
         checkpoint.save_json(
-            {"stage": args.stage, "args": dataclasses.asdict(args), "task": dataclasses.asdict(task)},
+            {
+                "stage": args.stage,
+                "args": dataclasses.asdict(args),
+                "task": dataclasses.asdict(task),
+                CODE_KEY: run.code,
+            },
             out / "config.json",
         )
         group.call("start", args.seed + run.start_iteration)
+        if args.logger == "tensorboard":
+            run.events = TensorBoardLog(out / EVENT_DIR, first_iteration=run.start_iteration)
     except BaseException:
         group.close()
         raise
@@ -516,6 +553,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
         iteration_s = time.perf_counter() - t0
         train_return = group.per_member(results, "train_return")
         diagnostics = _diagnostics(group, results)
+        learning = {key: group.per_member(results, key) for key in LEARNING_METRICS}
         train_success = group.per_member(results, "train_success")
         update_s = np.concatenate(
             [
@@ -539,10 +577,11 @@ def _train(args: StageArgs, run: _StageRun) -> None:
                 "iteration_s": iteration_s,
                 "update_s": _float(update_s[p]),
                 **{key: _float(values[p]) for key, values in diagnostics.items()},
+                **{key: _float(values[p]) for key, values in learning.items()},
             }
             for p in range(args.population)
         ]
-        _write_metrics(run.out / "metrics.csv", rows)
+        _log_metrics(run, rows)
         if args.search.kind == "pbt":
             _search_step(args, run, iteration, train_return)
         checkpoint.save(
@@ -553,6 +592,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
                 "mentors": np.concatenate(group.call("mentors")),
                 "search_returns": [r.tolist() for r in run.search_returns],
                 "args": _plain_args(args),
+                CODE_KEY: run.code,
             },
             run.out / "last.pt",
             per_member="trainer",
@@ -590,8 +630,8 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
     evaluation = _evaluate(group)
     eval_return = evaluation["return_mean"]
     best = int(np.nan_to_num(eval_return, nan=-math.inf).argmax())
-    _write_metrics(
-        run.out / "metrics.csv",
+    _log_metrics(
+        run,
         [
             {
                 "iteration": args.iterations,
@@ -620,6 +660,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
             "sim": dataclasses.asdict(args.sim),
             "pmtg": dataclasses.asdict(args.pmtg),
             "eval_return": float(eval_return[best]),
+            CODE_KEY: run.code,
         },
         run.out / "best.pt",
     )
@@ -650,6 +691,8 @@ def run_stage(args: StageArgs) -> dict:
         return _finish(args, run)
     finally:
         run.group.close()
+        if run.events is not None:
+            run.events.close()
 
 
 def main(argv: list[str] | None = None) -> None:
