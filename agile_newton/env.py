@@ -36,7 +36,7 @@ import warp as wp
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .feet import foot_contacts
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
-from .pmtg import ACTION_DIM, PMTG, TG_STATE_DIM, PMTGConfig
+from .pmtg import ACTION_DIM, ACTION_LAYOUT, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .rotation import quat_rotate_inverse, quat_to_rpy, transform_points
 from .seeding import MemberStreams
@@ -87,6 +87,7 @@ class MentorEnv:
     obs_layout = OBS_LAYOUT
     obs_dim = OBS_DIM
     action_dim = ACTION_DIM
+    action_layout = ACTION_LAYOUT
 
     def __init__(
         self,

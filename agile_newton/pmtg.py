@@ -49,6 +49,14 @@ import torch
 from .robot import STANDING_POSE, joint_limits
 
 ACTION_DIM = 15
+TG_ACTION_DIM = 3
+"""Actions at the start of the action that set the trajectory generator's parameters ``(f, I, h)``;
+the other ``ACTION_DIM - TG_ACTION_DIM`` are the residual joint offsets."""
+ACTION_LAYOUT: dict[str, tuple[int, int]] = {
+    "tg": (0, TG_ACTION_DIM),
+    "residual": (TG_ACTION_DIM, ACTION_DIM),
+}
+"""The two parts of the action, ``name -> (start, stop)``: the TG parameters and the residuals."""
 TG_STATE_DIM = 2
 GAIT_DIM = 15
 """Numbers of a gait program (see the module docstring)."""
@@ -130,7 +138,7 @@ class PMTG:
 
     def _gait_residuals(self, psi: torch.Tensor) -> torch.Tensor:
         """The program's residual actions at leg phases ``psi`` ``(E, 4)``: ``(E, 12)``."""
-        series = self.gait[:, 3:].view(-1, 2, 2, 3)  # (E, front/rear, hip/knee, c/cos/sin)
+        series = self.gait[:, TG_ACTION_DIM:].view(-1, 2, 2, 3)  # (E, front/rear, hip/knee, c/cos/sin)
         series = series.repeat_interleave(2, dim=1)  # legs FR, FL, RR, RL
         value = (
             series[..., 0]
@@ -162,11 +170,10 @@ class PMTG:
             dt: Time step of the policy [s].
             out: Joint-target tensor to fill, shape ``(num_envs, 12)`` [rad].
         """
-        residual = action[:, 3:]
+        residual = action[:, TG_ACTION_DIM:]
         if self.gait is not None:
-            action = (action + torch.nn.functional.pad(self.gait[:, :3], (0, ACTION_DIM - 3))).clamp(
-                -1.0, 1.0
-            )
+            tg_gait = torch.nn.functional.pad(self.gait[:, :TG_ACTION_DIM], (0, ACTION_DIM - TG_ACTION_DIM))
+            action = (action + tg_gait).clamp(-1.0, 1.0)
         frequency, amplitude, height = self.tg_parameters(action)
         r = self.config.swing_stance_ratio
         k = torch.where(self.phase < math.pi, (r + 1.0) / (2.0 * r), (r + 1.0) / 2.0)

@@ -210,12 +210,16 @@ def test_update_returns_per_member_metrics(device):
         "grad_norm",
         "learning_rate",
         "action_std",
+        "action_std_x",
+        "action_std_y",
         "update_s",
     }
     episodes = {"count", "return_mean", "return_max", "length_mean", "success_rate"}  # NaN: none ended
     assert set(metrics) == expected | episodes
     for key, value in metrics.items():
         assert value.shape == (2,) and (key in episodes or torch.isfinite(value).all())
+    std = ppo.actor_critic.action_std.detach()
+    torch.testing.assert_close(metrics["action_std_y"], std[:, 1])  # the part (1, 2) of the layout
 
 
 def test_episode_statistics_per_member():

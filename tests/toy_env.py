@@ -30,6 +30,7 @@ class PointMassEnv:
     obs_layout: dict[str, tuple[int, int]] = {"goal": (0, 2), "lidar": (2, 10), "last_action": (10, 12)}
     obs_dim = 12
     action_dim = 2
+    action_layout: dict[str, tuple[int, int]] = {"x": (0, 1), "y": (1, 2)}
     lidar_beams = 8
     first_member = 0
 

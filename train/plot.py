@@ -13,7 +13,9 @@ writes into ``RUN_DIR/plots/`` (or ``--out``):
 * ``success.png``: the same for the success rate;
 * ``diagnostics.png`` (runs whose ``metrics.csv`` has them): of the training episodes, the rate
   of clearing the gap, that rate by gap size (stage 1), the mentor-target rate, the speed
-  at the gap's near edge and the longest flight.
+  at the gap's near edge and the longest flight;
+* ``learning.png`` (runs whose ``metrics.csv`` has them): the learner's figures of every
+  iteration (:data:`train.worker.LEARNING_METRICS`), one line per member.
 
 The x axis is env steps per member, the stages one after another; each stage shows the mean over
 its population with a band from the worst to the best member. The baseline starts at zero on the
@@ -53,6 +55,20 @@ DIAGNOSTICS = (
     ("longest_flight", "longest flight [s]", None),
 )
 """Episode diagnostics columns (read where present), their axis labels and limits."""
+LEARNING = (
+    ("learning_rate", "learning rate (ARS: step size)", True),
+    ("kl", "KL divergence", True),
+    ("action_std_tg", "action std, TG actions", False),
+    ("action_std_residual", "action std, residuals", False),
+    ("entropy", "entropy", False),
+    ("value_loss", "value loss", True),
+    ("surrogate_loss", "surrogate loss", False),
+    ("clip_fraction", "clip fraction", False),
+    ("grad_norm", "gradient norm before clipping", True),
+    ("noise_std", "parameter noise std (ARS)", False),
+)
+"""The learner's columns (read where present), their axis labels and whether their y axis is
+logarithmic (where every value drawn is positive)."""
 GAP_SIZE_PREFIX = "cleared_0"
 """Columns of the clearing rate by gap size start with this (``cleared_0.30``, ...)."""
 
@@ -113,6 +129,25 @@ class StageMetrics:
         steps, mean, low, high = np.array(points, dtype=float).reshape(-1, 4).T
         return Curve(steps=steps, mean=mean, low=low, high=high)
 
+    def member_curves(self, metric: str, *, offset: float = 0.0) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Every member's values of one column, at the iterations where it measured it.
+
+        Args:
+            metric: Column name, e.g. ``"kl"``.
+            offset: Env steps per member added to the x values (the stages before this one).
+
+        Returns:
+            Member index to its env steps per member and values; members that never measured
+            the metric are left out.
+        """
+        c = self.columns
+        curves = {}
+        for member in np.unique(c["member"]):
+            rows = (c["member"] == member) & np.isfinite(c[metric])
+            if rows.any():
+                curves[int(member)] = (offset + c["env_steps"][rows] / self.population, c[metric][rows])
+        return curves
+
 
 def read_metrics(path: Path) -> StageMetrics:
     """Read one stage's ``metrics.csv``.
@@ -130,7 +165,7 @@ def read_metrics(path: Path) -> StageMetrics:
         rows = list(reader)
     if not rows:
         raise ValueError(f"{path} holds no rows")
-    optional = [name for name, _, _ in DIAGNOSTICS if name in fields]
+    optional = [name for name, _, _ in (*DIAGNOSTICS, *LEARNING) if name in fields]
     optional += [name for name in fields if name.startswith(GAP_SIZE_PREFIX)]
     try:
         columns = {name: np.array([float(row[name]) for row in rows]) for name in (*COLUMNS, *optional)}
@@ -287,8 +322,54 @@ def plot_diagnostics(stages: dict[str, StageMetrics], *, path: Path) -> Path | N
     return path
 
 
+def plot_learning(stages: dict[str, StageMetrics], *, path: Path) -> Path | None:
+    """Write the learner's figures of every stage, one line per member (``None`` when no stage has them).
+
+    Args:
+        stages: Metrics by stage name, from :func:`read_run`.
+        path: PNG file to write.
+    """
+    measured = [
+        (name, label, log)
+        for name, label, log in LEARNING
+        if any(name in m.columns and np.isfinite(m.columns[name]).any() for m in stages.values())
+    ]
+    if not measured:
+        return None
+    offsets = _stage_offsets(stages)
+    fig = Figure(figsize=(10.0, 2.2 * math.ceil(len(measured) / 2) + 1.0), layout="constrained")
+    axes = fig.subplots(math.ceil(len(measured) / 2), 2, sharex=True, squeeze=False).ravel()
+    for ax, (name, label, log) in zip(axes, measured, strict=False):
+        positive = True
+        for stage, metrics in stages.items():
+            if name not in metrics.columns:
+                continue
+            stage_label, color = STYLE[stage]
+            for i, (steps, values) in enumerate(metrics.member_curves(name, offset=offsets[stage]).values()):
+                legend = stage_label if i == 0 else None
+                ax.plot(steps, values, "-o", color=color, alpha=0.7, linewidth=1, markersize=2, label=legend)
+                positive &= bool((values > 0).all())
+        for stage in STAGE_ORDER[1:]:
+            if stage in offsets:
+                ax.axvline(offsets[stage], color="black", linestyle=":", linewidth=0.8)
+        ax.set_ylabel(label)
+        if log and positive:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize="small")
+    for ax in axes[len(measured) :]:
+        ax.axis("off")
+    for ax in axes[-2:]:
+        ax.set_xlabel("env steps per member")
+    fig.suptitle("Learner per iteration: one line per member")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
 def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
-    """Write ``returns.png``, ``success.png`` and (where measured) ``diagnostics.png`` of a run directory.
+    """Write ``returns.png``, ``success.png`` and (where measured) ``diagnostics.png`` and
+    ``learning.png`` of a run directory.
 
     Args:
         run_dir: Directory with ``stage_<s>/metrics.csv`` files.
@@ -306,8 +387,11 @@ def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
         plot_metric(stages, "return", ylabel="return", path=out / "returns.png"),
         plot_metric(stages, "success", ylabel="success rate", path=out / "success.png", ylim=(-0.05, 1.05)),
     ]
-    diagnostics = plot_diagnostics(stages, path=out / "diagnostics.png")
-    return paths if diagnostics is None else [*paths, diagnostics]
+    optional = (
+        plot_diagnostics(stages, path=out / "diagnostics.png"),
+        plot_learning(stages, path=out / "learning.png"),
+    )
+    return [*paths, *(path for path in optional if path is not None)]
 
 
 @dataclasses.dataclass(kw_only=True)

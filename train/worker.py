@@ -39,11 +39,12 @@ from agile_newton.learn import (
     make_trainer,
     slice_member_state,
 )
-from agile_newton.pmtg import PMTGConfig
+from agile_newton.pmtg import ACTION_LAYOUT, PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import TaskConfig, final_task
 
 __all__ = [
+    "LEARNING_METRICS",
     "MemberWorker",
     "WorkerGroup",
     "WorkerSpec",
@@ -53,6 +54,23 @@ __all__ = [
 
 EVAL_SEED_OFFSET = 1000
 """Evaluation envs are seeded with the run's seed plus this offset."""
+LEARNING_METRICS = (
+    "learning_rate",
+    "kl",
+    "entropy",
+    "surrogate_loss",
+    "value_loss",
+    "clip_fraction",
+    "grad_norm",
+    *(f"action_std_{part}" for part in ACTION_LAYOUT),
+    "noise_std",
+)
+"""The learner's figures of an iteration, per member (NaN where the learner has none). PPO's
+update: the learning rate after it, the KL divergence from the rollout's policy, the entropy,
+the surrogate and value losses, the fraction of clipped ratios, the gradient norm before
+clipping and the action std after it, averaged over the TG actions (``action_std_tg``) and over
+the residuals (``action_std_residual``). ARS: its step size (as ``learning_rate``) and the std of
+its parameter noise (``noise_std``)."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -164,8 +182,9 @@ class MemberWorker:
         Returns:
             Per-member ``train_return`` and ``train_success`` (NaN where unknown), the
             per-member figures of :meth:`~agile_newton.env.MentorEnv.episode_statistics` of the
-            episodes that ended in the iteration, and the worker's ``env_steps`` and ``update_s``
-            (the learner's update wall time [s]; NaN where it has no separate update, ARS).
+            episodes that ended in the iteration, the :data:`LEARNING_METRICS`, and the worker's
+            ``env_steps`` and ``update_s`` (the learner's update wall time [s]; NaN where it has no
+            separate update, ARS).
         """
         if self._obs is None:
             raise RuntimeError("call start() before train_iteration()")
@@ -174,8 +193,10 @@ class MemberWorker:
         before = self.env.total_env_steps
         self._obs, metrics = self.trainer.train_iteration(self.env, self._obs, seed=seed)
         update_s = metrics["update_s"][0].item() if "update_s" in metrics else float("nan")
+        unknown = np.full(self.spec.member_count, np.nan)
         return {
             **self.env.episode_statistics(),
+            **{key: metrics[key].cpu().numpy() if key in metrics else unknown for key in LEARNING_METRICS},
             "train_return": metrics["return_mean"].cpu().numpy(),
             "train_success": metrics["success_rate"].cpu().numpy(),
             "env_steps": np.array(self.env.total_env_steps - before),

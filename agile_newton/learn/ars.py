@@ -209,8 +209,8 @@ class ARS:
             visited: Per-member statistics of the observations of those rollouts.
 
         Returns:
-            Per-member ``reward_std`` (sigma_R) and ``update_norm`` (norm of the parameter change),
-            each ``(P,)``.
+            Per-member ``reward_std`` (sigma_R), ``update_norm`` (norm of the parameter change),
+            ``learning_rate`` (the step size alpha) and ``noise_std`` (nu), each ``(P,)``.
         """
         cfg = self.config
         p, n, b = self.population, cfg.num_directions, cfg.num_top_directions
@@ -224,7 +224,12 @@ class ARS:
         step = scale.unsqueeze(-1) * ((r_plus - r_minus).unsqueeze(-1) * top_deltas).sum(dim=1)
         self.params += step
         self.normalizer.merge(visited.mean, visited.var, visited.count)
-        return {"reward_std": reward_std, "update_norm": step.norm(dim=1)}
+        return {
+            "reward_std": reward_std,
+            "update_norm": step.norm(dim=1),
+            "learning_rate": torch.full_like(reward_std, cfg.step_size),
+            "noise_std": torch.full_like(reward_std, cfg.noise_std),
+        }
 
     def train_iteration(
         self, env: VecEnv, obs: torch.Tensor | None = None, *, seed: int | None = None

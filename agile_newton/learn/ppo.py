@@ -183,6 +183,7 @@ class PPO:
         device: torch.device | str,
         seed: int,
         first_member: int = 0,
+        action_layout: Mapping[str, tuple[int, int]] | None = None,
     ) -> None:
         """Creates networks, normaliser, optimiser and rollout storage.
 
@@ -198,9 +199,12 @@ class PPO:
                 come from streams of its own (:class:`~agile_newton.seeding.MemberStreams`).
             first_member: Index of this trainer's first member in the whole population, so that a
                 population split over several trainers draws what it would draw in one.
+            action_layout: Named parts of the action ``name -> (start, stop)``; :meth:`update`
+                reports each part's mean action std as ``action_std_<name>``.
         """
         members = range(first_member, first_member + population)
         self.config = config
+        self.action_layout = dict(action_layout or {})
         self.device = torch.device(device)
         self.population = population
         self.envs_per_member = envs_per_member
@@ -251,6 +255,7 @@ class PPO:
             device=env.device,
             seed=seed,
             first_member=env.first_member,
+            action_layout=env.action_layout,
         )
 
     @property
@@ -368,7 +373,8 @@ class PPO:
             Per-member metrics, each of shape ``(P,)``, averaged over minibatches:
             ``surrogate_loss``, ``value_loss``, ``entropy``, ``kl`` (behaviour to current policy),
             ``clip_fraction``, ``grad_norm`` (before clipping), and after the update
-            ``learning_rate`` and ``action_std`` (mean over action dimensions).
+            ``learning_rate``, ``action_std`` (mean over action dimensions) and
+            ``action_std_<name>`` (mean over the part ``name`` of ``action_layout``).
         """
         cfg = self.config
         s = self.storage
@@ -402,7 +408,10 @@ class PPO:
         s.step = 0
         result = {key: value / num_updates for key, value in totals.items()}
         result["learning_rate"] = self.learning_rate
-        result["action_std"] = self.actor_critic.action_std.detach().mean(dim=1)
+        std = self.actor_critic.action_std.detach()
+        result["action_std"] = std.mean(dim=1)
+        for name, (start, stop) in self.action_layout.items():
+            result[f"action_std_{name}"] = std[:, start:stop].mean(dim=1)
         self.last_update = result
         return result
 

@@ -18,7 +18,8 @@ class VecEnv(Protocol):
     automatically; ``info["final_obs"]`` holds the last observation before the reset (valid where
     done), and ``info`` may hold per-env tensors such as ``info["success"]`` (bool).
     ``first_member`` is the index of the env's member 0 in the whole population (non-zero when
-    a population is split over several envs).
+    a population is split over several envs). ``action_layout`` names parts of the action,
+    ``name -> (start, stop)`` (it may be empty); PPO reports the action noise of each part.
     """
 
     num_envs: int
@@ -27,6 +28,7 @@ class VecEnv(Protocol):
     obs_dim: int
     action_dim: int
     obs_layout: dict[str, tuple[int, int]]
+    action_layout: dict[str, tuple[int, int]]
     device: torch.device
 
     def reset(self, *, seed: int | None = None) -> torch.Tensor:
@@ -53,6 +55,7 @@ class EnvSpec:
         num_envs: Number of envs, a multiple of P.
         device: Device of the env's tensors.
         first_member: Index of member 0 in the whole population.
+        action_layout: Named parts of the action ``name -> (start, stop)``.
     """
 
     obs_layout: dict[str, tuple[int, int]]
@@ -62,3 +65,4 @@ class EnvSpec:
     num_envs: int
     device: torch.device
     first_member: int = 0
+    action_layout: dict[str, tuple[int, int]] = dataclasses.field(default_factory=dict)
