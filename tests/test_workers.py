@@ -2,19 +2,25 @@
 
 import dataclasses
 import math
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from agile_newton.errors import OptionError
 from agile_newton.learn import concat_member_states, slice_member_state
 from agile_newton.seeding import MemberStreams, member_seed
 from agile_newton.task import make_task
 from train import checkpoint, stage
 from train.plot import read_metrics
-from train.worker import split_members, start_local_ray
+from train.worker import check_ray_address, split_members, start_local_ray
 
 TIMING = ("iteration_s", "update_s")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_a_member_draws_the_same_whatever_its_block():
@@ -123,3 +129,31 @@ def test_local_ray_workers_keep_the_priority_of_the_run():
     finally:
         ray.shutdown()
     assert niceness == os.nice(0)  # Ray's default would be 15 more
+
+
+@pytest.mark.parametrize("address, match", [
+    ("head", "is not HOST:PORT"),
+    ("127.0.0.1:70000", "is not HOST:PORT"),
+    ("127.0.0.1:1", "no Ray cluster answers at 127.0.0.1:1"),
+    ("ray://127.0.0.1:1", "no Ray cluster answers at 127.0.0.1:1"),
+])
+def test_a_ray_address_that_cannot_work_is_an_option_error(address, match):
+    with pytest.raises(OptionError, match=f"--ray-address .*{match}"):
+        check_ray_address(address)
+
+
+def test_a_ray_address_where_nothing_answers_is_one_error_line_at_once(tmp_path):
+    """Not minutes of Ray's connection retries: one line, before anything is built or written."""
+    argv = ["--stage", "1", "--num-envs", "8", "--workers", "2", "--ray-address", "127.0.0.1:1",
+            "--run-dir", str(tmp_path / "run")]
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "train.stage", *argv], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    elapsed = time.perf_counter() - start
+    lines = done.stderr.splitlines()
+    errors = [line for line in lines if line.startswith("error:")]
+    assert done.returncode == 2 and len(errors) == 1, done.stderr
+    assert "--ray-address 127.0.0.1:1" in errors[0]
+    assert not any("gcs" in line.lower() or "retry" in line.lower() for line in lines), done.stderr
+    assert elapsed < 30
+    assert not (tmp_path / "run").exists()

@@ -23,7 +23,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
+import re
 import signal
+import socket
 import threading
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
@@ -31,6 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from agile_newton.errors import OptionError
 from agile_newton.learn import (
     Algorithm,
     Trainer,
@@ -48,6 +52,8 @@ __all__ = [
     "MemberWorker",
     "WorkerGroup",
     "WorkerSpec",
+    "check_ray_address",
+    "connect_ray",
     "split_members",
     "start_local_ray",
 ]
@@ -71,6 +77,10 @@ the surrogate and value losses, the fraction of clipped ratios, the gradient nor
 clipping and the action std after it, averaged over the TG actions (``action_std_tg``) and over
 the residuals (``action_std_residual``). ARS: its step size (as ``learning_rate``) and the std of
 its parameter noise (``noise_std``)."""
+RAY_CONNECT_TIMEOUT_S = 5.0
+"""Most time the address of a Ray cluster may take to accept a connection [s]."""
+RAY_CLIENT_PORT = 10001
+"""Port of a ``ray://`` address that names none: the Ray client server's default."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -275,6 +285,89 @@ def start_local_ray(cpu_count: int) -> None:
     )
 
 
+def _endpoint(address: str) -> tuple[str, int] | None:
+    """Host and port of a ``HOST:PORT`` or ``ray://HOST[:PORT]`` address, ``None`` if it is neither."""
+    client = address.startswith("ray://")
+    rest = address.removeprefix("ray://").split("/", 1)[0] if client else address
+    match = re.fullmatch(r"(\[[^\]]+\]|[^:/\[\]\s]+)(?::(\d{1,5}))?", rest)
+    if match is None or (match.group(2) is None and not client):
+        return None
+    port = int(match.group(2)) if match.group(2) is not None else RAY_CLIENT_PORT
+    return (match.group(1).strip("[]"), port) if 1 <= port <= 65535 else None
+
+
+def check_ray_address(address: str, *, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Check that a Ray cluster can answer at ``address``: its host accepts a TCP connection on its port.
+
+    ``ray.init`` retries an address where nothing answers for minutes, logging every try; this
+    tells in at most ``timeout_s``, without starting anything of Ray.
+
+    Args:
+        address: ``HOST:PORT`` (a cluster's GCS), ``ray://HOST[:PORT]`` (its client server, port
+            10001 by default), ``auto`` (the cluster ``RAY_ADDRESS`` names, else the one
+            ``ray start`` last started on this machine) or ``local`` (a new local Ray: nothing
+            to check). An address of another scheme is left to ``ray.init``.
+        timeout_s: Most time the connection may take [s].
+
+    Raises:
+        OptionError: The address is malformed, ``auto`` finds no cluster, or nothing accepts a
+            connection at it (the message names ``--ray-address``).
+    """
+    target = address
+    if address == "auto":
+        target = os.environ.get("RAY_ADDRESS") or _local_cluster_address()
+        if target is None:
+            raise OptionError(
+                "--ray-address auto: no running Ray cluster found on this machine "
+                "(start one with `ray start --head`, or give its address)"
+            )
+    if target in ("auto", "local") or ("://" in target and not target.startswith("ray://")):
+        return
+    endpoint = _endpoint(target)
+    if endpoint is None:
+        raise OptionError(f"--ray-address {target!r} is not HOST:PORT, ray://HOST[:PORT], auto or local")
+    host, port = endpoint
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = f"no answer within {timeout_s:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
+        shown = address if target == address else f"{address} ({target})"
+        raise OptionError(
+            f"--ray-address {shown}: no Ray cluster answers at {host}:{port} ({reason})"
+        ) from None
+
+
+def _local_cluster_address() -> str | None:
+    """The ``HOST:PORT`` that ``ray.init(address="auto")`` connects to, ``None`` if it finds no cluster;
+    ``"auto"`` (left to ``ray.init``) where this Ray does not tell."""
+    try:
+        from ray._private.services import canonicalize_bootstrap_address
+    except ImportError:
+        return "auto"
+    try:
+        return canonicalize_bootstrap_address("auto")
+    except ConnectionError:
+        return None
+    except Exception:  # an internal of Ray that may change: let ray.init find the cluster
+        return "auto"
+
+
+def connect_ray(address: str) -> None:
+    """``ray.init`` on the cluster at ``address`` (:func:`check_ray_address` first).
+
+    Raises:
+        OptionError: Nothing answers at ``address``, or Ray cannot connect to a cluster there.
+    """
+    import ray
+
+    check_ray_address(address)
+    try:
+        ray.init(address=address, logging_level="warning")
+    except ConnectionError as exc:
+        raise OptionError(f"--ray-address {address}: {exc}") from None
+
+
 class WorkerGroup:
     """The workers of one stage: in this process (one worker) or as Ray actors (several).
 
@@ -313,7 +406,7 @@ class WorkerGroup:
                 if ray_address is None:
                     start_local_ray(worker_count)
                 else:
-                    ray.init(address=ray_address, logging_level="warning")
+                    connect_ray(ray_address)
             self._started_ray = True
         remote = ray.remote(num_cpus=1)(MemberWorker)
         self.workers = [
