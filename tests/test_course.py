@@ -7,8 +7,6 @@ import warp as wp
 
 from agile_newton.course import CourseState, add_course, make_course
 
-devices = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
-
 
 def build(task, num_envs, device, *, body_x=1.5, spacing=(0.0, 0.0, 0.0), ground_plane=False):
     """A free 0.2 m box body (added before the course, so course ids do not start at 0) per world."""
@@ -31,7 +29,6 @@ def world_boxes(model, state):
     return model.shape_transform.numpy()[ids][..., :3], model.shape_scale.numpy()[ids]
 
 
-@pytest.mark.parametrize("device", devices)
 def test_shape_ids_map_to_world_shapes(device):
     spec, ids, model, state = build("hurdle", 3, device, spacing=(0.0, 4.0, 0.0), ground_plane=True)
     assert ids == [1, 2, 3]
@@ -47,7 +44,6 @@ def test_shape_ids_map_to_world_shapes(device):
             assert model.shape_label[expected[w, k]].endswith(f"course/{role}")
 
 
-@pytest.mark.parametrize("device", devices)
 def test_apply_moves_only_masked_worlds_in_place(device):
     spec, _, model, state = build("hurdle", 3, device, spacing=(0.0, 4.0, 0.0))
     arrays = [model.shape_transform, model.shape_scale, model.shape_collision_radius]
@@ -89,7 +85,6 @@ def test_apply_moves_only_masked_worlds_in_place(device):
         np.testing.assert_allclose(half[w], [b.half_extents for b in moved.boxes], atol=1e-5)
 
 
-@pytest.mark.parametrize("device", devices)
 def test_apply_takes_device_arrays(device):
     spec, _, model, state = build("gap", 2, device)
     g_x = wp.array([2.2, 3.0], dtype=wp.float32, device=device)
@@ -147,7 +142,6 @@ def test_state_rejects_mismatched_ids():
         CourseState(model, spec, [1, 7])
 
 
-@pytest.mark.parametrize("device", devices)
 @pytest.mark.parametrize("use_mujoco_contacts", [True, False])
 def test_solver_sees_moved_gap(device, use_mujoco_contacts):
     # Both bodies start 5 cm above the ground at x = 1.5; world 0's gap then moves under its body.

@@ -9,8 +9,6 @@ import warp as wp
 from agile_newton.course import CourseState, add_course, make_course
 from agile_newton.lidar import MAX_RANGE, MOUNT_OFFSET, Lidar, ray_angles, ray_directions
 
-devices = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
-
 DOWN = 0  # elevation row 0, azimuth column 0
 FORWARD = 200  # elevation row 10 (0 deg), azimuth column 0
 MOUNT = np.asarray(MOUNT_OFFSET)
@@ -68,7 +66,6 @@ def test_ray_layout():
         ray_angles(azimuth_count=0)
 
 
-@pytest.mark.parametrize("device", devices)
 def test_output_is_a_torch_view(device):
     _, model, _, lidar, body_state = build("gap", 2, device)
     out = lidar.compute(body_state.body_q)
@@ -77,7 +74,6 @@ def test_output_is_a_torch_view(device):
     assert t.shape == (2, 400) and t.dtype == torch.float32 and t.data_ptr() == out.ptr
 
 
-@pytest.mark.parametrize("device", devices)
 def test_flat_ground_gap_and_hurdle(device):
     _, _, _, lidar, body_state = build("hurdle", 1, device)
     # Level body over flat ground: every straight-down ray reads the sensor height.
@@ -100,7 +96,6 @@ def test_flat_ground_gap_and_hurdle(device):
     np.testing.assert_allclose(d[0, :20], 1.0)  # nothing under the gap
 
 
-@pytest.mark.parametrize("device", devices)
 def test_yaw_rotates_the_scan(device):
     _, _, _, lidar, body_state = build("hurdle", 1, device)
     sensor = np.array([1.0, 0.3, 0.12])
@@ -118,7 +113,6 @@ def random_quats(rng, n):
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-@pytest.mark.parametrize("device", devices)
 def test_matches_newton_intersect_ray(device):
     num_envs, pose_count = 3, 100
     _, model, state, lidar, body_state = build("hurdle", num_envs, device)
@@ -152,7 +146,6 @@ def test_matches_newton_intersect_ray(device):
     assert 0.1 < np.mean(ours < 1.0) < 0.9  # both hits and misses are exercised
 
 
-@pytest.mark.parametrize("device", devices)
 def test_worlds_are_isolated(device):
     _, model, state, lidar, body_state = build("gap", 2, device)
     # Both worlds overlap in space; only world 1's ground lies under the sensors.
@@ -167,7 +160,6 @@ def test_worlds_are_isolated(device):
     np.testing.assert_array_equal(lidar.compute(body_state.body_q).numpy()[0], before)
 
 
-@pytest.mark.parametrize("device", devices)
 def test_masked_scan_updates_only_masked_envs(device):
     _, _, _, lidar, body_state = build("gap", 2, device)
     first = scan(lidar, body_state, *level([[0.0, 0.0, 0.3], [0.0, 0.0, 0.3]]))

@@ -3,14 +3,11 @@
 import newton
 import numpy as np
 import pytest
-import warp as wp
 from pxr import Gf, Usd, UsdGeom
 
 from agile_newton import course
 from agile_newton.course import CourseSpec, add_course, make_course, read_course, scene_path
 from scenes import make_scenes
-
-devices = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 
 EXPECTED = {
     "gap": {"agile:gapStart": 2.0, "agile:gapSize": 0.9, "agile:hurdleHeight": 0.0},
@@ -61,7 +58,6 @@ def test_read_course_geometry(task):
         assert not np.any((gap_xs > box.lower[0]) & (gap_xs < box.upper[0])), box.role
 
 
-@pytest.mark.parametrize("device", devices)
 @pytest.mark.parametrize("task", course.COURSES)
 def test_world_from_scene(task, device):
     spec = read_course(scene_path(task))
