@@ -27,6 +27,7 @@ whole stage population.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import newton
 import numpy as np
@@ -61,6 +62,45 @@ GOAL_DUMMY = (0.0, 0.0, 0.0)
 """Values that replace the goal vector when the mentor observation is dropped out."""
 TRACK_END_HEIGHT = WALKING_HEIGHT
 """Height of the end-of-track target [m]."""
+
+
+class _Trunk(NamedTuple):
+    """The trunk's state after a physics step, ``(E,)`` per field (``pos`` ``(E, 3)``)."""
+
+    finite: torch.Tensor
+    """Whether the env's coordinates and velocities are finite."""
+    pos: torch.Tensor
+    """Trunk position [m]."""
+    x: torch.Tensor
+    """Position along the course [m]."""
+    z: torch.Tensor
+    """Height over the course surface [m]."""
+    tilt: torch.Tensor
+    """Angle of the trunk's up axis from the vertical [rad]."""
+    over_gap: torch.Tensor
+    """Whether the trunk is above the gap."""
+    forward_velocity: torch.Tensor
+    """Forward trunk speed [m/s]."""
+
+
+class _Ending(NamedTuple):
+    """How each episode ends in a step, ``(E,)`` bool per field."""
+
+    success: torch.Tensor
+    fell_into_gap: torch.Tensor
+    fell_over: torch.Tensor
+    nonfinite: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+
+    def info(self) -> dict[str, torch.Tensor]:
+        """The step info's ending flags."""
+        return {
+            "success": self.success,
+            "fell_into_gap": self.fell_into_gap,
+            "fell_over": self.fell_over,
+            "nonfinite": self.nonfinite,
+        }
 
 
 class MentorEnv:
@@ -309,37 +349,93 @@ class MentorEnv:
         """Apply ``actions`` ``(E, 15)`` for one policy step (10 ms).
 
         Returns:
-            ``(obs, reward, terminated, truncated, info)``; ``info`` holds per-env tensors
-            ``final_obs`` (last observation before an auto-reset), ``success``,
-            ``fell_into_gap``, ``fell_over``, ``nonfinite``, ``nonfinite_action`` (the action
-            held a NaN or an infinity: NaNs act as 0, infinities as +-1), ``mentor_target_reached``,
-            ``episode_return`` and ``episode_length`` (valid where done),
-            ``forward_velocity`` [m/s] and ``trunk_x`` [m] (trunk position along the course at
-            the end of the step, before an auto-reset); and, valid where done, ``cleared_gap``
-            (the trunk got :data:`CLEAR_MARGIN` past the far edge and the episode did not end in a
-            fall), ``edge_speed`` (forward speed when the trunk first reached the near edge [m/s],
-            NaN if it did not) and ``longest_flight`` (longest span without foot contact that
-            ended with a foot on the ground [s]).
+            ``(obs, reward, terminated, truncated, info)``; ``info`` holds per-env tensors:
+            ``final_obs`` (the last observation before an auto-reset), ``success``, ``fell_into_gap``,
+            ``fell_over``, ``nonfinite``, ``nonfinite_action`` (NaNs acted as 0, infinities as
+            +-1), ``mentor_target_reached``, ``forward_velocity`` [m/s], ``trunk_x`` [m] (before an
+            auto-reset) and, valid where done, ``episode_return``, ``episode_length``,
+            ``cleared_gap`` (the trunk got :data:`CLEAR_MARGIN` past the far edge, no fall),
+            ``edge_speed`` (at the near edge [m/s], NaN if not reached) and ``longest_flight``
+            (the longest span without foot contact that ended on the ground [s]).
         """
-        if actions.shape != (self.num_envs, ACTION_DIM):
-            raise ValueError(
-                f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {tuple(actions.shape)}"
-            )
+        action, nonfinite_action = self._clean_action(actions)
         dropped = self._draw_dropout()
-        action = actions.to(self.device, torch.float32)
-        nonfinite_action = ~torch.isfinite(action).all(dim=1)
-        action = torch.nan_to_num(action, nan=0.0).clamp_(-1.0, 1.0)
         self.pmtg.step(action, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()
         self.total_env_steps += self.num_envs
         self.episode_step += 1
 
+        trunk = self._trunk()
+        reward, reached = self._compute_reward(trunk)
+        ending = self._check_termination(trunk)
+        self.episode_return += reward
+        cleared, longest_flight = self._update_episode_statistics(trunk, ending)
+        self._write_observations(dropped)
+        done = ending.terminated | ending.truncated
+        self._tally_finished(done, cleared, longest_flight)
+        info = {
+            "final_obs": torch.nan_to_num(self.obs.clone(), nan=0.0, posinf=0.0, neginf=0.0),
+            **ending.info(),
+            "nonfinite_action": nonfinite_action,
+            "mentor_target_reached": reached,
+            **self._episode_info(trunk, cleared, longest_flight),
+        }
+        self._mask.copy_(done)
+        self._reset_masked()
+        self._write_observations(dropped, reset_only=True)
+        return self.obs, reward, ending.terminated, ending.truncated, info
+
+    # ------------------------------------------------------------------ parts of a step
+    def _episode_info(self, trunk: _Trunk, cleared: torch.Tensor, longest_flight: torch.Tensor) -> dict:
+        """The step info's figures of the episodes (copies: the auto-reset does not change them)."""
+        return {
+            "episode_return": self.episode_return.clone(),
+            "episode_length": self.episode_step.clone(),
+            "forward_velocity": trunk.forward_velocity,
+            "trunk_x": trunk.x.clone(),
+            "cleared_gap": cleared,
+            "edge_speed": self._edge_speed.clone(),
+            "longest_flight": longest_flight,
+        }
+
+    def _clean_action(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actions on the env's device, NaNs as 0 and clipped to [-1, 1]; and ``(E,)`` bool,
+        whether each env's action held a NaN or an infinity."""
+        if actions.shape != (self.num_envs, ACTION_DIM):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {tuple(actions.shape)}"
+            )
+        action = actions.to(self.device, torch.float32)
+        nonfinite = ~torch.isfinite(action).all(dim=1)
+        return torch.nan_to_num(action, nan=0.0).clamp_(-1.0, 1.0), nonfinite
+
+    def _trunk(self) -> _Trunk:
+        """The trunk after the physics step (non-finite coordinates read as 0)."""
         q, qd = self._q, self._qd
-        finite = torch.isfinite(q).all(dim=1) & torch.isfinite(qd).all(dim=1)
         pos = torch.nan_to_num(q[:, :3])
         quat = torch.nan_to_num(q[:, 3:7])
+        up_z = 1.0 - 2.0 * (quat[:, 0] ** 2 + quat[:, 1] ** 2)
+        x = pos[:, 0]
+        return _Trunk(
+            finite=torch.isfinite(q).all(dim=1) & torch.isfinite(qd).all(dim=1),
+            pos=pos,
+            x=x,
+            z=pos[:, 2],
+            tilt=torch.acos(up_z.clamp(-1.0, 1.0)),
+            over_gap=(x >= self._gap_start) & (x <= self._gap_start + self._gap_size),
+            forward_velocity=torch.nan_to_num(qd[:, 0]),
+        )
 
+    def _compute_reward(self, trunk: _Trunk) -> tuple[torch.Tensor, torch.Tensor]:
+        """The paper's reward: progress toward the target, plus the bonus where the mentor target
+        is reached (after which the target is the track end); 0 for a non-finite state.
+
+        Returns:
+            ``(reward, reached)``, ``(E,)`` each; ``reached`` marks the envs that reached their
+            mentor target in this step.
+        """
+        pos = trunk.pos
         distance = torch.linalg.vector_norm(self.target - pos, dim=1)
         reward = self.prev_distance - distance
         radius = self._env_mentor[:, 4]
@@ -350,25 +446,41 @@ class MentorEnv:
         self.prev_distance = torch.where(
             reached, torch.linalg.vector_norm(self.target - pos, dim=1), distance
         )
+        return torch.where(trunk.finite, reward, torch.zeros_like(reward)), reached
 
-        x, z = pos[:, 0], pos[:, 2]
-        up_z = 1.0 - 2.0 * (quat[:, 0] ** 2 + quat[:, 1] ** 2)
-        tilt = torch.acos(up_z.clamp(-1.0, 1.0))
-        over_gap = (x >= self._gap_start) & (x <= self._gap_start + self._gap_size)
+    def _check_termination(self, trunk: _Trunk) -> _Ending:
+        """How each episode ends in this step, if it does."""
+        task, finite = self.task, trunk.finite
         # tipping over with the trunk above the gap is the start of a fall into it
-        fell_into_gap = finite & ((z < self.task.fall_height) | (over_gap & (tilt > self.task.max_tilt)))
-        fell_over = (
-            finite & ~fell_into_gap & ((tilt > self.task.max_tilt) | ((z < self.task.min_height) & ~over_gap))
+        fell_into_gap = finite & (
+            (trunk.z < task.fall_height) | (trunk.over_gap & (trunk.tilt > task.max_tilt))
         )
-        success = finite & ~fell_into_gap & ~fell_over & (x >= COURSE_LENGTH)
+        fell_over = (
+            finite
+            & ~fell_into_gap
+            & ((trunk.tilt > task.max_tilt) | ((trunk.z < task.min_height) & ~trunk.over_gap))
+        )
+        success = finite & ~fell_into_gap & ~fell_over & (trunk.x >= COURSE_LENGTH)
         terminated = fell_into_gap | fell_over | success | ~finite
-        truncated = ~terminated & (self.episode_step >= self.max_episode_steps)
-        reward = torch.where(finite, reward, torch.zeros_like(reward))
-        self.episode_return += reward
+        return _Ending(
+            success=success,
+            fell_into_gap=fell_into_gap,
+            fell_over=fell_over,
+            nonfinite=~finite,
+            terminated=terminated,
+            truncated=~terminated & (self.episode_step >= self.max_episode_steps),
+        )
 
-        gap_start = self._gap_start
-        first_at_edge = (x >= gap_start) & torch.isnan(self._edge_speed)
-        self._edge_speed = torch.where(first_at_edge, torch.nan_to_num(qd[:, 0]), self._edge_speed)
+    def _update_episode_statistics(self, trunk: _Trunk, ending: _Ending) -> tuple[torch.Tensor, torch.Tensor]:
+        """Carry the per-episode figures (edge speed, furthest x, flight) one step on.
+
+        Returns:
+            ``(cleared, longest_flight)``, ``(E,)`` each: whether the episode has cleared the gap
+            (valid where it ends) and its longest flight so far [s].
+        """
+        x, finite = trunk.x, trunk.finite
+        first_at_edge = (x >= self._gap_start) & torch.isnan(self._edge_speed)
+        self._edge_speed = torch.where(first_at_edge, trunk.forward_velocity, self._edge_speed)
         torch.maximum(self._max_x, torch.where(finite, x, self._max_x), out=self._max_x)
         airborne = self._in_flight()
         self._landed |= ~airborne
@@ -380,33 +492,9 @@ class MentorEnv:
         self._flight_steps = torch.where(
             flying, self._flight_steps + 1.0, torch.zeros_like(self._flight_steps)
         )
-        fell = fell_into_gap | fell_over | ~finite
-        cleared = ~fell & (self._max_x >= gap_start + self._gap_size + CLEAR_MARGIN)
-        longest_flight = self._longest_flight_steps * self.dt
-
-        self._write_observations(dropped)
-        done = terminated | truncated
-        self._tally_finished(done, cleared, longest_flight)
-        info = {
-            "final_obs": torch.nan_to_num(self.obs.clone(), nan=0.0, posinf=0.0, neginf=0.0),
-            "success": success,
-            "fell_into_gap": fell_into_gap,
-            "fell_over": fell_over,
-            "nonfinite": ~finite,
-            "nonfinite_action": nonfinite_action,
-            "mentor_target_reached": reached,
-            "episode_return": self.episode_return.clone(),
-            "episode_length": self.episode_step.clone(),
-            "forward_velocity": torch.nan_to_num(qd[:, 0]),
-            "trunk_x": x.clone(),
-            "cleared_gap": cleared,
-            "edge_speed": self._edge_speed.clone(),
-            "longest_flight": longest_flight,
-        }
-        self._mask.copy_(done)
-        self._reset_masked()
-        self._write_observations(dropped, reset_only=True)
-        return self.obs, reward, terminated, truncated, info
+        fell = ending.fell_into_gap | ending.fell_over | ending.nonfinite
+        cleared = ~fell & (self._max_x >= self._gap_start + self._gap_size + CLEAR_MARGIN)
+        return cleared, self._longest_flight_steps * self.dt
 
     def _reset_masked(self) -> None:
         """Reset the envs in ``self._mask``: course layout, robot, task state."""
