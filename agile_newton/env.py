@@ -218,6 +218,8 @@ class MentorEnv:
         self._flight_steps = torch.zeros(e, device=dev)
         self._longest_flight_steps = torch.zeros(e, device=dev)
         self._landed = torch.zeros(e, dtype=torch.bool, device=dev)
+        self.gap_level = torch.zeros(e, dtype=torch.int64, device=dev)
+        """Level of each env in the ``levels`` gap curriculum (:class:`~agile_newton.task.GapLevels`)."""
         self._bin_edges = torch.tensor(GAP_SIZE_BINS[1:], device=dev)
         self._reset_episode_statistics()
         self._goal_dummy = torch.tensor(GOAL_DUMMY, device=dev)
@@ -279,6 +281,8 @@ class MentorEnv:
             "edge_count": torch.zeros(p, device=dev),
             "edge_speed_sum": torch.zeros(p, device=dev),
             "longest_flight": torch.zeros(p, device=dev),
+            "gap_size_sum": torch.zeros(p, device=dev),
+            "cleared_size_max": torch.zeros(p, device=dev),
         }
 
     def _tally_finished(
@@ -301,6 +305,10 @@ class MentorEnv:
         t["edge_count"] += reached.sum(1)
         t["edge_speed_sum"] += (reached * torch.nan_to_num(self._edge_speed).view(p, -1)).sum(1)
         t["longest_flight"] = torch.maximum(t["longest_flight"], (d * longest_flight.view(p, -1)).amax(1))
+        size = self._gap_size.view(p, -1)
+        t["gap_size_sum"] += (d * size).sum(1)
+        cleared_size = (d * cleared.view(p, -1) * size).amax(1)
+        t["cleared_size_max"] = torch.maximum(t["cleared_size_max"], cleared_size)
 
     def episode_statistics(self) -> dict[str, np.ndarray]:
         """Per-member figures of the episodes finished since the last call (then cleared).
@@ -312,7 +320,9 @@ class MentorEnv:
             ``reached_gap_rate`` (the trunk got to the near edge), ``edge_speed`` (mean forward
             trunk speed [m/s] when the trunk reached the near edge, over the episodes that did)
             and ``longest_flight`` (the longest span without foot contact that ended on the
-            ground, of any of them [s]); and ``cleared_gap_rate_by_size``,
+            ground, of any of them [s]), ``gap_size_mean`` (their mean gap size [m]) and
+            ``cleared_size_max`` (the largest gap one of them cleared [m], NaN if none did); and
+            ``cleared_gap_rate_by_size``,
             ``(P, bins)`` over :data:`GAP_SIZE_BINS`.
         """
         t = {key: value.cpu().numpy().astype(np.float64) for key, value in self._tally.items()}
@@ -333,6 +343,8 @@ class MentorEnv:
                     t["edge_count"] > 0, t["edge_speed_sum"] / np.maximum(t["edge_count"], 1.0), np.nan
                 ),
                 "longest_flight": np.where(t["episodes"] > 0, t["longest_flight"], np.nan),
+                "gap_size_mean": t["gap_size_sum"] / episodes,
+                "cleared_size_max": np.where(t["cleared_size_max"] > 0, t["cleared_size_max"], np.nan),
             }
 
     # ------------------------------------------------------------------ episode control
@@ -374,6 +386,8 @@ class MentorEnv:
         self._write_observations(dropped)
         done = ending.terminated | ending.truncated
         self._tally_finished(done, cleared, longest_flight)
+        if self.task.gap_curriculum == "levels":
+            self._move_gap_levels(done, cleared, ending.fell_into_gap)
         info = {
             "final_obs": torch.nan_to_num(self.obs.clone(), nan=0.0, posinf=0.0, neginf=0.0),
             **ending.info(),
@@ -471,6 +485,15 @@ class MentorEnv:
             truncated=~terminated & (self.episode_step >= self.max_episode_steps),
         )
 
+    def _move_gap_levels(
+        self, done: torch.Tensor, cleared: torch.Tensor, fell_into_gap: torch.Tensor
+    ) -> None:
+        """Move the gap level of every env whose episode ends (:class:`~agile_newton.task.GapLevels`);
+        one past the top level stands for "a random level", drawn at the reset."""
+        short = fell_into_gap | ~(self._max_x >= self._gap_start)
+        step = torch.where(cleared, 1, torch.where(short, -1, 0))
+        self.gap_level = torch.where(done, (self.gap_level + step).clamp(min=0), self.gap_level)
+
     def _update_episode_statistics(self, trunk: _Trunk, ending: _Ending) -> tuple[torch.Tensor, torch.Tensor]:
         """Carry the per-episode figures (edge speed, furthest x, flight) one step on.
 
@@ -506,7 +529,15 @@ class MentorEnv:
         self._new_gap_start.copy_(
             cur["gap_start_low"] + u[0] * (cur["gap_start_high"] - cur["gap_start_low"])
         )
-        self._new_gap_size.copy_(cur["gap_size_low"] + u[1] * (cur["gap_size_high"] - cur["gap_size_low"]))
+        if task.gap_curriculum == "levels":
+            levels = task.gap_levels
+            beyond_top = self.gap_level >= levels.count
+            self.gap_level = torch.where(beyond_top, (u[1] * levels.count).long(), self.gap_level)
+            self._new_gap_size.copy_(levels.size(self.gap_level.float()))
+        else:
+            self._new_gap_size.copy_(
+                cur["gap_size_low"] + u[1] * (cur["gap_size_high"] - cur["gap_size_low"])
+            )
         if task.running_start > 0.0:
             (d_lo, d_hi), (v_lo, v_hi) = task.running_start_distance, task.running_start_speed
             running = mask & (u[2] < task.running_start)

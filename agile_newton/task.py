@@ -56,6 +56,39 @@ class UniformCurriculum:
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
+class GapLevels:
+    """A gap size per env that follows the env's own success (legged_gym's terrain curriculum).
+
+    Level ``k`` is a gap of ``low + k * step`` metres, up to ``high``. After every episode the
+    env moves up a level when it cleared the gap, and down (not below 0) when it fell into the
+    gap or never reached its near edge; otherwise (a fall after the gap, or the time ran out
+    past it) it stays. An env that clears the top level is sent to a random level, so no level
+    is forgotten. Every env starts at level 0.
+    """
+
+    low: float = 0.1
+    """Gap size of level 0 [m]."""
+    high: float = 0.9
+    """Gap size of the top level [m], the task's final gap."""
+    step: float = 0.05
+    """Gap size between neighbouring levels [m]."""
+
+    def __post_init__(self):
+        if not (0.0 < self.low <= self.high and self.step > 0.0):
+            raise ValueError(f"gap levels need 0 < low <= high and step > 0, got {self}")
+
+    @property
+    def count(self) -> int:
+        """Number of levels."""
+        return int(round((self.high - self.low) / self.step)) + 1
+
+    def size(self, level):
+        """Gap size [m] of ``level`` (an int, an array or a tensor of them), capped at ``high``."""
+        size = self.low + level * self.step
+        return min(size, self.high) if isinstance(size, float) else size.clamp(max=self.high)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class MentorRanges:
     """Uniform sampling ranges of the 5 mentor parameters (stage 1 draws one mentor per member).
 
@@ -106,7 +139,14 @@ class TaskConfig:
     gap_start: UniformCurriculum = UniformCurriculum(low=2.0, high=fixed(2.0))
     """Gap start g_x [m]."""
     gap_size: UniformCurriculum = UniformCurriculum(low=0.3, high=Schedule(start=0.3, end=0.9))
-    """Gap size g_s [m]."""
+    """Gap size g_s [m] of the ``linear`` gap curriculum."""
+    gap_curriculum: Literal["linear", "levels"] = dataclasses.field(
+        default="linear", metadata={"added": True}
+    )
+    """How gap sizes are drawn: ``linear``, the paper's ``gap_size`` draw over the training
+    progress, or ``levels``, one :class:`GapLevels` level per env that follows its success."""
+    gap_levels: GapLevels = dataclasses.field(default=GapLevels(), metadata={"added": True})
+    """The levels of the ``levels`` gap curriculum."""
     dropout: Schedule = fixed(0.0)
     """Probability P_d, per env and step, that the mentor observation is replaced by dummies."""
     use_mentor: bool = True
@@ -190,13 +230,16 @@ def final_task(task: TaskConfig) -> TaskConfig:
 
     Dropout is 0 or 1 only: a stage evaluated with mentor-target observations keeps them all
     (stages 1, 2), one evaluated without them drops them all (stage 3, baseline). Every episode
-    starts at rest at x = 0 (no running start) and lasts ``episode_seconds``.
+    starts at rest at x = 0 (no running start) and lasts ``episode_seconds``. The gap is the
+    curriculum's last: the end of the linear one, or the top of the levels.
     """
+    size = task.gap_levels.high if task.gap_curriculum == "levels" else task.gap_size.high.end
     return dataclasses.replace(
         task,
         running_start=0.0,
         training_episode_seconds=None,
+        gap_curriculum="linear",
         gap_start=UniformCurriculum(low=task.gap_start.low, high=fixed(task.gap_start.high.end)),
-        gap_size=UniformCurriculum(low=task.gap_size.high.end, high=fixed(task.gap_size.high.end)),
+        gap_size=UniformCurriculum(low=size, high=fixed(size)),
         dropout=fixed(1.0 if task.dropout.end >= 0.5 else 0.0),
     )

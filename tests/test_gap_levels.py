@@ -1,0 +1,59 @@
+"""The gap curriculum of levels that follow each env's success."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from agile_newton.env import MentorEnv
+from agile_newton.task import GapLevels, final_task, make_task
+
+
+def test_levels_span_low_to_high():
+    levels = GapLevels(low=0.1, high=0.9, step=0.05)
+    assert levels.count == 17
+    assert levels.size(0) == pytest.approx(0.1) and levels.size(16) == pytest.approx(0.9)
+    assert torch.allclose(levels.size(torch.tensor([0.0, 8.0, 30.0])), torch.tensor([0.1, 0.5, 0.9]))
+    with pytest.raises(ValueError):
+        GapLevels(low=0.5, high=0.3)
+
+
+def test_the_final_task_of_levels_is_the_top_gap():
+    task = dataclasses.replace(make_task("1"), gap_curriculum="levels", gap_levels=GapLevels(high=0.8))
+    final = final_task(task)
+    assert final.gap_curriculum == "linear"
+    assert final.curriculum_at(0.0)["gap_size_low"] == final.curriculum_at(1.0)["gap_size_high"] == 0.8
+
+
+def test_an_env_moves_up_when_it_clears_down_when_it_falls_short_and_past_the_top_to_a_random_level():
+    task = dataclasses.replace(make_task("1"), gap_curriculum="levels")
+    env = MentorEnv(6, task=task, seed=0)
+    env.reset(seed=0)
+    levels = task.gap_levels
+    assert torch.equal(env.gap_level, torch.zeros(6, dtype=torch.int64))
+    assert torch.allclose(env._gap_size, torch.full((6,), levels.low))
+    top = levels.count - 1
+    env.gap_level = torch.tensor([3, 3, 3, 0, top, 5])
+    env._max_x = torch.tensor([9.0, 2.1, 1.0, 1.0, 9.0, 9.0])  # reached the gap but for envs 2 and 3
+    done = torch.tensor([True, True, True, True, True, False])
+    cleared = torch.tensor([True, False, False, False, True, True])
+    fell_into_gap = torch.tensor([False, True, False, False, False, False])
+    env._move_gap_levels(done, cleared, fell_into_gap)
+    assert env.gap_level.tolist() == [4, 2, 2, 0, top + 1, 5]
+    env._mask.copy_(done)
+    env._reset_masked()
+    assert 0 <= int(env.gap_level[4]) < levels.count
+    expected = [levels.size(float(k)) for k in env.gap_level[:5].tolist()]
+    assert torch.allclose(env._gap_size[:5], torch.tensor(expected))
+    assert float(env._gap_size[5]) == pytest.approx(levels.low)  # not done: its course stays as it was
+
+
+def test_episode_statistics_report_the_mean_gap_and_the_largest_cleared():
+    env = MentorEnv(2, task=make_task("1"), seed=0)
+    env.reset(seed=0)
+    env._gap_size.copy_(torch.tensor([0.4, 0.7]))
+    env._tally_finished(torch.tensor([True, True]), torch.tensor([True, False]), torch.zeros(2))
+    stats = env.episode_statistics()
+    assert stats["gap_size_mean"][0] == pytest.approx(0.55) and stats["cleared_size_max"][0] == pytest.approx(
+        0.4
+    )
