@@ -128,11 +128,16 @@ class PolicyCheckpoint:
             pmtg_config=self.pmtg,
         )
 
-    def trainer(self, device: torch.device | str) -> Trainer:
+    def trainer(self, device: torch.device | str, *, config: TrainerConfig | None = None) -> Trainer:
         """The policy as a one-member trainer on ``device``; act with ``act_deterministic``.
 
+        Args:
+            device: Device of the trainer.
+            config: Hyperparameters (network sizes) of the trainer to load the policy into;
+                ``None`` takes the checkpoint's own.
+
         Raises:
-            CheckpointError: The stored policy does not fit the network its config describes.
+            CheckpointError: The stored policy does not fit the network that config describes.
         """
         from agile_newton.env import MentorEnv
 
@@ -144,11 +149,12 @@ class PolicyCheckpoint:
             num_envs=1,
             device=torch.device(device),
         )
-        trainer = make_trainer(self.algo, spec, config=self.config, seed=0)
+        trainer = make_trainer(self.algo, spec, config=self.config if config is None else config, seed=0)
         try:
             trainer.load_member_state_dict(self.policy)
         except (KeyError, RuntimeError) as exc:
-            raise ckpt.CheckpointError(f"{self.path}: policy does not match its config ({exc})") from exc
+            network = "its config" if config is None else "the network of these options"
+            raise ckpt.CheckpointError(f"{self.path}: policy does not match {network} ({exc})") from exc
         return trainer
 
 
@@ -311,7 +317,8 @@ def load_checkpoint(
         CheckpointError: The file is missing, unreadable, unsafe or not a stage result (or, with
             ``member``, not a training state, or one without that member); its policy holds
             non-finite values; or it lacks the simulation and PMTG settings it was trained with
-            (``"sim"``, ``"pmtg"``), or holds ones this code cannot honour.
+            (``"sim"``, ``"pmtg"``), or holds ones this code cannot honour; or it records an
+            observation layout or action width other than this env's (:func:`check_env_layout`).
     """
     path = resolve_checkpoint(Path(source), stage=stage, name="best.pt" if member is None else "last.pt")
     data = ckpt.load(path)
@@ -346,6 +353,7 @@ def load_checkpoint(
             f"{path} does not record the simulation and PMTG settings it was trained with "
             f"(no {' or '.join(repr(k) for k in absent)}); it cannot be replayed faithfully"
         )
+    check_env_layout(data, path)
     return PolicyCheckpoint(
         path=path,
         algo=data["algo"],
@@ -360,6 +368,41 @@ def load_checkpoint(
         pmtg=config_from_dict(PMTGConfig, data["pmtg"], where=f"{path}: pmtg"),
         note=data.get("note"),
     )
+
+
+def check_env_layout(result: dict, path: Path) -> None:
+    """Refuse a stage result whose recorded observation layout or action width is not this env's.
+
+    Every stage result written since they are recorded holds ``"obs_layout"`` (name to
+    ``[start, stop]``) and ``"action_dim"`` (:func:`stage_result`); those of older versions hold
+    neither and pass.
+
+    Args:
+        result: The content of a ``best.pt``.
+        path: Its file, for the message.
+
+    Raises:
+        CheckpointError: A recorded layout or width differs from
+            :attr:`~agile_newton.env.MentorEnv.obs_layout` or ``action_dim``, or is unreadable.
+    """
+    from agile_newton.env import MentorEnv
+
+    now = {name: list(span) for name, span in MentorEnv.obs_layout.items()}
+    try:
+        saved = {str(k): [int(v) for v in span] for k, span in dict(result.get("obs_layout", now)).items()}
+        action_dim = int(result.get("action_dim", MentorEnv.action_dim))
+    except (TypeError, ValueError):
+        raise ckpt.CheckpointError(f"{path}: unreadable obs_layout or action_dim") from None
+    if saved != now:
+        differ = ", ".join(sorted(k for k in saved.keys() | now.keys() if saved.get(k) != now.get(k)))
+        raise ckpt.CheckpointError(
+            f"{path} was trained on another observation layout than this env's (differing in {differ}); "
+            "its policy cannot read these observations"
+        )
+    if action_dim != MentorEnv.action_dim:
+        raise ckpt.CheckpointError(
+            f"{path} was trained for {action_dim} actions; this env takes {MentorEnv.action_dim}"
+        )
 
 
 def _member_result(path: Path, state: dict, member: int) -> dict:

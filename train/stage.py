@@ -8,13 +8,17 @@ Example::
 
 Stage 1 draws one mentor per member and trains every member in one batched world. Stages 2
 and 3 start every member from the previous stage's best policy with the best mentor fixed.
-The baseline trains without a mentor on the final task. After training, every member is
+The baseline trains without a mentor on the final task. ``--init-from PATH`` starts every member
+of stage 1 or the baseline from the policy of another stage result (a ``best.pt`` of the same
+``--algo``, ``--sim.*`` and ``--pmtg.*``, e.g. one trained on the flat track by
+``benchmarks.top_speed``) instead of from scratch. After training, every member is
 evaluated on the end state of the stage's curriculum; the best one becomes the stage result.
 
 Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``metrics.csv``
 (per member and iteration, with the iteration's wall time and, for PPO, the update's share
 of it in seconds), ``last.pt`` (full trainer state and the options, for ``--resume``), ``best.pt``
-(the best member's policy, normaliser, mentor, config and the simulation and PMTG settings) and
+(the best member's policy, normaliser, mentor, config, the simulation and PMTG settings, and the
+observation layout and action width it was trained for: :func:`train.episode.stage_result`) and
 ``summary.json``. ``config.json``, ``last.pt`` and ``best.pt`` also record the code that wrote
 them: its git commit, whether the checkout differed from it, and a hash of the difference
 (``"code"``, :func:`train.provenance.code_revision`).
@@ -53,6 +57,7 @@ from agile_newton.pmtg import ACTION_DIM, PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import GAP_SIZE_BINS, CourseName, MentorRanges, Stage, make_task
 from train import checkpoint
+from train.episode import PolicyCheckpoint, load_checkpoint, stage_result
 from train.errors import TrainingError, exit_on_error
 from train.provenance import CODE_KEY, code_revision
 from train.search import SearchConfig, plan_exploits
@@ -148,6 +153,10 @@ class StageArgs(RunOptions):
     """Members trained at once; each gets num_envs / population envs (and in stage 1 its own mentor)."""
     iterations: int = 4
     """Training iterations (PPO: one rollout + update; ARS: one random-search step)."""
+    init_from: Path | None = None
+    """Stage 1 or baseline: start every member from the policy of this stage result (a best.pt
+    trained with the same --algo, --sim.* and --pmtg.*, e.g. on the flat track) instead of from
+    scratch; stage 1 still draws its mentors."""
 
     @property
     def stage_dir(self) -> Path:
@@ -202,6 +211,11 @@ def validate(args: StageArgs) -> None:
         )
     if args.stage == "baseline" and args.algo != "ppo":
         raise OptionError("the baseline trains with PPO (--algo ppo)")
+    if args.init_from is not None and args.stage in PREVIOUS_STAGE:
+        raise OptionError(
+            f"--init-from warm-starts stage 1 or the baseline; stage {args.stage} starts from the "
+            f"stage-{PREVIOUS_STAGE[args.stage]} result"
+        )
     check_logger(args.logger)
 
 
@@ -295,7 +309,37 @@ def _check_finite(state, path: Path) -> None:
         raise checkpoint.CheckpointError(f"{path}: non-finite parameters ({names}); refusing to use it")
 
 
-def _previous_result(args: StageArgs) -> dict | None:
+def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
+    """The stage result at ``path`` that every member starts from, checked against these options.
+
+    Raises:
+        CheckpointError: It is no usable stage result, or one for another observation layout or
+            action width (:func:`~train.episode.load_checkpoint`); it was trained with another
+            algorithm or other simulation or PMTG settings; or its policy does not fit the
+            network of these options (its input width checked first: files of older versions
+            record no observation layout).
+    """
+    from agile_newton.env import MentorEnv
+
+    source = load_checkpoint(path)
+    if source.algo != args.algo:
+        raise checkpoint.CheckpointError(f"{path} was trained with {source.algo}, not --algo {args.algo}")
+    for key in ("sim", "pmtg"):
+        if getattr(source, key) != getattr(args, key):
+            raise checkpoint.CheckpointError(
+                f"{path} was trained with other --{key} settings than these; warm-start it with its own"
+            )
+    mean = source.policy.get("normalizer", {}).get("mean") if isinstance(source.policy, dict) else None
+    width = mean.shape[-1] if hasattr(mean, "shape") else None
+    if width is not None and width != MentorEnv.obs_dim:
+        raise checkpoint.CheckpointError(
+            f"{path}: its policy reads {width} observations, this env gives {MentorEnv.obs_dim}"
+        )
+    source.trainer("cpu", config=args.trainer_config)  # raises if the networks differ
+    return source
+
+
+def _previous_result(args: StageArgs) -> PolicyCheckpoint | None:
     previous = PREVIOUS_STAGE.get(args.stage)
     if previous is None:
         return None
@@ -304,23 +348,12 @@ def _previous_result(args: StageArgs) -> dict | None:
         raise checkpoint.CheckpointError(
             f"--stage {args.stage} needs the stage-{previous} result {path}; run --stage {previous} first"
         )
-    best = checkpoint.load(path, what=f"stage-{previous} result")
-    if best.get("algo") != args.algo:
-        raise checkpoint.CheckpointError(
-            f"{path} was trained with {best.get('algo')}, not --algo {args.algo}"
-        )
-    for key in ("sim", "pmtg"):
-        if json.loads(json.dumps(best.get(key), default=str)) != _plain_args(args)[key]:
-            raise checkpoint.CheckpointError(
-                f"{path} was trained with other --{key} settings than these; warm-start it with its own"
-            )
-    _check_finite(best.get("policy"), path)
-    return best
+    return _warm_start(path, args)
 
 
-def _initial_mentors(args: StageArgs, previous: dict | None) -> np.ndarray:
+def _initial_mentors(args: StageArgs, previous: PolicyCheckpoint | None) -> np.ndarray:
     if previous is not None:
-        return np.asarray(previous["mentor"], np.float32)
+        return np.asarray(previous.mentor, np.float32)
     return args.mentor_ranges.sample(args.population, np.random.default_rng(args.seed))
 
 
@@ -396,6 +429,9 @@ def _setup(args: StageArgs) -> _StageRun:
         training_episode_seconds=args.training_episode_seconds,
     )
     previous = _previous_result(args)
+    start = previous
+    if args.init_from is not None and not args.resume:  # a resumed run starts from last.pt
+        start = _warm_start(args.init_from, args)
     last_path = out / "last.pt"
     resumed = None
     if args.resume:
@@ -446,8 +482,8 @@ def _setup(args: StageArgs) -> _StageRun:
                 ) from exc
             run.start_iteration, run.env_steps = resumed["iteration"], resumed["env_steps"]
             run.search_returns = [np.asarray(r) for r in resumed.get("search_returns", [])]
-        elif previous is not None:
-            group.call("load_member_state_dict", previous["policy"])
+        elif start is not None:
+            group.call("load_member_state_dict", start.policy)
         _truncate_log(out / "metrics.csv", run.start_iteration, METRIC_FIELDS)
         _truncate_log(out / "pbt.csv", run.start_iteration)
         out.mkdir(parents=True, exist_ok=True)
@@ -648,22 +684,20 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
             for p in range(args.population)
         ],
     )
-    checkpoint.save(
-        {
-            "algo": args.algo,
-            "stage": args.stage,
-            "course": args.course,
-            "member": best,
-            "policy": group.call_member(best, "member_state_dict"),
-            "mentor": [float(v) for v in mentors[best]],
-            "config": dataclasses.asdict(args.trainer_config),
-            "sim": dataclasses.asdict(args.sim),
-            "pmtg": dataclasses.asdict(args.pmtg),
-            "eval_return": float(eval_return[best]),
-            CODE_KEY: run.code,
-        },
-        run.out / "best.pt",
+    result = stage_result(
+        algo=args.algo,
+        stage=args.stage,
+        course=args.course,
+        member=best,
+        policy=group.call_member(best, "member_state_dict"),
+        mentor=mentors[best],
+        config=args.trainer_config,
+        sim=args.sim,
+        pmtg=args.pmtg,
+        eval_return=eval_return[best],
+        code=run.code,
     )
+    checkpoint.save(result, run.out / "best.pt")
     summary = {
         "stage": args.stage,
         "course": args.course,
