@@ -359,8 +359,9 @@ def plot_learning(stages: dict[str, StageMetrics], *, path: Path) -> Path | None
     axes[0].legend(loc="best", fontsize="small")
     for ax in axes[len(measured) :]:
         ax.axis("off")
-    for ax in axes[-2:]:
+    for ax in axes[max(0, len(measured) - 2) : len(measured)]:  # the last panel of each column
         ax.set_xlabel("env steps per member")
+        ax.xaxis.set_tick_params(labelbottom=True)
     fig.suptitle("Learner per iteration: one line per member")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
