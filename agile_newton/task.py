@@ -16,6 +16,8 @@ import numpy as np
 Stage = Literal["1", "2", "3", "baseline"]
 CourseName = Literal["gap", "hurdle"]
 """Name of a course (its scene ``scenes/<name>.usda``)."""
+GapCurriculum = Literal["linear", "levels"]
+"""How gap sizes are drawn: the paper's linear schedule, or levels that follow success."""
 
 WALKING_HEIGHT = 0.3
 """The paper's default walking height h in C_z = h + g_s M3 + M4 [m]."""
@@ -112,6 +114,20 @@ class MentorRanges:
         """Draw ``count`` mentors, shape ``(count, 5)``."""
         ranges = np.array([self.m1, self.m2, self.m3, self.m4, self.m5], dtype=np.float64)
         return rng.uniform(ranges[:, 0], ranges[:, 1], size=(count, 5)).astype(np.float32)
+
+
+LEAP_MENTOR_RANGES = MentorRanges(
+    m1=(0.3, 0.7), m2=(0.25, 0.35), m3=(0.1, 0.3), m4=(0.0, 0.1), m5=(0.1, 0.15)
+)
+"""Mentor ranges that pay only for a leap: the target lies out over the gap and above the walking
+height. While its feet stand on the near ground the trunk centre is at most about at the near
+edge (its front hips are 0.18 m ahead of it, the feet reach about 0.2 m ahead of the hips), at a
+height of about 0.27 m. Every target of these ranges is at least ``M2 + 0.3 g_s >= 0.25 m``
+beyond the near edge and ``0.03 + 0.1 g_s`` above that height, and its radius ``M5`` is at most
+0.15 m, so the trunk has to be at least 0.1 m (plus 0.3 of the gap) past the edge to collect it:
+the bonus comes only with a leap. The paper's own ranges (:class:`MentorRanges`' defaults) hold
+targets the trunk reaches at the near edge (``M1 = 0``, ``M2 < 0``), which a member collects
+and then falls in."""
 
 
 DEFAULT_MENTOR = (0.5, 0.0, 0.1, 0.0, 0.3)

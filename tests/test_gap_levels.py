@@ -57,3 +57,42 @@ def test_episode_statistics_report_the_mean_gap_and_the_largest_cleared():
     assert stats["gap_size_mean"][0] == pytest.approx(0.55) and stats["cleared_size_max"][0] == pytest.approx(
         0.4
     )
+
+
+@pytest.mark.slow
+def test_a_stage_trains_on_levels_and_keeps_the_member_that_clears(tmp_path):
+    import json
+
+    from train import stage
+
+    stage.main(
+        [
+            "--stage",
+            "1",
+            "--num-envs",
+            "4",
+            "--population",
+            "2",
+            "--iterations",
+            "1",
+            "--ppo.num-steps-per-env",
+            "4",
+            "--ppo.num-learning-epochs",
+            "1",
+            "--ppo.num-mini-batches",
+            "1",
+            "--eval-envs-per-member",
+            "1",
+            "--gap-curriculum",
+            "levels",
+            "--search.ranking",
+            "cleared",
+            "--run-dir",
+            str(tmp_path),
+        ]
+    )
+    out = tmp_path / "stage_1"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ranking"] == "cleared" and len(summary["eval_cleared_gap_rate"]) == 2
+    config = json.loads((out / "config.json").read_text())
+    assert config["args"]["gap_curriculum"] == "levels" and config["task"]["gap_levels"]["step"] == 0.05

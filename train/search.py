@@ -8,6 +8,11 @@ optimiser moments) and the mentor of one of the best ``fraction`` and perturbs t
 parameter moves by a normal step of ``mentor_noise`` times its sampling range, clipped to the
 range. The draws come from the run's seed and the iteration, so a run is repeatable and does not
 depend on the worker count.
+
+Members are ranked (:func:`rank_members`), for PBT and for the best member a stage keeps, by
+``ranking``: ``return``, the paper's rule, or ``cleared``: the rate of clearing the gap first and
+the return second, so a mentor that pays its bonus at the near edge and then falls in does not
+win on return.
 """
 
 from __future__ import annotations
@@ -20,7 +25,27 @@ import numpy as np
 from agile_newton.errors import OptionError
 from agile_newton.task import MentorRanges
 
-__all__ = ["Exploit", "SearchConfig", "plan_exploits"]
+__all__ = ["Exploit", "Ranking", "SearchConfig", "plan_exploits", "rank_members"]
+
+Ranking = Literal["return", "cleared"]
+"""How members are ranked: by return (the paper's), or by cleared rate first and return second."""
+
+
+def rank_members(returns: np.ndarray, cleared: np.ndarray | None, *, ranking: Ranking) -> np.ndarray:
+    """Member indices from worst to best.
+
+    Args:
+        returns: A return per member, ``(P,)``; NaN ranks last.
+        cleared: A cleared-gap rate per member, ``(P,)`` (NaN ranks last); needed for ``cleared``.
+        ranking: ``return`` or ``cleared`` (the rate first, the return among equal rates).
+    """
+    returns = np.nan_to_num(np.asarray(returns, dtype=np.float64), nan=-np.inf)
+    if ranking == "return":
+        return np.argsort(returns, kind="stable")
+    if cleared is None:
+        raise ValueError("ranking by cleared rate needs the cleared rates")
+    rate = np.nan_to_num(np.asarray(cleared, dtype=np.float64), nan=-np.inf)
+    return np.lexsort((returns, rate))  # the last key is the primary one
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -35,6 +60,9 @@ class SearchConfig:
     """PBT: share of the population that is replaced, and share it copies from."""
     mentor_noise: float = 0.1
     """PBT: standard deviation of a mentor parameter's step, as a fraction of its range."""
+    ranking: Ranking = dataclasses.field(default="return", metadata={"added": True})
+    """How members are ranked, for PBT and for the stage's best member: ``return`` (the paper's)
+    or ``cleared`` (the cleared-gap rate first, the return second)."""
 
     def validate(self) -> None:
         """Raise :class:`~agile_newton.errors.OptionError` for settings that cannot work, naming the
@@ -60,6 +88,7 @@ def plan_exploits(
     returns: np.ndarray,
     mentors: np.ndarray,
     *,
+    cleared: np.ndarray | None = None,
     config: SearchConfig,
     ranges: MentorRanges,
     seed: int,
@@ -71,6 +100,8 @@ def plan_exploits(
         returns: Mean training return of every member over the last interval, ``(P,)``; NaN
             (no finished episode) ranks last.
         mentors: Current mentors, ``(P, 5)``.
+        cleared: Mean cleared-gap rate of every member over the last interval, ``(P,)`` (for
+            ``config.ranking == "cleared"``).
         config: PBT settings.
         ranges: Mentor sampling ranges (the perturbation scale and bounds).
         seed: The run's seed.
@@ -83,7 +114,7 @@ def plan_exploits(
     count = int(np.floor(config.fraction * population))
     if count < 1:
         return []
-    order = np.argsort(np.nan_to_num(returns, nan=-np.inf), kind="stable")  # worst first
+    order = rank_members(returns, cleared, ranking=config.ranking)  # worst first
     worst, best = order[:count], order[::-1][:count]
     rng = np.random.default_rng((seed, iteration))
     bounds = np.array([ranges.m1, ranges.m2, ranges.m3, ranges.m4, ranges.m5], dtype=np.float64)

@@ -55,12 +55,20 @@ from agile_newton.errors import OptionError
 from agile_newton.learn import Algorithm, ARSConfig, PPOConfig, TrainerConfig
 from agile_newton.pmtg import ACTION_DIM, PMTGConfig
 from agile_newton.sim import SimConfig
-from agile_newton.task import GAP_SIZE_BINS, CourseName, MentorRanges, Stage, make_task
+from agile_newton.task import (
+    GAP_SIZE_BINS,
+    CourseName,
+    GapCurriculum,
+    GapLevels,
+    MentorRanges,
+    Stage,
+    make_task,
+)
 from train import checkpoint
 from train.episode import PolicyCheckpoint, load_checkpoint, stage_result
 from train.errors import TrainingError, exit_on_error
 from train.provenance import CODE_KEY, code_revision
-from train.search import SearchConfig, plan_exploits
+from train.search import SearchConfig, plan_exploits, rank_members
 from train.tensorboard_log import EVENT_DIR, Logger, TensorBoardLog, check_logger
 from train.worker import LEARNING_METRICS, WorkerGroup, WorkerSpec, check_ray_address
 
@@ -129,6 +137,12 @@ class RunOptions:
     training_episode_seconds: float | None = None
     """Time limit of training episodes [s]; None keeps the stage task's 4 s (the paper's rule).
     Evaluations always last 4 s."""
+    gap_curriculum: GapCurriculum = "linear"
+    """Gap sizes of training episodes: ``linear``, the paper's U(0.3, 0.3 -> 0.9 m) over the
+    iterations, or ``levels``, a level per env that moves up when it clears and down when it falls
+    short (``--gap-levels``). Evaluations take the curriculum's last gap (0.9 m)."""
+    gap_levels: GapLevels = GapLevels()
+    """Levels of ``--gap-curriculum levels``."""
     workers: int = 1
     """Worker processes the population is split over; 1 trains in this process, more start a
     local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
@@ -411,6 +425,8 @@ class _StageRun:
     env_steps: int
     search_returns: list[np.ndarray] = dataclasses.field(default_factory=list)
     """Training returns of the iterations since the last PBT step."""
+    search_cleared: list[np.ndarray] = dataclasses.field(default_factory=list)
+    """Training cleared-gap rates of the iterations since the last PBT step."""
     events: TensorBoardLog | None = None
     """The TensorBoard copy of ``metrics.csv`` (``--logger tensorboard``)."""
     code: dict = dataclasses.field(default_factory=dict)
@@ -427,6 +443,8 @@ def _setup(args: StageArgs) -> _StageRun:
         make_task(args.stage, args.course),
         running_start=args.running_start,
         training_episode_seconds=args.training_episode_seconds,
+        gap_curriculum=args.gap_curriculum,
+        gap_levels=args.gap_levels,
     )
     previous = _previous_result(args)
     start = previous
@@ -482,6 +500,7 @@ def _setup(args: StageArgs) -> _StageRun:
                 ) from exc
             run.start_iteration, run.env_steps = resumed["iteration"], resumed["env_steps"]
             run.search_returns = [np.asarray(r) for r in resumed.get("search_returns", [])]
+            run.search_cleared = [np.asarray(r) for r in resumed.get("search_cleared", [])]
         elif start is not None:
             group.call("load_member_state_dict", start.policy)
         _truncate_log(out / "metrics.csv", run.start_iteration, METRIC_FIELDS)
@@ -507,7 +526,8 @@ def _setup(args: StageArgs) -> _StageRun:
 
 def _evaluate(group: WorkerGroup) -> dict[str, np.ndarray]:
     results = group.call("evaluate")
-    return {key: group.per_member(results, key) for key in ("return_mean", "success_rate")}
+    keys = ("return_mean", "success_rate", "cleared_gap_rate")
+    return {key: group.per_member(results, key) for key in keys}
 
 
 def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarray]:
@@ -523,20 +543,31 @@ def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarra
     }
 
 
-def _search_step(args: StageArgs, run: _StageRun, iteration: int, train_return: np.ndarray) -> None:
+def _search_step(
+    args: StageArgs, run: _StageRun, iteration: int, train_return: np.ndarray, cleared: np.ndarray
+) -> None:
     """Population-based training: every ``search.interval`` iterations the worst members take the
-    policy and a perturbed mentor of the best; each exploit is a row of ``pbt.csv``."""
+    policy and a perturbed mentor of the best (ranked by ``search.ranking``); each exploit is a row
+    of ``pbt.csv``."""
     run.search_returns.append(train_return)
+    run.search_cleared.append(cleared)
     if (iteration + 1) % args.search.interval or iteration + 1 >= args.iterations:
         return
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a member that finished no episode: NaN
         returns = np.nanmean(np.stack(run.search_returns), axis=0)
-    run.search_returns = []
+        cleared_rate = np.nanmean(np.stack(run.search_cleared), axis=0) if run.search_cleared else None
+    run.search_returns, run.search_cleared = [], []
     group = run.group
     mentors = np.concatenate(group.call("mentors"))
     exploits = plan_exploits(
-        returns, mentors, config=args.search, ranges=args.mentor_ranges, seed=args.seed, iteration=iteration
+        returns,
+        mentors,
+        cleared=cleared_rate,
+        config=args.search,
+        ranges=args.mentor_ranges,
+        seed=args.seed,
+        iteration=iteration,
     )
     states = {e.source: group.call_member(e.source, "member_state_dict") for e in exploits}
     for e in exploits:
@@ -619,7 +650,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
         ]
         _log_metrics(run, rows)
         if args.search.kind == "pbt":
-            _search_step(args, run, iteration, train_return)
+            _search_step(args, run, iteration, train_return, diagnostics["cleared_gap"])
         checkpoint.save(
             {
                 "trainer": group.state_dict(),
@@ -627,6 +658,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
                 "env_steps": run.env_steps,
                 "mentors": np.concatenate(group.call("mentors")),
                 "search_returns": [r.tolist() for r in run.search_returns],
+                "search_cleared": [r.tolist() for r in run.search_cleared],
                 "args": _plain_args(args),
                 CODE_KEY: run.code,
             },
@@ -665,7 +697,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
     mentors = np.concatenate(group.call("mentors"))
     evaluation = _evaluate(group)
     eval_return = evaluation["return_mean"]
-    best = int(np.nan_to_num(eval_return, nan=-math.inf).argmax())
+    best = int(rank_members(eval_return, evaluation["cleared_gap_rate"], ranking=args.search.ranking)[-1])
     _log_metrics(
         run,
         [
@@ -712,6 +744,8 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
         "eval_return": [_float(v) for v in eval_return],
         "eval_success_rate": [_float(v) for v in evaluation["success_rate"]],
         "best_eval_return": _float(eval_return[best]),
+        "eval_cleared_gap_rate": [_float(v) for v in evaluation["cleared_gap_rate"]],
+        "ranking": args.search.ranking,
     }
     checkpoint.save_json(summary, run.out / "summary.json")
     return summary

@@ -230,7 +230,7 @@ class MemberWorker:
         worker's members) is built on the first call and reused after.
 
         Returns:
-            Per-member ``return_mean`` and ``success_rate``.
+            Per-member ``return_mean``, ``success_rate`` and ``cleared_gap_rate``.
         """
         from agile_newton.env import MentorEnv
 
@@ -250,7 +250,7 @@ class MemberWorker:
         env = self._eval_env
         env.set_mentors(self.mentors())
         result = self.trainer.evaluate(env, horizon=env.max_episode_steps, seed=spec.seed + EVAL_SEED_OFFSET)
-        return {key: result[key].cpu().numpy() for key in ("return_mean", "success_rate")}
+        return {key: result[key].cpu().numpy() for key in ("return_mean", "success_rate", "cleared_gap_rate")}
 
 
 @contextlib.contextmanager

@@ -26,12 +26,15 @@ class EpisodeOutcome:
         finished: Whether the first episode ended (terminated or truncated) within the horizon.
         success: Whether ``info["success"]`` was true at the step that ended the first episode
             (all false when the env does not report success).
+        cleared: Whether ``info["cleared_gap"]`` was true at the step that ended the first
+            episode (all false when the env does not report it).
     """
 
     returns: torch.Tensor
     lengths: torch.Tensor
     finished: torch.Tensor
     success: torch.Tensor
+    cleared: torch.Tensor
 
     def per_member(self, population: int) -> dict[str, torch.Tensor]:
         """Aggregates over each member's envs.
@@ -40,7 +43,8 @@ class EpisodeOutcome:
             population: Number of members P.
 
         Returns:
-            ``return_mean``, ``return_max``, ``length_mean`` and ``success_rate``, each ``(P,)``.
+            ``return_mean``, ``return_max``, ``length_mean``, ``success_rate`` and
+            ``cleared_gap_rate``, each ``(P,)``.
         """
         returns = self.returns.view(population, -1)
         return {
@@ -48,6 +52,7 @@ class EpisodeOutcome:
             "return_max": returns.amax(dim=1),
             "length_mean": self.lengths.view(population, -1).float().mean(dim=1),
             "success_rate": self.success.view(population, -1).float().mean(dim=1),
+            "cleared_gap_rate": self.cleared.view(population, -1).float().mean(dim=1),
         }
 
 
@@ -88,6 +93,7 @@ def run_first_episodes(
     lengths = torch.zeros(env.num_envs, dtype=torch.long, device=env.device)
     alive = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
     success = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
+    cleared = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
     for _ in range(horizon):
         if observe is not None:
             observe(obs, alive)
@@ -99,7 +105,9 @@ def run_first_episodes(
             after_step(info, alive, done)
         if "success" in info:
             success |= info["success"] & alive & done
+        if "cleared_gap" in info:
+            cleared |= info["cleared_gap"] & alive & done
         alive &= ~done
         if not bool(alive.any()):
             break
-    return EpisodeOutcome(returns=returns, lengths=lengths, finished=~alive, success=success)
+    return EpisodeOutcome(returns=returns, lengths=lengths, finished=~alive, success=success, cleared=cleared)
