@@ -15,7 +15,12 @@ the time it took; an episode that reaches 5.9 m ends there), their peak speed (t
 windows) and how they ended. Printed as a table per evaluation, and written with ``--json``::
 
     {"evaluations": [{"iteration": ..., "env_steps_per_member": ..., "mean_speed": ...,
-                      "peak_speed": ..., "fell": ..., "reached_end": ...}, ...], ...}
+                      "peak_speed": ..., "fell": ..., "reached_end": ...}, ...],
+     "train_return": [[per member] per iteration], "learning": {"kl": [[per member] ...], ...}, ...}
+
+``learning`` holds the learner's own figures per iteration and member
+(:data:`train.worker.LEARNING_METRICS`: learning rate, KL, entropy, losses, clip fraction, the
+action std of the TG and the residual part).
 
 With ``--out DIR`` the fastest member of the fastest evaluation is kept as ``DIR/best.pt``, a stage
 result of the baseline stage that ``train.eval`` and ``train.stage --init-from`` read.
@@ -37,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -47,6 +53,7 @@ import tyro
 from agile_newton.learn import PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from train.flat_track import flat_task, speeds
+from train.worker import LEARNING_METRICS
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -158,16 +165,21 @@ def run(args: Args) -> dict:
         )
 
     evaluate(0)
-    train_returns = []
+    train_returns, learning = [], {key: [] for key in LEARNING_METRICS}
     for iteration in range(1, args.iterations + 1):
         obs, metrics = trainer.train_iteration(env, obs, seed=args.seed + iteration)
         train_returns.append(metrics["return_mean"].cpu().numpy().tolist())
+        for key, values in learning.items():
+            values.append(
+                metrics[key].cpu().numpy().tolist() if key in metrics else [math.nan] * args.population
+            )
         if iteration % args.eval_every == 0 or iteration == args.iterations:
             evaluate(iteration)
     return {
         "args": json.loads(json.dumps(dataclasses.asdict(args), default=str)),
         "evaluations": evaluations,
         "train_return": train_returns,
+        "learning": learning,
         "fastest": {k: v for k, v in fastest.items() if k != "mean_speed" or np.isfinite(v)},
         "env_steps_per_member": env.total_env_steps // args.population,
         "wall_s": time.perf_counter() - start,

@@ -31,6 +31,7 @@ def test_fastest_member_is_kept_and_evaluated(tmp_path):
     )
     trained = json.loads((tmp_path / "train.json").read_text())
     assert [e["iteration"] for e in trained["evaluations"]] == [0, 1]
+    assert len(trained["learning"]["kl"]) == 1 and len(trained["learning"]["action_std_tg"][0]) == 2
     policy = load_checkpoint(out / "best.pt")
     assert policy.stage == "baseline" and policy.member in (0, 1)
     top_speed.main(["--evaluate", str(out / "best.pt"), "--eval-envs-per-member", "2", "--json", str(report)])
