@@ -112,6 +112,30 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     result = json.loads(report.read_text())
     assert result["starts"] == 3 and 0 <= result["upright"] <= 3
     assert np.isfinite(result["mean_speed"]) and len(result["fell_by_start"]) == 3
+    again = tmp_path / "again"  # a search that goes on from the program, around it
+    gait_search.main(
+        [
+            "--out",
+            str(again),
+            "--start",
+            str(out / "best.json"),
+            "--population",
+            "4",
+            "--starts",
+            "2",
+            "--generations",
+            "1",
+            "--seconds",
+            "0.3",
+            "--final-candidates",
+            "2",
+            "--init-std",
+            "0.0",
+            "--min-std",
+            "0.0",
+        ]
+    )
+    assert json.loads((again / "best.json").read_text())["pmtg"] == best["pmtg"]
 
 
 def test_evaluate_refuses_a_file_that_is_not_a_program(tmp_path):

@@ -75,6 +75,9 @@ class Args:
     leg_offsets: tuple[float, float, float, float] = (0.0, 0.0, 0.5, 0.5)
     """Phase offsets of FR, FL, RR, RL [cycles] of the searched gait (a bound;
     ``0.5 0 0 0.5`` is the TG's trot)."""
+    start: Path | None = None
+    """Centre the first generation on this program file (a ``best.json``, whose leg offsets it
+    takes) instead of on the zero program: a search that goes on from an earlier one."""
     population: int = 64
     """Programs per generation."""
     starts: int = 4
@@ -218,10 +221,13 @@ def search(args: Args) -> dict:
     args.validate()
     ckpt.check_writable(args.out)
     start = time.perf_counter()
-    pmtg = PMTGConfig(leg_offsets=args.leg_offsets)
+    start_program = None if args.start is None else load_program(args.start)
+    leg_offsets = args.leg_offsets if start_program is None else start_program.leg_offsets
+    pmtg = PMTGConfig(leg_offsets=leg_offsets)
     runner = ProgramRunner(args.population * args.starts, args, pmtg)
     rng = np.random.default_rng(args.seed)
-    mean, std = np.zeros(GAIT_DIM), np.full(GAIT_DIM, args.init_std)
+    mean = np.zeros(GAIT_DIM) if start_program is None else np.asarray(start_program.gait, dtype=np.float64)
+    std = np.full(GAIT_DIM, args.init_std)
     elite_count = max(1, round(args.elite_fraction * args.population))
     seen: list[tuple[float, np.ndarray]] = []
     rows = []
@@ -229,6 +235,8 @@ def search(args: Args) -> dict:
         programs = np.clip(mean + std * rng.standard_normal((args.population, GAIT_DIM)), -1.0, 1.0)
         if seen:
             programs[0] = max(seen, key=lambda s: s[0])[1]
+        elif start_program is not None:
+            programs[0] = mean
         result = runner.run(programs, rng, seed=args.seed + generation)
         fitness = result["score"].mean(1)
         order = np.argsort(-fitness)
@@ -258,7 +266,7 @@ def search(args: Args) -> dict:
     print(_program_table(candidates, final, pmtg), flush=True)
     best = int(np.argmax(final["score"].mean(1)))
     result = {
-        "pmtg": {"leg_offsets": list(args.leg_offsets), "gait": [float(v) for v in candidates[best]]},
+        "pmtg": {"leg_offsets": list(leg_offsets), "gait": [float(v) for v in candidates[best]]},
         "gait_layout": list(GAIT_LAYOUT),
         "final_starts": int(final["score"].shape[1]),
         "score": float(final["score"][best].mean()),
@@ -335,6 +343,7 @@ def _plain(args: Args) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: search gait programs, or evaluate one (``--evaluate``); optionally write JSON."""
     args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING
