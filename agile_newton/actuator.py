@@ -114,8 +114,9 @@ def ak80_6_step(
     config: AK80_6Config = AK80_6Config(),
     physics_dt: float = 1e-3,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One physics step of the AK80-6 model in numpy (float64): the host reference of
-    :func:`kernels.actuator.ak80_6_actuator_kernel`, the same equations (see that module).
+    """One physics step of the AK80-6 model in numpy (float64): the host reference of the kernel.
+
+    :func:`kernels.actuator.ak80_6_actuator_kernel` computes the same equations (see that module).
 
     Args:
         tau_demand: Torque demanded by the PD controller [N m], any shape.

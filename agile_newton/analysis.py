@@ -42,8 +42,11 @@ def _tensor(a: np.ndarray) -> torch.Tensor:
 
 
 def world_points(pose: np.ndarray, local: np.ndarray) -> np.ndarray:
-    """World positions of points ``local`` (..., 3) given in frames ``pose`` (..., 7: position, xyzw),
-    by :func:`agile_newton.rotation.transform_points` (broadcasting)."""
+    """World positions [m] of points ``local`` (..., 3) given in frames ``pose`` (..., 7).
+
+    A pose is a position [m], then an orientation xyzw; :func:`agile_newton.rotation.transform_points`
+    maps the points, broadcasting ``pose`` against ``local``.
+    """
     return transform_points(_tensor(pose), _tensor(local)).numpy()
 
 

@@ -414,8 +414,12 @@ class MentorEnv:
         }
 
     def _clean_action(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The actions on the env's device, NaNs as 0 and clipped to [-1, 1]; and ``(E,)`` bool,
-        whether each env's action held a NaN or an infinity."""
+        """Check the actions: moved to the env's device, NaNs set to 0, clipped to [-1, 1].
+
+        Returns:
+            ``(actions, nonfinite)``: the checked actions, and ``(E,)`` bool, whether each env's
+            action held a NaN or an infinity.
+        """
         if actions.shape != (self.num_envs, ACTION_DIM):
             raise ValueError(
                 f"actions must have shape ({self.num_envs}, {ACTION_DIM}), got {tuple(actions.shape)}"
@@ -442,8 +446,10 @@ class MentorEnv:
         )
 
     def _compute_reward(self, trunk: _Trunk) -> tuple[torch.Tensor, torch.Tensor]:
-        """The paper's reward: progress toward the target, plus the bonus where the mentor target
-        is reached (after which the target is the track end); 0 for a non-finite state.
+        """The paper's reward: progress toward the target, plus a bonus where the mentor target is reached.
+
+        Once the mentor target is reached, the target is the track end. A non-finite state is
+        rewarded 0.
 
         Returns:
             ``(reward, reached)``, ``(E,)`` each; ``reached`` marks the envs that reached their
@@ -488,8 +494,10 @@ class MentorEnv:
     def _move_gap_levels(
         self, done: torch.Tensor, cleared: torch.Tensor, fell_into_gap: torch.Tensor
     ) -> None:
-        """Move the gap level of every env whose episode ends (:class:`~agile_newton.task.GapLevels`);
-        one past the top level stands for "a random level", drawn at the reset."""
+        """Move the gap level of every env whose episode ends (:class:`~agile_newton.task.GapLevels`).
+
+        One past the top level stands for "a random level", drawn at the reset.
+        """
         short = fell_into_gap | ~(self._max_x >= self._gap_start)
         step = torch.where(cleared, 1, torch.where(short, -1, 0))
         self.gap_level = torch.where(done, (self.gap_level + step).clamp(min=0), self.gap_level)
@@ -568,8 +576,13 @@ class MentorEnv:
         )
 
     def _draw_dropout(self) -> torch.Tensor:
-        """``(E,)`` bool: whose goal vector reads :data:`GOAL_DUMMY` in this step's observations,
-        one draw per env and step (with probability the curriculum's ``dropout``)."""
+        """Draw the envs whose goal vector reads :data:`GOAL_DUMMY` in this step's observations.
+
+        One draw per env and step, true with probability the curriculum's ``dropout``.
+
+        Returns:
+            ``(E,)`` bool, true where the goal vector is dropped.
+        """
         p_drop = self.curriculum["dropout"]
         return self.streams.rand(self.num_envs // self.population).reshape(self.num_envs) < p_drop
 

@@ -145,8 +145,11 @@ def _origin(element: ET.Element) -> tuple[np.ndarray, np.ndarray]:
 
 
 def link_inertials(inertia: InertiaSource = "urdf") -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
-    """Return, per URDF link name, its mass [kg], centre of mass [m] and inertia tensor about it
-    [kg m^2], both in the link's frame, from the source ``inertia`` (:data:`InertiaSource`)."""
+    """Mass [kg], centre of mass [m] and inertia tensor about it [kg m^2] of each URDF link, by name.
+
+    The centre of mass and the inertia tensor are in the link's frame; ``inertia`` names their
+    source (:data:`InertiaSource`).
+    """
     if inertia == "pybullet":
         return pybullet_inertials()
     if inertia != "urdf":

@@ -26,8 +26,10 @@ def quat_rotate_inverse(quat: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 def transform_points(pose: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
-    """World positions of points ``local`` (``(..., 3)``) given in frames ``pose`` (``(..., 7)``:
-    position [m], then orientation xyzw)."""
+    """World positions [m] of points ``local`` (``(..., 3)``) given in frames ``pose`` (``(..., 7)``).
+
+    A pose is a position [m], then an orientation xyzw.
+    """
     return pose[..., :3] + quat_rotate(pose[..., 3:7], local)
 
 

@@ -17,6 +17,7 @@ import torch
 import agile_newton.env
 from agile_newton.contact import ContactMaterial
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT, MentorEnv
+from agile_newton.learn import runner
 from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
@@ -307,7 +308,7 @@ def test_ctrl_c_prints_a_resume_hint(tmp_path, capsys, monkeypatch, short):
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(PPO, "rollout", interrupt)
+    monkeypatch.setattr(runner, "ppo_rollout", interrupt)
     argv = [*TINY, "--run-dir", str(tmp_path)]
     expect_exit(130, stage.main, argv)
     err = capsys.readouterr().err

@@ -206,6 +206,7 @@ def format_summary(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: run the analysis episodes, print the summary, write the figures and ``summary.json``."""
     import warp as wp
 
     args = tyro.cli(AnalyzeArgs, args=argv, description=__doc__.split("\n\n")[0])

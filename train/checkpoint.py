@@ -130,8 +130,9 @@ def plain(obj: Any) -> Any:
 
 
 def save(obj: Any, path: str | Path, *, per_member: str | None = None, population: int | None = None) -> None:
-    """Save ``obj`` (as :func:`plain` data) with :func:`torch.save` atomically: a crash leaves the
-    old file or none, and at worst a ``.tmp`` file (see :func:`remove_temporaries`).
+    """Save ``obj`` (as :func:`plain` data) with :func:`torch.save` atomically.
+
+    A crash leaves the old file or none, and at worst a ``.tmp`` file (see :func:`remove_temporaries`).
 
     Args:
         obj: What to save.
@@ -181,8 +182,9 @@ def save_json(obj: Any, path: str | Path) -> None:
 
 
 def load(path: str | Path, *, what: str = "checkpoint") -> Any:
-    """Load a file written by :func:`save`, with ``torch.load(weights_only=True)``, its member
-    files (a save with ``per_member``) joined back into one entry.
+    """Load a file written by :func:`save`, with ``torch.load(weights_only=True)``.
+
+    Its member files (a save with ``per_member``) are joined back into one entry.
 
     Raises:
         CheckpointError: The file or one of its member files is missing, cannot be read (corrupt
@@ -248,9 +250,11 @@ def _load_file(path: Path, *, what: str) -> Any:
 
 
 def current_names(saved: Any) -> Any:
-    """``saved`` (a stage result, a training state or the options a run saved) with the field
-    names of older versions translated (:data:`RENAMED_FIELDS`), in its saved options (``"args"``)
-    too. The one place that knows the old names; anything but a dict is returned as it is.
+    """``saved`` with the field names of older versions translated (:data:`RENAMED_FIELDS`).
+
+    ``saved`` is a stage result, a training state or the options a run saved; the names are
+    translated in its saved options (``"args"``) too. The one place that knows the old names;
+    anything but a dict is returned as it is.
 
     Only a field holding a string is renamed: ``config.json``'s ``"task"`` is the task config, a dict.
     """

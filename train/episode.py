@@ -114,8 +114,10 @@ class PolicyCheckpoint:
     note: str | None = None
 
     def env(self, num_envs: int, *, task: TaskConfig, device: str = "cpu", seed: int = 0) -> MentorEnv:
-        """A :class:`~agile_newton.env.MentorEnv` of ``num_envs`` envs with the checkpoint's mentor,
-        simulation settings and action map."""
+        """A :class:`~agile_newton.env.MentorEnv` of ``num_envs`` envs for this checkpoint.
+
+        The env has the checkpoint's mentor, simulation settings and action map.
+        """
         from agile_newton.env import MentorEnv
 
         return MentorEnv(

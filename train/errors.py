@@ -1,5 +1,6 @@
-"""Errors the command-line tools report as one ``error:`` line and exit status 2, and the one
-place that reports them (:func:`exit_on_error`).
+"""Errors the command-line tools report as one ``error:`` line and exit status 2.
+
+:func:`exit_on_error` is the one place that reports them.
 
 Only these are reported that way: anything else (a bug, an unexpected library error) keeps its
 traceback.

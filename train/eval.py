@@ -194,6 +194,7 @@ def format_table(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: evaluate a stage result, print the table and optionally write it as JSON."""
     import warp as wp
 
     args = tyro.cli(EvalArgs, args=argv, description=__doc__.split("\n\n")[0])

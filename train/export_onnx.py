@@ -144,6 +144,7 @@ def _umask() -> int:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: export a stage result's policy to ONNX and report its difference from torch."""
     import warp as wp
 
     args = tyro.cli(OnnxArgs, args=argv, description=__doc__.split("\n\n")[0])

@@ -249,6 +249,7 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: record one episode of a stage result and write it as a USD stage."""
     import warp as wp
 
     args = tyro.cli(ExportArgs, args=argv, description=__doc__.split("\n\n")[0])

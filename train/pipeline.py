@@ -161,8 +161,7 @@ def baseline_iterations(summaries: list[dict], *, steps_per_iteration: int) -> i
 
 
 def validate_pipeline(args: PipelineArgs) -> None:
-    """Raise :class:`~agile_newton.errors.OptionError` for options that cannot work, before anything
-    is trained."""
+    """Raise :class:`~agile_newton.errors.OptionError` for options that cannot work, before any training."""
     for name, values in (("population", args.population), ("iterations", args.iterations)):
         if min(values) <= 0:
             raise OptionError(f"--{name} must be positive for every stage, got {' '.join(map(str, values))}")
@@ -226,6 +225,7 @@ def run_pipeline(args: PipelineArgs) -> dict[str, dict]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: train stages 1 to 3 (and ``--baseline``) in one run directory; print each summary."""
     args = tyro.extras.overridable_config_cli(PRESETS, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
     with exit_on_error(resume="train.pipeline", argv=argv):

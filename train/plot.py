@@ -369,8 +369,10 @@ def plot_learning(stages: dict[str, StageMetrics], *, path: Path) -> Path | None
 
 
 def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
-    """Write ``returns.png``, ``success.png`` and (where measured) ``diagnostics.png`` and
-    ``learning.png`` of a run directory.
+    """Write the learning-curve figures of a run directory.
+
+    The figures are ``returns.png``, ``success.png`` and, where measured, ``diagnostics.png`` and
+    ``learning.png``.
 
     Args:
         run_dir: Directory with ``stage_<s>/metrics.csv`` files.
@@ -406,6 +408,7 @@ class PlotArgs:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: draw the learning curves of a run directory and print the files written."""
     args = tyro.cli(PlotArgs, args=argv, description=__doc__.split("\n\n")[0])
     with exit_on_error(catch=INPUT_ERRORS):
         paths = plot_run(args.run_dir, args.out)

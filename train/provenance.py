@@ -1,5 +1,6 @@
-"""The code a run ran: the git commit of this project's checkout, whether its tracked files differ
-from that commit, and a hash of how they differ.
+"""The code a run ran: the git commit of this project's checkout, and how its tracked files differ.
+
+That is whether the tracked files differ from that commit, and a hash of how they differ.
 
 Every stage records it (:func:`code_revision`) in its ``config.json``, ``best.pt`` and ``last.pt``
 under :data:`CODE_KEY`, as rsl_rl's logger records the commit and diff of a run. The diff is that

@@ -65,8 +65,7 @@ class SearchConfig:
     or ``cleared`` (the cleared-gap rate first, the return second)."""
 
     def validate(self) -> None:
-        """Raise :class:`~agile_newton.errors.OptionError` for settings that cannot work, naming the
-        option."""
+        """Raise :class:`~agile_newton.errors.OptionError` naming the option of a setting that cannot work."""
         if self.interval < 1:
             raise OptionError(f"--search.interval must be >= 1, got {self.interval}")
         if not 0.0 < self.fraction <= 0.5:

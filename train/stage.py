@@ -174,6 +174,7 @@ class StageArgs(RunOptions):
 
     @property
     def stage_dir(self) -> Path:
+        """Directory of this stage's results: ``run_dir/stage_<stage>``."""
         return self.run_dir / f"stage_{self.stage}"
 
     @property
@@ -546,9 +547,11 @@ def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarra
 def _search_step(
     args: StageArgs, run: _StageRun, iteration: int, train_return: np.ndarray, cleared: np.ndarray
 ) -> None:
-    """Population-based training: every ``search.interval`` iterations the worst members take the
-    policy and a perturbed mentor of the best (ranked by ``search.ranking``); each exploit is a row
-    of ``pbt.csv``."""
+    """Record the iteration's figures for population-based training (PBT), and exploit when due.
+
+    Every ``search.interval`` iterations the worst members take the policy and a perturbed mentor of
+    the best (ranked by ``search.ranking``); each exploit is a row of ``pbt.csv``.
+    """
     run.search_returns.append(train_return)
     run.search_cleared.append(cleared)
     if (iteration + 1) % args.search.interval or iteration + 1 >= args.iterations:
@@ -676,8 +679,10 @@ def _train(args: StageArgs, run: _StageRun) -> None:
 
 
 def _stop_if_nonfinite(group: WorkerGroup, iteration: int, out: Path) -> None:
-    """Raise :class:`~train.errors.TrainingError` if a member's loss or state became non-finite
-    (before the iteration's metrics and ``last.pt`` are written)."""
+    """Raise :class:`~train.errors.TrainingError` if a member's loss or state became non-finite.
+
+    It is called before the iteration's metrics and ``last.pt`` are written.
+    """
     flags = group.call("nonfinite")
     loss, state = group.per_member(flags, "loss"), group.per_member(flags, "state")
     if loss.any() or state.any():
@@ -764,6 +769,7 @@ def run_stage(args: StageArgs) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Command line: train one stage for the whole population and print its summary."""
     args = tyro.cli(StageArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
     with exit_on_error(resume="train.stage", argv=argv):

@@ -1,5 +1,6 @@
-"""The TensorBoard copy of a stage's ``metrics.csv`` (``--logger tensorboard``), as rsl_rl and
-legged_gym log their runs.
+"""The TensorBoard copy of a stage's ``metrics.csv`` (``--logger tensorboard``).
+
+This is how rsl_rl and legged_gym log their runs.
 
 ``metrics.csv`` is always written. With ``--logger tensorboard`` every row of it also goes to the
 event files in ``RUN_DIR/stage_<s>/tensorboard/``: each column but ``iteration``, ``env_steps``
@@ -31,8 +32,10 @@ _ROW_KEYS = ("iteration", "env_steps", "member")
 
 
 def check_logger(logger: Logger) -> None:
-    """Raise :class:`~agile_newton.errors.OptionError` if ``logger`` cannot write here (for
-    ``"tensorboard"``: the tensorboard package is not installed)."""
+    """Raise :class:`~agile_newton.errors.OptionError` if ``logger`` cannot write here.
+
+    For ``"tensorboard"``, that is when the tensorboard package is not installed.
+    """
     if logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
         raise OptionError(
             "--logger tensorboard needs the tensorboard package: pip install 'agile-newton[tensorboard]'"

@@ -214,8 +214,11 @@ class MemberWorker:
         }
 
     def nonfinite(self) -> dict[str, np.ndarray]:
-        """Per member: whether its learner state (parameters, normaliser, optimiser) and whether
-        its last iteration's loss held a NaN or an infinity (``(member_count,)`` bool each)."""
+        """Per member, whether its learner state and its last iteration's loss held a NaN or an infinity.
+
+        The learner state is the parameters, normaliser and optimiser; each entry is
+        ``(member_count,)`` bool.
+        """
         from train.checkpoint import nonfinite_members
 
         return {
@@ -255,8 +258,11 @@ class MemberWorker:
 
 @contextlib.contextmanager
 def _keeping_sigterm_handler() -> Iterator[None]:
-    """Put back this process's SIGTERM handler after the block: ``ray.init`` installs its own, which
-    ends the process at once, where a run stops after its last finished iteration instead."""
+    """Put back this process's SIGTERM handler after the block.
+
+    ``ray.init`` installs its own, which ends the process at once, where a run stops after its last
+    finished iteration instead.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -339,8 +345,10 @@ def check_ray_address(address: str, *, timeout_s: float = RAY_CONNECT_TIMEOUT_S)
 
 
 def _local_cluster_address() -> str | None:
-    """The ``HOST:PORT`` that ``ray.init(address="auto")`` connects to, ``None`` if it finds no cluster;
-    ``"auto"`` (left to ``ray.init``) where this Ray does not tell."""
+    """The ``HOST:PORT`` that ``ray.init(address="auto")`` connects to.
+
+    ``None`` if it finds no cluster; ``"auto"`` (left to ``ray.init``) where this Ray does not tell.
+    """
     try:
         from ray._private.services import canonicalize_bootstrap_address
     except ImportError:

@@ -58,8 +58,10 @@ class ARSConfig:
     observation_clip: float = 10.0
 
     def validate(self, prefix: str = "--ars.") -> None:
-        """Raise :class:`~agile_newton.errors.OptionError`, naming the option (``prefix`` + field), for a
-        value that cannot work."""
+        """Raise :class:`~agile_newton.errors.OptionError` for a value that cannot work.
+
+        The error names the option: ``prefix`` followed by the field's name.
+        """
         check_fields(self, _ARS_RULES, prefix)
         if self.num_top_directions > self.num_directions:
             raise OptionError(
@@ -73,8 +75,10 @@ class ARSConfig:
         return 2 * self.num_directions
 
     def validate_for_env(self, *, envs_per_member: int, action_dim: int, prefix: str = "--ars.") -> None:
-        """Raise :class:`~agile_newton.errors.OptionError` unless ``envs_per_member`` is
-        :attr:`envs_per_member` (every action width fits ARS)."""
+        """Raise :class:`~agile_newton.errors.OptionError` unless ``envs_per_member`` matches.
+
+        The env must run :attr:`envs_per_member` envs per member; every action width fits ARS.
+        """
         if envs_per_member != self.envs_per_member:
             raise OptionError(
                 f"ARS needs 2 x {flag(prefix, 'num_directions')} = {self.envs_per_member} envs per member, "
@@ -234,8 +238,9 @@ class ARS:
     def train_iteration(
         self, env: VecEnv, obs: torch.Tensor | None = None, *, seed: int | None = None
     ) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
-        """The perturbed rollouts of every member, then the update
-        (:func:`~agile_newton.learn.runner.ars_iteration`).
+        """Run the perturbed rollouts of every member, then the update.
+
+        The iteration is :func:`~agile_newton.learn.runner.ars_iteration`.
 
         ``obs`` is unused and returned as given: every iteration starts from ``env.reset(seed=seed)``.
         """
@@ -246,15 +251,19 @@ class ARS:
         return torch.zeros(self.population, dtype=torch.bool, device=self.device)
 
     def inference_policy(self) -> nn.Module:
-        """The unperturbed policy of a one-member trainer as a module: raw observations
-        ``(B, obs_dim)`` to actions ``(B, action_dim)``, normalisation included."""
+        """The unperturbed policy of a one-member trainer as a module, normalisation included.
+
+        It maps raw observations ``(B, obs_dim)`` to actions ``(B, action_dim)``.
+        """
         return _InferencePolicy(self)
 
     def evaluate(
         self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None
     ) -> dict[str, torch.Tensor]:
-        """The unperturbed policies' first episode in every env, at most ``horizon`` steps (default
-        ``config.horizon``) long (:func:`~agile_newton.learn.runner.evaluate`)."""
+        """The unperturbed policies' first episode in every env (:func:`~agile_newton.learn.runner.evaluate`).
+
+        Episodes are at most ``horizon`` steps long (default ``config.horizon``).
+        """
         return evaluate(self, env, horizon=self.config.horizon if horizon is None else horizon, seed=seed)
 
     def state_dict(self) -> dict[str, Any]:

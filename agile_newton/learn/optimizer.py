@@ -1,5 +1,6 @@
-"""Per-member optimisation of population parameters: Adam with a learning rate per member, and
-gradient clipping by each member's own norm.
+"""Per-member optimisation of population parameters: Adam and gradient clipping.
+
+Adam has a learning rate per member, and gradients are clipped by each member's own norm.
 
 Every parameter has the population as its leading dimension; member ``p``'s slice ``[p]`` is
 updated from its own gradient alone.

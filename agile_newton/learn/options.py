@@ -42,8 +42,7 @@ def flag(prefix: str, name: str) -> str:
 
 
 def check_fields(config: Any, rules: Mapping[str, Rule], prefix: str) -> None:
-    """Raise :class:`~agile_newton.errors.OptionError` for the first field of ``config`` that breaks its
-    rule."""
+    """Raise :class:`~agile_newton.errors.OptionError` for the first field of ``config`` breaking its rule."""
     for name, (what, ok) in rules.items():
         value = getattr(config, name)
         if not ok(value):

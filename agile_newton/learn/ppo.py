@@ -111,8 +111,10 @@ class PPOConfig:
     value_hidden_dims: tuple[int, ...] = (512, 256)
 
     def validate(self, prefix: str = "--ppo.") -> None:
-        """Raise :class:`~agile_newton.errors.OptionError`, naming the option (``prefix`` + field), for a
-        value that cannot work."""
+        """Raise :class:`~agile_newton.errors.OptionError` for a value that cannot work.
+
+        The error names the option: ``prefix`` followed by the field's name.
+        """
         check_fields(self, _PPO_RULES, prefix)
         if self.min_learning_rate > self.max_learning_rate:
             raise OptionError(
@@ -121,9 +123,12 @@ class PPOConfig:
             )
 
     def validate_for_env(self, *, envs_per_member: int, action_dim: int, prefix: str = "--ppo.") -> None:
-        """Raise :class:`~agile_newton.errors.OptionError` if a member's rollout of
-        ``num_steps_per_env x envs_per_member`` samples cannot fill ``num_mini_batches`` minibatches,
-        or ``init_noise_std`` has neither one value nor ``action_dim``."""
+        """Raise :class:`~agile_newton.errors.OptionError` for options that do not fit the env.
+
+        That is when a member's rollout of ``num_steps_per_env x envs_per_member`` samples cannot
+        fill ``num_mini_batches`` minibatches, or ``init_noise_std`` has neither one value nor
+        ``action_dim``.
+        """
         stds = self.init_noise_std
         if isinstance(stds, tuple) and len(stds) not in (1, action_dim):
             raise OptionError(
@@ -477,16 +482,21 @@ class PPO:
         return ppo_iteration(self, env, obs)
 
     def nonfinite_loss(self) -> torch.Tensor:
-        """``(P,)`` bool: whether each member's surrogate or value loss of the last update held a
-        NaN or an infinity (all false before the first update)."""
+        """``(P,)`` bool: whether each member's surrogate or value loss of the last update was non-finite.
+
+        Non-finite is a NaN or an infinity; all false before the first update.
+        """
         last = self.last_update
         if last is None:
             return torch.zeros(self.population, dtype=torch.bool, device=self.device)
         return ~(torch.isfinite(last["surrogate_loss"]) & torch.isfinite(last["value_loss"]))
 
     def inference_policy(self) -> nn.Module:
-        """The deterministic policy (the Gaussian mean) of a one-member trainer as a module:
-        raw observations ``(B, obs_dim)`` to actions ``(B, action_dim)``, normalisation included."""
+        """The deterministic policy (the Gaussian mean) of a one-member trainer as a module.
+
+        It maps raw observations ``(B, obs_dim)`` to actions ``(B, action_dim)``, normalisation
+        included.
+        """
         return _InferencePolicy(self)
 
     def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:

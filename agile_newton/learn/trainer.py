@@ -1,5 +1,8 @@
-"""What every learner offers its callers (:class:`Trainer`), and the one place that maps an
-algorithm's name to its config and trainer classes (:func:`make_trainer`)."""
+"""What every learner offers its callers (:class:`Trainer`), and the learners by name.
+
+:func:`make_trainer` is the one place that maps an algorithm's name to its config and trainer
+classes.
+"""
 
 from __future__ import annotations
 
@@ -74,13 +77,19 @@ class Trainer(Protocol):
         ...
 
     def inference_policy(self) -> torch.nn.Module:
-        """The policy of a one-member trainer as a module, raw observations ``(B, obs_dim)`` to
-        deterministic actions ``(B, action_dim)``, normalisation included (for export)."""
+        """The policy of a one-member trainer as a module, for export.
+
+        It maps raw observations ``(B, obs_dim)`` to deterministic actions ``(B, action_dim)``,
+        normalisation included.
+        """
         ...
 
     def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
-        """Deterministic first episodes of every env; per-member ``return_mean``, ``return_max``,
-        ``length_mean`` and ``success_rate``."""
+        """Run deterministic first episodes of every env.
+
+        Returns:
+            Per-member ``return_mean``, ``return_max``, ``length_mean`` and ``success_rate``.
+        """
         ...
 
     def state_dict(self) -> dict[str, Any]:

@@ -44,8 +44,9 @@ class VecEnv(Protocol):
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class EnvSpec:
-    """The sizes of a batched environment, enough to build a trainer without the env itself
-    (e.g. to act with a saved policy); any :class:`VecEnv` has the same attributes.
+    """The sizes of a batched environment, enough to build a trainer without the env itself.
+
+    Use it, e.g., to act with a saved policy; any :class:`VecEnv` has the same attributes.
 
     Attributes:
         obs_layout: Observation layout ``name -> (start, stop)``.
