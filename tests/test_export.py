@@ -1,6 +1,7 @@
 """Exports: the time-sampled USD episode and the ONNX policy (round trip through onnxruntime)."""
 
 import dataclasses
+import json
 
 import numpy as np
 import onnx
@@ -166,6 +167,7 @@ def test_onnx_round_trip_ppo(tmp_path):
     assert np.abs(expected).max() == 1.0 and 0.1 < np.abs(expected).mean() < 1.0  # clipped and not
     props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert props["algo"] == "ppo" and '"lidar": [20, 420]' in props["obs_layout"]
+    assert json.loads(props["pmtg"])["gait"] == []  # the paper's PMTG: no gait program under the actions
 
 
 def test_onnx_round_trip_ars(tmp_path):

@@ -113,7 +113,9 @@ def export_onnx(
     onnx.helper.set_model_props(model, {
         "algo": policy.algo, "stage": policy.stage, "course": policy.course, "source": str(policy.path),
         "mentor": json.dumps([float(v) for v in policy.mentor]), "obs_layout": json.dumps(OBS_LAYOUT),
-        "action": "PMTG parameters and joint residuals in [-1, 1] (agile_newton.pmtg)",
+        "action": "PMTG parameters and joint residuals in [-1, 1] (agile_newton.pmtg), added to the "
+                  "gait program of pmtg (if any) before the TG map",
+        "pmtg": json.dumps(dataclasses.asdict(policy.pmtg)),
     })
     path.parent.mkdir(parents=True, exist_ok=True)
     # checked in a temporary file, renamed into place only if it passes: a failed export keeps the old file
