@@ -102,6 +102,7 @@ def run(tmp_path_factory):
             "stage_files_at_interrupt": stage_files_at_interrupt}
 
 
+@pytest.mark.slow
 def test_pipeline_writes_every_stage(run):
     run_dir = run["dir"]
     summaries = json.loads((run_dir / "summary.json").read_text())
@@ -119,6 +120,7 @@ def test_pipeline_writes_every_stage(run):
     assert not _leftovers(run_dir)
 
 
+@pytest.mark.slow
 def test_baseline_gets_the_stages_env_steps_per_member(run):
     summaries = json.loads((run["dir"] / "summary.json").read_text())
     per_member = sum(summaries[s]["env_steps"] / summaries[s]["population"] for s in ("1", "2", "3"))
@@ -130,6 +132,7 @@ def test_baseline_gets_the_stages_env_steps_per_member(run):
     assert pipeline.baseline_iterations(stages, steps_per_iteration=10) == 4  # rounded up
 
 
+@pytest.mark.slow
 def test_every_member_starts_from_the_previous_best(run):
     run_dir = run["dir"]
     first = run["interrupted"].first_states  # trainers of stages 1, 2, 3 in creation order
@@ -143,6 +146,7 @@ def test_every_member_starts_from_the_previous_best(run):
     assert any(not torch.equal(v[0], v[1]) for v in stage1.values() if v.dim() > 1)
 
 
+@pytest.mark.slow
 def test_resume_keeps_finished_stages_and_continues_the_interrupted_one(run):
     run_dir = run["dir"]
     assert "last.pt" in run["stage_files_at_interrupt"] and "best.pt" not in run["stage_files_at_interrupt"]
@@ -161,6 +165,7 @@ def test_resume_keeps_finished_stages_and_continues_the_interrupted_one(run):
         assert c["env_steps"][rows].tolist() == [16, 32, 32]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sigterm", [False, True], ids=["ctrl-c", "sigterm"])
 def test_stage_resume_after_interruption(tmp_path, monkeypatch, sigterm):
     monkeypatch.setattr(stage, "make_task", _short_task)
@@ -225,6 +230,7 @@ def test_pipeline_bad_input_is_one_error_line(tmp_path, capsys, options):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_pipeline_refuses_a_used_run_dir_without_resume(run, tmp_path, capsys):
     run_dir = tmp_path / "copy"
     shutil.copytree(run["dir"], run_dir)

@@ -115,6 +115,7 @@ def test_nonfinite_policy_is_refused(tmp_path, capsys, monkeypatch, tool):
     assert not (tmp_path / "policy.onnx").exists() and not (tmp_path / "e.usda").exists()
 
 
+@pytest.mark.slow
 def test_resume_from_nonfinite_checkpoint_is_refused(tmp_path, capsys, short):
     argv = [*TINY, "--iterations", "1", "--run-dir", str(tmp_path)]
     stage.main(argv)
@@ -127,6 +128,7 @@ def test_resume_from_nonfinite_checkpoint_is_refused(tmp_path, capsys, short):
     assert "non-finite" in error_line(capsys)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("what", ["parameters", "loss"])
 def test_training_stops_when_nonfinite_and_keeps_the_last_good_checkpoint(tmp_path, capsys, monkeypatch,
                                                                          short, what):
@@ -206,6 +208,7 @@ def test_unwritable_outputs_are_one_error_before_any_simulation(tmp_path, capsys
 
 
 # 5 -----------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_resume_refuses_other_options_and_may_only_extend_iterations(tmp_path, capsys, short):
     argv = [*TINY, "--run-dir", str(tmp_path)]
     stage.main([*argv, "--iterations", "2"])
@@ -289,6 +292,7 @@ def test_checkpoint_env_config_this_code_cannot_honour_is_refused(tmp_path, chan
         load_checkpoint(path)
 
 
+@pytest.mark.slow
 def test_stage_files_record_the_env_config(tmp_path, short):
     stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path), "--sim.contact-gap", "0.02"])
     out = tmp_path / "stage_1"
@@ -318,6 +322,7 @@ def test_ctrl_c_prints_a_resume_hint(tmp_path, capsys, monkeypatch, short):
     )
 
 
+@pytest.mark.slow
 def test_files_of_a_killed_save_are_cleared(tmp_path, short):
     out = tmp_path / "stage_1"
     out.mkdir()
@@ -327,6 +332,7 @@ def test_files_of_a_killed_save_are_cleared(tmp_path, short):
     assert not leftover.exists() and not list(tmp_path.rglob("*.tmp"))
 
 
+@pytest.mark.slow
 def test_a_member_of_a_running_stage_evaluates_from_its_training_state(tmp_path, capsys, short):
     stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path)])
     last = tmp_path / "stage_1" / "last.pt"
@@ -353,6 +359,7 @@ def test_a_member_of_a_running_stage_evaluates_from_its_training_state(tmp_path,
     assert re.search(rf"^commit +{re.escape(commit)}$", printed, re.M)
 
 
+@pytest.mark.slow
 def test_resume_keeps_the_columns_of_an_older_metrics_log_aligned(tmp_path, short):
     stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path)])
     log = tmp_path / "stage_1" / "metrics.csv"
@@ -376,6 +383,7 @@ def test_resume_keeps_the_columns_of_an_older_metrics_log_aligned(tmp_path, shor
     assert all(float(r["env_steps"]) > 0 for r in new_rows[2:])
 
 
+@pytest.mark.slow
 def test_resume_takes_an_option_the_run_does_not_record_only_at_its_default(tmp_path, capsys, short):
     argv = [*TINY, "--run-dir", str(tmp_path)]
     stage.main([*argv, "--iterations", "1"])

@@ -75,6 +75,7 @@ def _run(tmp_path, monkeypatch, workers: int):
     return run_dir / "stage_1"
 
 
+@pytest.mark.slow
 def test_two_workers_train_the_members_as_one_does(tmp_path, monkeypatch):
     one, two = _run(tmp_path, monkeypatch, 1), _run(tmp_path, monkeypatch, 2)
     a, b = read_metrics(one / "metrics.csv").columns, read_metrics(two / "metrics.csv").columns
@@ -94,6 +95,7 @@ def test_two_workers_train_the_members_as_one_does(tmp_path, monkeypatch):
     assert '"workers": 1' in summary_a and '"workers": 2' in (two / "summary.json").read_text()
 
 
+@pytest.mark.slow
 def test_resume_with_another_worker_count_continues_the_same_run(tmp_path, monkeypatch):
     """A checkpoint holds the whole population's state, however many workers wrote it."""
     run_dir = _run(tmp_path, monkeypatch, 2)
