@@ -92,8 +92,8 @@ def test_diagnostics_figure_from_metrics(tmp_path):
                     }
                 )
     paths = plot.plot_run(tmp_path)
-    assert [p.name for p in paths] == ["returns.png", "success.png", "diagnostics.png"]
-    assert paths[-1].read_bytes().startswith(b"\x89PNG")
+    assert [p.name for p in paths] == ["returns.png", "success.png", "diagnostics.png", "learning.png"]
+    assert all(p.read_bytes().startswith(b"\x89PNG") for p in paths)
 
 
 def test_training_episodes_may_last_longer_than_evaluations():

@@ -53,6 +53,8 @@ DIAGNOSTICS = (
     ("reached_gap", "reached the gap", (-0.05, 1.05)),
     ("edge_speed", "speed at the near edge [m/s]", None),
     ("longest_flight", "longest flight [s]", None),
+    ("gap_size_mean", "mean gap of the episodes [m]", None),
+    ("cleared_size_max", "largest gap cleared [m]", None),
 )
 """Episode diagnostics columns (read where present), their axis labels and limits."""
 LEARNING = (

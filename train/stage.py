@@ -92,13 +92,16 @@ METRIC_FIELDS = (
     "reached_gap",
     "edge_speed",
     "longest_flight",
+    "gap_size_mean",
+    "cleared_size_max",
     *LEARNING_METRICS,
 )
-"""Columns of ``metrics.csv``. From ``cleared_gap`` to ``longest_flight`` they describe the
+"""Columns of ``metrics.csv``. From ``cleared_gap`` to ``cleared_size_max`` they describe the
 training episodes that ended in the iteration (:meth:`agile_newton.env.MentorEnv.episode_statistics`):
 the rate of clearing the gap, by gap size (``cleared_<lower edge of the bin>``), of reaching the
-mentor target and of reaching the gap's near edge, the mean trunk speed there [m/s] and the
-longest flight [s]; the last ones are the learner's (:data:`~train.worker.LEARNING_METRICS`)."""
+mentor target and of reaching the gap's near edge, the mean trunk speed there [m/s], the
+longest flight [s], the mean gap size [m] and the largest gap cleared [m]; the last ones are
+the learner's (:data:`~train.worker.LEARNING_METRICS`)."""
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -541,6 +544,8 @@ def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarra
         "reached_gap": group.per_member(results, "reached_gap_rate"),
         "edge_speed": group.per_member(results, "edge_speed"),
         "longest_flight": group.per_member(results, "longest_flight"),
+        "gap_size_mean": group.per_member(results, "gap_size_mean"),
+        "cleared_size_max": group.per_member(results, "cleared_size_max"),
     }
 
 
