@@ -150,6 +150,9 @@ def test_evaluate_overrides_stage_and_course(tmp_path, device):
     assert result["stage"] == "1" and result["trained_stage"] == "3" and result["course"] == "hurdle"
     assert result["mentor_target_observed"] is True and result["gap_size"] == 0.45
     assert result["episodes"] == 1 and result["mean_length"] == 5
+    smaller = evaluate(EvalArgs(checkpoint=path, gap_size=0.5, episodes=1, num_envs=1, episode_seconds=0.05,
+                                device=device))
+    assert smaller["gap_size"] == 0.5 and smaller["stage"] == "3"
 
 
 @pytest.mark.parametrize("argv, match", [

@@ -40,6 +40,8 @@ from train.provenance import CODE_KEY, describe
 class EvalArgs(EpisodeOptions):
     """Options of an evaluation."""
 
+    gap_size: float | None = None
+    """Gap size [m] instead of the protocol's (0.9 m on the gap course): the cleared rate by gap size."""
     episodes: int = 100
     """Number of episodes (each the first episode of its own env)."""
     num_envs: int = 100
@@ -107,7 +109,7 @@ def evaluate(args: EvalArgs) -> dict:
         ckpt.check_writable(args.json.parent, what="--json directory")
     stage = args.stage or policy.stage
     course = args.course or policy.course
-    task = evaluation_task(stage, course, episode_seconds=args.episode_seconds)
+    task = evaluation_task(stage, course, gap_size=args.gap_size, episode_seconds=args.episode_seconds)
     batch = min(args.episodes, args.num_envs)
     batches = math.ceil(args.episodes / batch)
     env = policy.env(batch, task=task, device=args.device, seed=args.seed)
