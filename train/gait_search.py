@@ -295,8 +295,7 @@ def _distinct_best(seen: list[tuple[float, np.ndarray]], count: int) -> np.ndarr
             out.append(program)
         if len(out) == count:
             break
-    while len(out) < count:
-        out.append(out[len(out) % max(1, len(out))])
+    out += [out[0]] * (count - len(out))  # fewer distinct programs than asked: the best again
     return np.stack(out)
 
 
