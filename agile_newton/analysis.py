@@ -1,7 +1,7 @@
 """Analysis of a recorded episode: centre of mass, feet, flight phases, motor power, cost of transport.
 
-NumPy arrays of a recorded episode (:class:`~train.episode.EpisodeRecord`) in, NumPy arrays and
-plain numbers out. Definitions:
+NumPy arrays of a recorded episode (:class:`~agile_newton.episode_record.EpisodeRecord`) in, NumPy
+arrays and plain numbers out. Definitions:
 
 * centre of mass: the mass-weighted mean of the body CoMs, from the body poses and
   ``model.body_mass`` / ``model.body_com``;
@@ -28,7 +28,7 @@ from .robot import toe_spheres
 from .rotation import transform_points
 
 if TYPE_CHECKING:
-    from train.episode import EpisodeRecord
+    from .episode_record import EpisodeRecord
 
 GRAVITY = 9.81
 """Gravitational acceleration [m/s^2]."""
@@ -175,7 +175,9 @@ def range_once_faster(values: np.ndarray, speed: np.ndarray, threshold: float) -
 # ---------------------------------------------------------------------------------------------- one episode
 @dataclasses.dataclass(frozen=True)
 class EpisodeAnalysis:
-    """Derived quantities of one recorded episode (times as in :class:`~train.episode.EpisodeRecord`).
+    """Derived quantities of one recorded episode.
+
+    Times are those of :class:`~agile_newton.episode_record.EpisodeRecord`.
 
     Attributes:
         record: The episode.

@@ -69,6 +69,9 @@ class _Trunk(NamedTuple):
 
     finite: torch.Tensor
     """Whether the env's coordinates and velocities are finite."""
+    overflow: torch.Tensor
+    """Whether a solver buffer overflowed in the step (:attr:`~agile_newton.sim.A1Sim.overflow`):
+    the state came from physics steps with constraint rows or contacts left out."""
     pos: torch.Tensor
     """Trunk position [m]."""
     x: torch.Tensor
@@ -82,6 +85,11 @@ class _Trunk(NamedTuple):
     forward_velocity: torch.Tensor
     """Forward trunk speed [m/s]."""
 
+    @property
+    def sound(self) -> torch.Tensor:
+        """Whether the physics step is one to go on from: finite, and no buffer overflowed."""
+        return self.finite & ~self.overflow
+
 
 class _Ending(NamedTuple):
     """How each episode ends in a step, ``(E,)`` bool per field."""
@@ -90,6 +98,7 @@ class _Ending(NamedTuple):
     fell_into_gap: torch.Tensor
     fell_over: torch.Tensor
     nonfinite: torch.Tensor
+    overflow: torch.Tensor
     terminated: torch.Tensor
     truncated: torch.Tensor
 
@@ -100,6 +109,7 @@ class _Ending(NamedTuple):
             "fell_into_gap": self.fell_into_gap,
             "fell_over": self.fell_over,
             "nonfinite": self.nonfinite,
+            "overflow": self.overflow,
         }
 
 
@@ -181,6 +191,7 @@ class MentorEnv:
         self._initial_qd = wp.to_torch(self.sim.initial_qd)
         self._standing_start_x = self._initial_q[:, 0].clone()
         self._qd = wp.to_torch(self.sim.joint_qd)
+        self._overflow = wp.to_torch(self.sim.overflow)
         self._target_q = wp.to_torch(self.sim.drive.target_q)
         self._depth = wp.to_torch(self.lidar.depth)
         self._obs_wp = wp.zeros((num_envs, OBS_DIM), dtype=float, device=self.sim.device)
@@ -283,15 +294,17 @@ class MentorEnv:
             "longest_flight": torch.zeros(p, device=dev),
             "gap_size_sum": torch.zeros(p, device=dev),
             "cleared_size_max": torch.zeros(p, device=dev),
+            "overflow": torch.zeros(p, device=dev),
         }
 
     def _tally_finished(
-        self, done: torch.Tensor, cleared: torch.Tensor, longest_flight: torch.Tensor
+        self, done: torch.Tensor, cleared: torch.Tensor, longest_flight: torch.Tensor, overflow: torch.Tensor
     ) -> None:
         """Add the episodes ending in this step to their members' tallies."""
         t, p = self._tally, self.population
         d = done.view(p, -1).float()
         t["episodes"] += d.sum(1)
+        t["overflow"] += (d * overflow.view(p, -1)).sum(1)
         t["cleared"] += (d * cleared.view(p, -1)).sum(1)
         bins = torch.bucketize(self._gap_size, self._bin_edges, right=True)
         one_hot = (
@@ -321,9 +334,9 @@ class MentorEnv:
             trunk speed [m/s] when the trunk reached the near edge, over the episodes that did)
             and ``longest_flight`` (the longest span without foot contact that ended on the
             ground, of any of them [s]), ``gap_size_mean`` (their mean gap size [m]) and
-            ``cleared_size_max`` (the largest gap one of them cleared [m], NaN if none did); and
-            ``cleared_gap_rate_by_size``,
-            ``(P, bins)`` over :data:`GAP_SIZE_BINS`.
+            ``cleared_size_max`` (the largest gap one of them cleared [m], NaN if none did),
+            ``overflow_rate`` (ended by a solver buffer overflow, the step info's ``overflow``);
+            and ``cleared_gap_rate_by_size``, ``(P, bins)`` over :data:`GAP_SIZE_BINS`.
         """
         t = {key: value.cpu().numpy().astype(np.float64) for key, value in self._tally.items()}
         self._reset_episode_statistics()
@@ -345,6 +358,7 @@ class MentorEnv:
                 "longest_flight": np.where(t["episodes"] > 0, t["longest_flight"], np.nan),
                 "gap_size_mean": t["gap_size_sum"] / episodes,
                 "cleared_size_max": np.where(t["cleared_size_max"] > 0, t["cleared_size_max"], np.nan),
+                "overflow_rate": t["overflow"] / episodes,
             }
 
     # ------------------------------------------------------------------ episode control
@@ -363,7 +377,9 @@ class MentorEnv:
         Returns:
             ``(obs, reward, terminated, truncated, info)``; ``info`` holds per-env tensors:
             ``final_obs`` (the last observation before an auto-reset), ``success``, ``fell_into_gap``,
-            ``fell_over``, ``nonfinite``, ``nonfinite_action`` (NaNs acted as 0, infinities as
+            ``fell_over``, ``nonfinite``, ``overflow`` (a solver buffer overflowed in the step,
+            :attr:`~agile_newton.sim.A1Sim.overflow`: a physics fault that ends the episode as a
+            non-finite state does), ``nonfinite_action`` (NaNs acted as 0, infinities as
             +-1), ``mentor_target_reached``, ``forward_velocity`` [m/s], ``trunk_x`` [m] (before an
             auto-reset) and, valid where done, ``episode_return``, ``episode_length``,
             ``cleared_gap`` (the trunk got :data:`CLEAR_MARGIN` past the far edge, no fall),
@@ -385,7 +401,7 @@ class MentorEnv:
         cleared, longest_flight = self._update_episode_statistics(trunk, ending)
         self._write_observations(dropped)
         done = ending.terminated | ending.truncated
-        self._tally_finished(done, cleared, longest_flight)
+        self._tally_finished(done, cleared, longest_flight, ending.overflow)
         if self.task.gap_curriculum == "levels":
             self._move_gap_levels(done, cleared, ending.fell_into_gap)
         info = {
@@ -437,6 +453,7 @@ class MentorEnv:
         x = pos[:, 0]
         return _Trunk(
             finite=torch.isfinite(q).all(dim=1) & torch.isfinite(qd).all(dim=1),
+            overflow=self._overflow.clone(),
             pos=pos,
             x=x,
             z=pos[:, 2],
@@ -448,8 +465,8 @@ class MentorEnv:
     def _compute_reward(self, trunk: _Trunk) -> tuple[torch.Tensor, torch.Tensor]:
         """The paper's reward: progress toward the target, plus a bonus where the mentor target is reached.
 
-        Once the mentor target is reached, the target is the track end. A non-finite state is
-        rewarded 0.
+        Once the mentor target is reached, the target is the track end. A physics fault (a
+        non-finite state or a buffer overflow) is rewarded 0.
 
         Returns:
             ``(reward, reached)``, ``(E,)`` each; ``reached`` marks the envs that reached their
@@ -466,27 +483,32 @@ class MentorEnv:
         self.prev_distance = torch.where(
             reached, torch.linalg.vector_norm(self.target - pos, dim=1), distance
         )
-        return torch.where(trunk.finite, reward, torch.zeros_like(reward)), reached
+        return torch.where(trunk.sound, reward, torch.zeros_like(reward)), reached
 
     def _check_termination(self, trunk: _Trunk) -> _Ending:
-        """How each episode ends in this step, if it does."""
-        task, finite = self.task, trunk.finite
+        """How each episode ends in this step, if it does.
+
+        A physics fault, a non-finite state or a buffer overflow (an env may show both), ends
+        the episode and is no fall and no success.
+        """
+        task, sound = self.task, trunk.sound
         # tipping over with the trunk above the gap is the start of a fall into it
-        fell_into_gap = finite & (
+        fell_into_gap = sound & (
             (trunk.z < task.fall_height) | (trunk.over_gap & (trunk.tilt > task.max_tilt))
         )
         fell_over = (
-            finite
+            sound
             & ~fell_into_gap
             & ((trunk.tilt > task.max_tilt) | ((trunk.z < task.min_height) & ~trunk.over_gap))
         )
-        success = finite & ~fell_into_gap & ~fell_over & (trunk.x >= COURSE_LENGTH)
-        terminated = fell_into_gap | fell_over | success | ~finite
+        success = sound & ~fell_into_gap & ~fell_over & (trunk.x >= COURSE_LENGTH)
+        terminated = fell_into_gap | fell_over | success | ~sound
         return _Ending(
             success=success,
             fell_into_gap=fell_into_gap,
             fell_over=fell_over,
-            nonfinite=~finite,
+            nonfinite=~trunk.finite,
+            overflow=trunk.overflow,
             terminated=terminated,
             truncated=~terminated & (self.episode_step >= self.max_episode_steps),
         )
@@ -509,13 +531,13 @@ class MentorEnv:
             ``(cleared, longest_flight)``, ``(E,)`` each: whether the episode has cleared the gap
             (valid where it ends) and its longest flight so far [s].
         """
-        x, finite = trunk.x, trunk.finite
+        x, sound = trunk.x, trunk.sound
         first_at_edge = (x >= self._gap_start) & torch.isnan(self._edge_speed)
         self._edge_speed = torch.where(first_at_edge, trunk.forward_velocity, self._edge_speed)
-        torch.maximum(self._max_x, torch.where(finite, x, self._max_x), out=self._max_x)
+        torch.maximum(self._max_x, torch.where(sound, x, self._max_x), out=self._max_x)
         airborne = self._in_flight()
         self._landed |= ~airborne
-        flying = airborne & finite & self._landed  # the drop at the start of an episode is no flight
+        flying = airborne & sound & self._landed  # the drop at the start of an episode is no flight
         # a flight counts once it ends with a foot on the ground: a fall into the gap is no flight
         landing = ~airborne & (self._flight_steps > 0)
         landed = torch.where(landing, self._flight_steps, torch.zeros_like(self._flight_steps))
@@ -523,7 +545,7 @@ class MentorEnv:
         self._flight_steps = torch.where(
             flying, self._flight_steps + 1.0, torch.zeros_like(self._flight_steps)
         )
-        fell = ending.fell_into_gap | ending.fell_over | ending.nonfinite
+        fell = ending.fell_into_gap | ending.fell_over | ending.nonfinite | ending.overflow
         cleared = ~fell & (self._max_x >= self._gap_start + self._gap_size + CLEAR_MARGIN)
         return cleared, self._longest_flight_steps * self.dt
 

@@ -4,6 +4,12 @@ One policy step is ``action_repeat`` physics steps of ``physics_dt``; each physi
 the PD kernel, the actuator kernel (its internal substeps included) and one Newton step. The
 whole policy step is a fixed sequence of kernel launches with no host round trip, so on CUDA
 it is captured once into a CUDA graph and replayed; on the CPU it runs the launches directly.
+
+MuJoCo Warp works in buffers of fixed size: ``njmax`` constraint rows per world and
+``nconmax`` contacts per world (one contact buffer of ``nconmax x num_envs`` shared by all
+worlds). A step that needs more leaves the rest out, and that world moves with part of its
+contacts missing. Every physics step reports such overflows per world; :attr:`A1Sim.overflow`
+holds, per world, whether one happened in the last policy step.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import dataclasses
 
 import newton
 import warp as wp
+from mujoco_warp import OverflowType
 
 from .actuator import AK80_6Config, MotorDrive, PDGains
 from .contact import ContactMaterial, set_shape_material
@@ -48,15 +55,22 @@ class SimConfig:
     puts the hip motors, which sit ahead of the trunk box, on the ground first. With the 1 cm gap
     the hips' pairs cost nothing measurable; with 0.1 m, leaving them out halved the collision
     time."""
-    njmax: int = 128
+    njmax: int = 256
     """Constraint rows per world reserved in MuJoCo Warp (4 per frictional contact with the
-    pyramidal cone, plus joint limits). It sets the size of MuJoCo Warp's per-world solver arrays
-    and so its cost: at 512 envs of a running trot on the CPU, 128 rows measured 41 us per
-    env-step of the solver against 45 us with 256. 400 policy steps of random actions (falls
-    included) needed at most 72 rows in any of 256 worlds; an overflow is reported by MuJoCo
-    Warp."""
+    pyramidal cone, plus joint limits). A world that needs more loses the rest; it is flagged in
+    :attr:`A1Sim.overflow` and its episode ends (:class:`~agile_newton.env.MentorEnv`). Crashes
+    at the gap need the most: ``python -m benchmarks.constraint_rows`` (512 envs at a 0.7 m gap,
+    random constant actions and nose-down dives into the far wall, ``results/constraint_rows``)
+    measured at most ROWS_MAX rows in a world, and a run of the same crashes with 128 reserved
+    reached 156 in two of 512 worlds. 256 is 1.6x the 156. The capacity sets the size of MuJoCo
+    Warp's per-world solver arrays and so its cost: the full physics step at 1024 envs on the CPU
+    ran at RATIO_NEW the rate of 128 rows (``python -m benchmarks.throughput``). A capacity, not
+    physics: :meth:`physics`."""
     nconmax: int = 128
-    """Contacts per world reserved in MuJoCo Warp."""
+    """Contacts per world reserved in MuJoCo Warp. The worlds share one buffer of
+    ``nconmax x num_envs`` contacts, so a world may hold more than ``nconmax`` while others hold
+    fewer; when the whole buffer is full, every world is flagged (:attr:`A1Sim.overflow`). A
+    capacity, not physics: :meth:`physics`."""
     pd: PDGains = PDGains()
     """Joint PD gains."""
     actuator: AK80_6Config = AK80_6Config()
@@ -75,6 +89,50 @@ class SimConfig:
     (``python -m benchmarks.fidelity``), the median difference in 2 s distance over its trot grid
     is 16.9 % with PyBullet's inertias and 26.2 % with the URDF's; the standing height is 2.5 mm
     from PyBullet's with either."""
+
+    def physics(self) -> SimConfig:
+        """These settings with the buffer capacities (:data:`CAPACITY_FIELDS`) at their defaults.
+
+        ``njmax`` and ``nconmax`` size MuJoCo Warp's buffers; while no world overflows them
+        (:attr:`A1Sim.overflow`), a world's rows and contacts are the same with any capacity
+        and so is its motion (the same trajectory to the bit, ``tests/test_sim.py``). A result
+        trained with other capacities was trained on the same physics: compare with
+        :meth:`same_physics`, and build its envs with the current capacities.
+        """
+        defaults = SimConfig()
+        return dataclasses.replace(self, **{name: getattr(defaults, name) for name in CAPACITY_FIELDS})
+
+    def same_physics(self, other: SimConfig) -> bool:
+        """Whether ``other`` simulates the same physics: equal but for the buffer capacities."""
+        return self.physics() == other.physics()
+
+
+CAPACITY_FIELDS: tuple[str, ...] = ("njmax", "nconmax")
+"""The :class:`SimConfig` fields that size buffers and do not change the physics."""
+
+OVERFLOW_BITS = int(
+    OverflowType.NEFC
+    | OverflowType.NJMAX_NNZ
+    | OverflowType.BROADPHASE
+    | OverflowType.NARROWPHASE
+    | OverflowType.CCD
+    | OverflowType.HFIELD
+    | OverflowType.NVMAX
+    | newton.solvers.SolverMuJoCo.OverflowBits.CONTACT_PIPELINE
+    | newton.solvers.SolverMuJoCo.OverflowBits.SOLVER_NCONMAX
+)
+"""Bits of SolverMuJoCo's per-world overflow mask (``ObservableKind.OVERFLOW``) that mean a full
+buffer left constraint rows, contacts or contact candidates out: more than ``njmax`` rows
+(``NEFC``), Jacobian non-zeros, broad- or narrow-phase contacts over ``nconmax x num_envs``, CCD
+or height-field contacts, island DOFs, and Newton's own contact buffer or its hand-over to
+MuJoCo Warp. Solver iteration limits are not among them: those leave nothing out."""
+
+
+@wp.kernel
+def _collect_overflow_kernel(overflow_bits: wp.array[wp.int32], mask: int, overflow: wp.array[bool]):
+    world = wp.tid()
+    if (overflow_bits[world] & mask) != 0:
+        overflow[world] = True
 
 
 @wp.kernel
@@ -186,6 +244,11 @@ class A1Sim:
             nconmax=config.nconmax,
             kinematic_switchable_roots=False,
         )
+        self._observables = self.solver.observables({newton.solvers.SolverMuJoCo.ObservableKind.OVERFLOW})
+        self.overflow = wp.zeros(num_envs, dtype=bool, device=self.device)
+        """Per world, whether a MuJoCo Warp buffer overflowed (:data:`OVERFLOW_BITS`) in a physics
+        step since the start of the last :meth:`step`: constraint rows or contacts were left out,
+        so the world moved with part of its contacts missing. Updated on the device, no host sync."""
         self.state = self.model.state()
         self.control = self.model.control()
         newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state)
@@ -227,9 +290,24 @@ class A1Sim:
         """Advance the rigid-body dynamics by one physics step with the forces in ``joint_f``."""
         if self._collision is not None:
             self._collision.collide(self.state, self.contacts)
-        self.solver.step(self.state, self.state, self.control, self.contacts, self.config.physics_dt)
+        self.solver.step(
+            self.state,
+            self.state,
+            self.control,
+            self.contacts,
+            self.config.physics_dt,
+            observables=self._observables,
+        )
+        wp.launch(
+            _collect_overflow_kernel,
+            dim=self.num_envs,
+            inputs=[self._observables.overflow, OVERFLOW_BITS],
+            outputs=[self.overflow],
+            device=self.device,
+        )
 
     def _policy_step_launches(self) -> None:
+        self.overflow.zero_()
         for _ in range(self.config.action_repeat):
             self.physics_step()
 
@@ -251,7 +329,8 @@ class A1Sim:
         """Put the envs where ``mask`` is true back at :attr:`initial_q` and :attr:`initial_qd`.
 
         Joint coordinates and velocities, applied forces, actuator currents and PD targets of
-        those envs are reset; other envs are untouched.
+        those envs are reset; other envs are untouched. :attr:`overflow` keeps the last step's
+        flags (the next :meth:`step` clears them).
 
         Args:
             mask: Boolean array of shape ``(num_envs,)`` on the sim's device.

@@ -13,6 +13,8 @@ from typing import Literal
 
 import numpy as np
 
+from agile_newton.course import COURSE_LENGTH, GAP_SIZE, HURDLE_THICKNESS, MIN_GAP_START
+
 Stage = Literal["1", "2", "3", "baseline"]
 CourseName = Literal["gap", "hurdle"]
 """Name of a course (its scene ``scenes/<name>.usda``)."""
@@ -70,24 +72,32 @@ class GapLevels:
 
     low: float = 0.1
     """Gap size of level 0 [m]."""
-    high: float = 0.9
-    """Gap size of the top level [m], the task's final gap."""
+    high: float | None = None
+    """Gap size of the top level [m]; ``None``: the task's final gap (the end of its ``gap_size``
+    curriculum), which is what a task built by :func:`make_task` holds."""
     step: float = 0.05
     """Gap size between neighbouring levels [m]."""
 
     def __post_init__(self):
-        if not (0.0 < self.low <= self.high and self.step > 0.0):
+        high = self.low if self.high is None else self.high
+        if not (0.0 < self.low <= high and self.step > 0.0):
             raise ValueError(f"gap levels need 0 < low <= high and step > 0, got {self}")
 
     @property
     def count(self) -> int:
         """Number of levels."""
-        return int(round((self.high - self.low) / self.step)) + 1
+        return int(round((self._top - self.low) / self.step)) + 1
+
+    @property
+    def _top(self) -> float:
+        if self.high is None:
+            raise ValueError("these gap levels have no top yet: a TaskConfig sets it to its final gap")
+        return self.high
 
     def size(self, level):
         """Gap size [m] of ``level`` (an int, an array or a tensor of them), capped at ``high``."""
         size = self.low + level * self.step
-        return min(size, self.high) if isinstance(size, float) else size.clamp(max=self.high)
+        return min(size, self._top) if isinstance(size, float) else size.clamp(max=self._top)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -191,6 +201,17 @@ class TaskConfig:
     Longer training episodes let a policy that still explores with much action noise reach the
     gap (``python -m benchmarks.noise_reach``); evaluations always use ``episode_seconds``."""
 
+    def __post_init__(self):
+        check_task(self)
+        if self.gap_curriculum == "levels" and self.gap_levels.high is None:
+            levels = dataclasses.replace(self.gap_levels, high=self.final_gap_size)
+            object.__setattr__(self, "gap_levels", levels)
+
+    @property
+    def final_gap_size(self) -> float:
+        """The gap size at the end of the ``gap_size`` curriculum [m]: the task's final gap."""
+        return self.gap_size.high.end
+
     def curriculum_at(self, progress: float) -> dict[str, float]:
         """The curriculum values at ``progress``: bounds of gap start and size, and dropout."""
         gx = self.gap_start.bounds(progress)
@@ -204,17 +225,27 @@ class TaskConfig:
         }
 
 
-def make_task(stage: Stage, course: CourseName = "gap") -> TaskConfig:
+def make_task(stage: Stage, course: CourseName = "gap", *, gap_size: float | None = None) -> TaskConfig:
     """The paper's task of a stage (Algorithm 1), or the single-stage baseline.
 
     * stage 1: g_x = 2 m, g_s ~ U(0.3, 0.3 -> 0.9) (gap) or 0.45 m (hurdle), mentor observed;
     * stage 2: g_s final, g_x ~ U(2, 2 -> 3), mentor observed;
     * stage 3: g_s final, g_x ~ U(2, 3), mentor observation dropped with P_d 0 -> 1;
     * baseline: the stage-3 course without a mentor and without mentor observations.
+
+    Args:
+        stage: The stage.
+        course: ``"gap"`` or ``"hurdle"``.
+        gap_size: The final gap g_s [m] instead of the course's (:data:`~agile_newton.course.GAP_SIZE`):
+            stage 1's curriculum ends at it (from ``min(0.3, gap_size)`` on the gap course), the
+            others hold it.
+
+    Raises:
+        ValueError: The gap does not fit the course (:func:`check_task`).
     """
-    final_size = 0.9 if course == "gap" else 0.45
+    final_size = GAP_SIZE[course] if gap_size is None else float(gap_size)
     size_stage1 = (
-        UniformCurriculum(low=0.3, high=Schedule(start=0.3, end=0.9))
+        UniformCurriculum(low=min(0.3, final_size), high=Schedule(start=min(0.3, final_size), end=final_size))
         if course == "gap"
         else UniformCurriculum(low=final_size, high=fixed(final_size))
     )
@@ -239,6 +270,56 @@ def make_task(stage: Stage, course: CourseName = "gap") -> TaskConfig:
             course=course, gap_start=random_start, gap_size=final, dropout=fixed(1.0), use_mentor=False
         )
     raise ValueError(f"stage must be one of 1, 2, 3, baseline; got {stage!r}")
+
+
+def check_task(task: TaskConfig) -> None:
+    """Check that every gap a task can draw fits its course, and its other values are usable.
+
+    Every gap start the task draws is at least :data:`~agile_newton.course.MIN_GAP_START`, every
+    gap size (of the linear curriculum and of the levels) is positive, wider than the hurdle on
+    the hurdle course, and every gap ends at least :data:`CLEAR_MARGIN` before the course's end
+    (:data:`~agile_newton.course.COURSE_LENGTH`), so that clearing it can be told on the course.
+
+    Raises:
+        ValueError: The first value that fails, named with its unit.
+    """
+    def extremes(c: UniformCurriculum, name: str) -> tuple[float, float]:
+        values = (c.low, c.high.start, c.high.end)
+        if not all(np.isfinite(values)):
+            raise ValueError(f"{name} must be finite, got {c}")
+        return min(values), max(values)
+
+    starts = extremes(task.gap_start, "gap start")
+    sizes = [*extremes(task.gap_size, "gap size")]
+    if task.gap_curriculum == "levels":
+        levels = task.gap_levels
+        top = task.final_gap_size if levels.high is None else levels.high
+        if levels.low > top:
+            raise ValueError(f"gap levels start at {levels.low:g} m, above their top {top:g} m")
+        sizes += [levels.low, top]
+    if not all(np.isfinite(sizes)):
+        raise ValueError(f"gap levels must be finite, got {task.gap_levels}")
+    if starts[0] < MIN_GAP_START:
+        raise ValueError(
+            f"gap start {starts[0]:g} m: must be at least {MIN_GAP_START:g} m (the robot starts at x = 0)"
+        )
+    if min(sizes) <= 0.0:
+        raise ValueError(f"gap size {min(sizes):g} m: must be positive")
+    if task.course == "hurdle" and min(sizes) <= HURDLE_THICKNESS:
+        raise ValueError(
+            f"gap size {min(sizes):g} m: the hurdle course needs a gap wider than its "
+            f"{HURDLE_THICKNESS:g} m hurdle"
+        )
+    far = starts[1] + max(sizes)
+    if far + CLEAR_MARGIN > COURSE_LENGTH + 1e-9:
+        raise ValueError(
+            f"a gap from {starts[1]:g} m to {far:g} m leaves no room to clear it on the {COURSE_LENGTH:g} m "
+            f"course: its far edge must be at most {COURSE_LENGTH - CLEAR_MARGIN:g} m"
+        )
+    if not (0.0 <= task.dropout.start <= 1.0 and 0.0 <= task.dropout.end <= 1.0):
+        raise ValueError(f"dropout probabilities must be in [0, 1], got {task.dropout}")
+    if not task.episode_seconds > 0.0:
+        raise ValueError(f"episode_seconds must be positive, got {task.episode_seconds}")
 
 
 def final_task(task: TaskConfig) -> TaskConfig:

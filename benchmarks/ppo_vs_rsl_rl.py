@@ -90,7 +90,7 @@ def _point(env_steps: int, stats: dict) -> dict:
 
 def train_ours(args: Args, iterations: int) -> dict:
     """Train :class:`agile_newton.learn.ppo.PPO` (population 1) and evaluate it."""
-    from agile_newton.learn import PPO
+    from agile_newton.learn import PPOTrainer as PPO
 
     env = _make_env(args, _task(args), args.num_envs, args.seed)
     trainer = PPO.for_env(env, config=args.ppo, seed=args.seed)

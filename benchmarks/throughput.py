@@ -6,6 +6,10 @@ Prints one JSON object on stdout. Every figure is timed in this run:
   substeps, Newton step), timed through :meth:`agile_newton.sim.A1Sim.step`.
 * ``bare_physics_steps_per_s``: the same model stepped with the PD torque written straight
   into ``joint_f`` (no actuator model).
+* ``buffers``: the full physics step with the default MuJoCo Warp buffer capacities
+  (``SimConfig.njmax``, ``nconmax``) and with the old ones (``--old-njmax``, ``--old-nconmax``),
+  two models side by side, timed in alternating rounds; ``buffers_over_old`` is the ratio of
+  their rates.
 * ``policy_steps_per_s``: env-steps per second of :meth:`agile_newton.env.MentorEnv.step`
   with random actions (PMTG, 10 physics steps, reward, resets, observations with LiDAR).
 * ``lidar_rays_per_s`` and ``lidar_fraction``: LiDAR rays cast per second, and the LiDAR's
@@ -19,6 +23,7 @@ Usage::
 
     python -m benchmarks.throughput --num-envs 1024
     python -m benchmarks.throughput --num-envs 64 --policy-steps 5 --reference-steps 500
+    python -m benchmarks.throughput --num-envs 1024 --skip-env --skip-references  # buffers
 """
 
 from __future__ import annotations
@@ -57,6 +62,14 @@ class Args:
     """Skip the PyBullet and MuJoCo C references."""
     skip_env: bool = False
     """Skip the environment and LiDAR measurement."""
+    old_njmax: int = 128
+    """Constraint rows per world of the old buffers the defaults are compared with."""
+    old_nconmax: int = 128
+    """Contacts per world of the old buffers."""
+    buffer_rounds: int = 4
+    """Alternating timed rounds (of ``--policy-steps`` each) of the old and the default buffers."""
+    skip_buffers: bool = False
+    """Skip the comparison of the buffer capacities."""
 
 
 @wp.kernel
@@ -101,6 +114,36 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
     bare_s = _time(bare_policy_step, steps=args.policy_steps, warmup=args.warmup_steps)
     env_steps = args.num_envs * repeat * args.policy_steps
     return {"physics_steps_per_s": env_steps / full_s, "bare_physics_steps_per_s": env_steps / bare_s}
+
+
+def measure_buffers(args: Args, *, use_mujoco_contacts: bool) -> dict:
+    """Time the full physics step with the default and with the old buffer capacities [env-steps/s].
+
+    Both models are built first and stepped in alternating rounds (the order swapped every
+    round), so that a change in the machine's load falls on both.
+    """
+    from agile_newton.sim import A1Sim, SimConfig
+
+    new = SimConfig(use_mujoco_contacts=use_mujoco_contacts)
+    old = dataclasses.replace(new, njmax=args.old_njmax, nconmax=args.old_nconmax)
+    sims = {"old": A1Sim(args.num_envs, device=args.device, config=old)}
+    sims["new"] = A1Sim(args.num_envs, device=args.device, config=new)
+    spent = dict.fromkeys(sims, 0.0)
+    for sim in sims.values():
+        _time(sim.step, steps=0, warmup=args.warmup_steps)
+    for round_ in range(args.buffer_rounds):
+        for key in ("old", "new") if round_ % 2 == 0 else ("new", "old"):
+            spent[key] += _time(sims[key].step, steps=args.policy_steps, warmup=0)
+    env_steps = args.num_envs * new.action_repeat * args.policy_steps * args.buffer_rounds
+    rates = {key: env_steps / seconds for key, seconds in spent.items()}
+    config = {"old": old, "new": new}
+    return {
+        "buffers": {
+            key: {"njmax": config[key].njmax, "nconmax": config[key].nconmax, "physics_steps_per_s": rate}
+            for key, rate in rates.items()
+        },
+        "buffers_over_old": rates["new"] / rates["old"],
+    }
 
 
 def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
@@ -201,6 +244,8 @@ def run(args: Args) -> dict:
         best = max(("mujoco_contacts", "newton_contacts"), key=lambda k: result[k]["physics_steps_per_s"])
         result["contacts"] = best.removesuffix("_contacts")
         result.update(result[best])
+    if not args.skip_buffers:
+        result.update(measure_buffers(args, use_mujoco_contacts=result["contacts"] == "mujoco"))
     if not args.skip_env:
         result.update(measure_env(args, use_mujoco_contacts=result["contacts"] == "mujoco"))
     result["actuator_over_bare"] = result["physics_steps_per_s"] / result["bare_physics_steps_per_s"]

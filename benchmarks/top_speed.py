@@ -93,8 +93,8 @@ def run(args: Args) -> dict:
     from agile_newton.learn import make_trainer
     from agile_newton.sim import SimConfig
     from train import checkpoint
-    from train.episode import stage_result
     from train.provenance import code_revision
+    from train.stage_result import stage_result
 
     torch.set_num_threads(1)
     task = flat_task()
@@ -188,7 +188,7 @@ def run(args: Args) -> dict:
 
 def evaluate_file(args: Args) -> dict:
     """Run the stage result ``args.evaluate`` from rest on the flat track: its speeds."""
-    from train.episode import load_checkpoint
+    from train.stage_result import load_checkpoint
 
     torch.set_num_threads(1)
     policy = load_checkpoint(args.evaluate)

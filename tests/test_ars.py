@@ -6,8 +6,9 @@ import numpy as np
 import torch
 from toy_env import PointMassEnv
 
-from agile_newton.learn.ars import ARS, ARSConfig
+from agile_newton.learn.ars import ARSConfig
 from agile_newton.learn.first_episodes import run_first_episodes
+from agile_newton.learn.trainer import ARSTrainer as ARS
 from agile_newton.seeding import MemberStreams
 
 torch.set_num_threads(1)

@@ -10,6 +10,7 @@ import torch
 from agile_newton.env import GOAL_DUMMY, OBS_DIM, OBS_LAYOUT, MentorEnv
 from agile_newton.pmtg import PMTG, PMTGConfig
 from agile_newton.robot import STANDING_POSE, joint_limits
+from agile_newton.sim import SimConfig
 from agile_newton.task import Schedule, final_task, fixed, make_task
 
 TG_RANGES = PMTGConfig(frequency=(0.0, 4.0), amplitude=(0.0, 1.0), height=(-0.3, 0.3))
@@ -142,6 +143,45 @@ def test_only_done_envs_reset_and_nan_is_isolated(env):
     for _ in range(3):
         _, _, terminated, *_ = env.step(standing_action(env))
     assert not terminated.any() and torch.isfinite(env._q).all()
+
+
+def test_a_buffer_overflow_ends_the_episode_as_a_physics_fault():
+    # 8 constraint rows per world: a robot standing on its 4 toes needs 16
+    e = MentorEnv(2, population=2, task=make_task("1"), sim_config=SimConfig(njmax=8))
+    e._initial_q[1, 2] = 2.0  # env 1 starts 2 m up and is still in the air after 0.3 s
+    e.reset()
+    for _ in range(30):
+        _, reward, terminated, truncated, info = e.step(standing_action(e))
+        if terminated.any():
+            break
+    assert terminated.tolist() == [True, False] and not truncated.any()
+    assert info["overflow"].tolist() == [True, False]
+    for ending in ("nonfinite", "fell_into_gap", "fell_over", "success", "cleared_gap"):
+        assert not info[ending].any(), ending
+    assert reward[0] == 0.0
+    assert e.episode_step[0] == 0  # env 0 was reset
+    stats = e.episode_statistics()
+    assert stats["episodes"].tolist() == [1.0, 0.0]
+    assert stats["overflow_rate"][0] == 1.0 and np.isnan(stats["overflow_rate"][1])
+
+
+def test_a_normal_world_ends_no_episode_by_overflow(env):
+    env.reset()
+    env.episode_statistics()
+    for _ in range(20):
+        _, _, terminated, _, info = env.step(standing_action(env))
+        assert not info["overflow"].any() and not terminated.any()
+    env._q[1, 0] = 6.1  # env 1 stands past the course end: one episode of member 0 ends
+    _, _, terminated, _, info = env.step(standing_action(env))
+    assert info["success"].tolist() == [False, True, False, False] and terminated.tolist() == [
+        False,
+        True,
+        False,
+        False,
+    ]
+    assert not info["overflow"].any()
+    stats = env.episode_statistics()
+    assert stats["episodes"].tolist() == [1.0, 0.0] and stats["overflow_rate"][0] == 0.0
 
 
 def test_fall_into_gap_terminates(env):

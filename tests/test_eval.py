@@ -8,12 +8,15 @@ import pytest
 import torch
 
 from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT
+from agile_newton.episode_record import OUTCOMES
 from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from train import checkpoint
-from train.episode import OUTCOMES, EpisodeResults, evaluation_task, load_checkpoint, resolve_checkpoint
 from train.eval import EvalArgs, evaluate, main, summarize
+from train.evaluation_task import evaluation_task
+from train.record import EpisodeResults
+from train.stage_result import load_checkpoint, resolve_checkpoint
 
 SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
 

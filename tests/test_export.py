@@ -17,11 +17,13 @@ from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from train import checkpoint
-from train.episode import evaluation_task, load_checkpoint, record_episode
+from train.evaluation_task import evaluation_task
 from train.export_onnx import export_onnx
 from train.export_onnx import main as onnx_main
 from train.export_usd import main as usd_main
 from train.export_usd import write_episode_usd
+from train.record import record_episode
+from train.stage_result import load_checkpoint
 
 SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
 MENTOR = np.array([0.5, 0.0, 0.1, 0.0, 0.3], np.float32)

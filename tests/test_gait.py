@@ -9,7 +9,7 @@ import torch
 
 from agile_newton.pmtg import ACTION_DIM, GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
 from train import gait_search
-from train.episode import config_from_dict
+from train.stage_result import config_from_dict
 
 
 def _targets(config: PMTGConfig, action: torch.Tensor, steps: int = 3) -> torch.Tensor:

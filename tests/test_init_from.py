@@ -7,20 +7,17 @@ from pathlib import Path
 
 import pytest
 import torch
+from short_task import short_task
 
 from agile_newton.env import MentorEnv
 from agile_newton.learn import runner
-from agile_newton.task import make_task
 from train import checkpoint, stage
-from train.episode import load_checkpoint
+from train.stage_result import load_checkpoint
 
 TINY = ["--num-envs", "4", "--population", "2", "--iterations", "1", "--ppo.num-steps-per-env", "4",
         "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1", "--eval-envs-per-member", "1"]
 ONE_DIRECTION = ["--ars.num-directions", "1", "--ars.num-top-directions", "1"]
 
-
-def _short_task(s, course="gap"):
-    return dataclasses.replace(make_task(s, course), episode_seconds=0.05)
 
 
 def _clone(state):
@@ -34,7 +31,7 @@ def source(tmp_path_factory):
     """The best.pt of a one-iteration stage 1 (the policy trained elsewhere)."""
     run_dir = tmp_path_factory.mktemp("source")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stage, "make_task", _short_task)
+        mp.setattr(stage, "make_task", short_task)
         stage.main([*TINY, "--seed", "3", "--run-dir", str(run_dir)])
     return run_dir / "stage_1" / "best.pt"
 
@@ -42,7 +39,7 @@ def source(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("stage_name", ["1", "baseline"])
 def test_every_member_starts_from_the_source_policy(source, tmp_path, monkeypatch, stage_name):
-    monkeypatch.setattr(stage, "make_task", _short_task)
+    monkeypatch.setattr(stage, "make_task", short_task)
     first = []
     original = runner.ppo_rollout
 

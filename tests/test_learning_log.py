@@ -1,7 +1,6 @@
 """The learner's figures in metrics.csv, in learning.png and in TensorBoard event files; older
 metrics.csv files without them."""
 
-import dataclasses
 import math
 import shutil
 import sys
@@ -9,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from short_task import short_task
 
-from agile_newton.task import make_task
 from train import plot, stage
 from train.worker import LEARNING_METRICS
 
@@ -21,9 +20,6 @@ TINY = ["--num-envs", "4", "--population", "2", "--iterations", "1", "--ppo.num-
         "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1", "--eval-envs-per-member", "1"]
 
 
-def _short_task(s, course="gap"):
-    return dataclasses.replace(make_task(s, course), episode_seconds=0.05)
-
 
 @pytest.fixture(scope="module")
 def tensorboard_run(tmp_path_factory):
@@ -31,7 +27,7 @@ def tensorboard_run(tmp_path_factory):
     pytest.importorskip("tensorboard")
     run_dir = tmp_path_factory.mktemp("tensorboard_run")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stage, "make_task", _short_task)
+        mp.setattr(stage, "make_task", short_task)
         stage.main([*TINY, "--logger", "tensorboard", "--run-dir", str(run_dir)])
     return run_dir
 
@@ -108,7 +104,7 @@ def test_a_committed_run_without_the_columns_still_plots_and_resumes(tmp_path):
 
 @pytest.mark.slow
 def test_ars_writes_its_step_size_and_noise_and_nan_for_the_rest(tmp_path, monkeypatch):
-    monkeypatch.setattr(stage, "make_task", _short_task)
+    monkeypatch.setattr(stage, "make_task", short_task)
     stage.main(["--algo", "ars", "--num-envs", "4", "--population", "2", "--iterations", "1",
                 "--ars.num-directions", "1", "--ars.num-top-directions", "1", "--ars.step-size", "0.03",
                 "--ars.noise-std", "0.02", "--eval-envs-per-member", "1", "--run-dir", str(tmp_path)])

@@ -8,8 +8,9 @@ from toy_env import PointMassEnv
 
 from agile_newton.learn.first_episodes import run_first_episodes
 from agile_newton.learn.optimizer import PopulationAdam, clip_grad_norm_per_member_
-from agile_newton.learn.ppo import PPO, PPOConfig
+from agile_newton.learn.ppo import PPOConfig
 from agile_newton.learn.runner import ppo_rollout
+from agile_newton.learn.trainer import PPOTrainer as PPO
 
 torch.set_num_threads(1)
 

@@ -12,7 +12,7 @@ from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from train import eval as evaluation
 from train import export_usd
-from train.episode import load_checkpoint
+from train.stage_result import load_checkpoint
 
 RESULTS = Path(__file__).resolve().parents[1] / "results" / "gap_cpu"
 

@@ -1,12 +1,12 @@
 """Population-based mentor search: the exploit plan, and a stage-1 run that applies it."""
 
 import csv
-import dataclasses
 
 import numpy as np
 import pytest
+from short_task import short_task
 
-from agile_newton.task import MentorRanges, make_task
+from agile_newton.task import MentorRanges
 from train import checkpoint, stage
 from train.search import SearchConfig, plan_exploits
 
@@ -38,7 +38,7 @@ def test_the_worst_take_a_perturbed_mentor_of_the_best_within_the_ranges():
 
 def test_pbt_stage_copies_the_best_policy_into_the_worst_member(tmp_path, monkeypatch):
     monkeypatch.setattr(
-        stage, "make_task", lambda s, c="gap": dataclasses.replace(make_task(s, c), episode_seconds=0.05)
+        stage, "make_task", short_task
     )
     stage.main(
         [

@@ -115,3 +115,69 @@ def test_bad_gain_shape_raises():
 def test_bad_action_repeat_raises():
     with pytest.raises(ValueError, match="action_repeat"):
         A1Sim(1, device="cpu", config=SimConfig(action_repeat=0))
+
+
+def _one_landed_one_airborne(device, config: SimConfig) -> A1Sim:
+    """Two worlds: world 0 drops the 3 cm onto the ground and stands, world 1 starts 2 m up."""
+    sim = A1Sim(2, device=device, config=config)
+    q = sim.initial_q.numpy()
+    q[1, 2] = 2.0  # a 2 m drop lasts 0.6 s: in the air for the whole test
+    sim.initial_q.assign(q)
+    sim.reset_envs(wp.full(2, True, dtype=bool, device=device))
+    return sim
+
+
+def test_a_constraint_row_overflow_is_flagged_in_its_world(device):
+    # four toes on the ground are 4 contacts x 4 pyramid rows = 16 rows, over a capacity of 8
+    sim = _one_landed_one_airborne(device, SimConfig(njmax=8))
+    flags, rows = [], []
+    for _ in range(15):
+        sim.step()
+        flags.append(sim.overflow.numpy().tolist())
+        rows.append(sim.solver.mjw_data.nefc.numpy().tolist())
+    assert flags[0] == [False, False]  # both in the air at first
+    assert flags[-1] == [True, False]
+    assert rows[-1][0] > 8 and rows[-1][1] == 0
+    # the flags are the last policy step's: a world lifted off the ground is no longer flagged
+    q = sim.initial_q.numpy()
+    q[0, 2] = 2.0
+    sim.initial_q.assign(q)
+    sim.reset_envs(wp.array([True, False], dtype=bool, device=device))
+    sim.step()
+    assert sim.overflow.numpy().tolist() == [False, False]
+
+
+def test_a_standing_world_is_not_flagged(device):
+    sim = _one_landed_one_airborne(device, SimConfig())
+    for _ in range(15):
+        sim.step()
+        assert not sim.overflow.numpy().any()
+    rows = sim.solver.mjw_data.nefc.numpy()
+    assert rows[0] >= 16 and rows[0] <= sim.config.njmax  # it stands on its toes
+
+
+def test_capacities_are_no_physics():
+    assert SimConfig(njmax=128, nconmax=64).same_physics(SimConfig())
+    assert SimConfig(njmax=128).physics() == SimConfig()
+    assert not SimConfig(contact_gap=0.02).same_physics(SimConfig())
+    assert not SimConfig(njmax=128, physics_dt=2e-3).same_physics(SimConfig(physics_dt=2e-3, action_repeat=5))
+
+
+def test_capacities_do_not_change_a_trajectory():
+    """While nothing overflows, other buffer sizes give the same motion to the bit."""
+
+    def trajectory(config: SimConfig) -> np.ndarray:
+        sim = A1Sim(2, config=config)
+        target = sim.drive.target_q.numpy()
+        target[0] += np.array([0.3, -0.4, 0.5] * 4, np.float32)  # world 0 stumbles
+        sim.drive.target_q.assign(target)
+        frames = []
+        for _ in range(20):
+            sim.step()
+            assert not sim.overflow.numpy().any()
+            frames.append(sim.joint_q.numpy())
+        return np.stack(frames)
+
+    np.testing.assert_array_equal(
+        trajectory(SimConfig(njmax=128, nconmax=128)), trajectory(SimConfig(njmax=320, nconmax=64))
+    )

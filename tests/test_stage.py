@@ -4,7 +4,6 @@ Episodes are shortened to 5 policy steps (the stages' ``make_task`` is patched) 
 evaluations after each stage stay cheap; everything else runs as on the command line.
 """
 
-import dataclasses
 import json
 import os
 import shutil
@@ -13,10 +12,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from short_task import short_task
 
 from agile_newton.learn import runner
 from agile_newton.learn.ppo import PPO
-from agile_newton.task import make_task
 from train import checkpoint, pipeline, stage
 from train.plot import read_metrics
 
@@ -27,9 +26,6 @@ PIPELINE = ["smoke", "--envs-per-member", "2", "--population", "2", "2", "2", "-
             "--baseline", "--baseline-population", "2", *TINY_PPO]
 STAGE_FILES = ("config.json", "metrics.csv", "last.pt", "best.pt", "summary.json")
 
-
-def _short_task(s, course="gap"):
-    return dataclasses.replace(make_task(s, course), episode_seconds=EPISODE_S)
 
 
 def _clone(state):
@@ -87,7 +83,7 @@ def run(tmp_path_factory):
     """A pipeline run interrupted in stage 3's second iteration, then resumed to the end."""
     run_dir = tmp_path_factory.mktemp("pipeline")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stage, "make_task", _short_task)
+        mp.setattr(stage, "make_task", short_task)
         interrupted = RolloutSpy(mp, interrupt_at=4)  # rollouts: stage 1, stage 2, stage 3 (twice)
         with pytest.raises(SystemExit) as exc:  # Ctrl-C: a hint to resume, exit 130
             pipeline.main([*PIPELINE, "--run-dir", str(run_dir)])
@@ -168,7 +164,7 @@ def test_resume_keeps_finished_stages_and_continues_the_interrupted_one(run):
 @pytest.mark.slow
 @pytest.mark.parametrize("sigterm", [False, True], ids=["ctrl-c", "sigterm"])
 def test_stage_resume_after_interruption(tmp_path, monkeypatch, sigterm):
-    monkeypatch.setattr(stage, "make_task", _short_task)
+    monkeypatch.setattr(stage, "make_task", short_task)
     argv = ["--stage", "1", "--num-envs", "4", "--population", "2", "--iterations", "2", *TINY_PPO,
             "--run-dir", str(tmp_path)]
     RolloutSpy(monkeypatch, interrupt_at=2, sigterm=sigterm)

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from benchmarks import top_speed
-from train.episode import load_checkpoint
+from train.stage_result import load_checkpoint
 
 
 @pytest.mark.slow

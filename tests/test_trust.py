@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 import torch
+from short_task import short_task
 
 import agile_newton.env
 from agile_newton.contact import ContactMaterial
@@ -24,7 +25,7 @@ from agile_newton.sim import SimConfig
 from agile_newton.task import make_task
 from train import checkpoint, export_onnx, export_usd, provenance, stage
 from train import eval as evaluation
-from train.episode import load_checkpoint
+from train.stage_result import load_checkpoint
 
 SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
 TINY = ["--stage", "1", "--num-envs", "4", "--population", "2", "--ppo.num-steps-per-env", "4",
@@ -34,10 +35,7 @@ TINY = ["--stage", "1", "--num-envs", "4", "--population", "2", "--ppo.num-steps
 @pytest.fixture
 def short(monkeypatch):
     """Stage tasks with 5-step episodes."""
-    def task(s, course="gap"):
-        return dataclasses.replace(make_task(s, course), episode_seconds=0.05)
-
-    monkeypatch.setattr(stage, "make_task", task)
+    monkeypatch.setattr(stage, "make_task", short_task)
 
 
 def write_result(path, *, sim=SimConfig(), pmtg=PMTGConfig(), nan=False, **extra):

@@ -1,6 +1,5 @@
 """Per-member random streams, member-first states, and a population split over two workers."""
 
-import dataclasses
 import math
 import subprocess
 import sys
@@ -10,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from short_task import short_task
 
 from agile_newton.errors import OptionError
 from agile_newton.learn import concat_member_states, slice_member_state
 from agile_newton.seeding import MemberStreams, member_seed
-from agile_newton.task import make_task
 from train import checkpoint, stage
 from train.plot import read_metrics
 from train.worker import check_ray_address, split_members, start_local_ray
@@ -60,12 +59,9 @@ def test_member_states_concatenate_and_slice_back():
     assert joined["n"] == 5
 
 
-def _short_task(s, course="gap"):
-    return dataclasses.replace(make_task(s, course), episode_seconds=0.05)
-
 
 def _run(tmp_path, monkeypatch, workers: int):
-    monkeypatch.setattr(stage, "make_task", _short_task)
+    monkeypatch.setattr(stage, "make_task", short_task)
     run_dir = tmp_path / f"workers_{workers}"
     stage.main(
         ["--stage", "1", "--num-envs", "8", "--population", "4", "--iterations", "3",

@@ -33,20 +33,16 @@ from agile_newton.analysis import (
     analyze_episode,
     episode_summary,
 )
-from agile_newton.course import GAP_SIZE, check_gap
+from agile_newton.course import GAP_SIZE
+from agile_newton.episode_record import EpisodeRecord
 from agile_newton.feet import FOOT_CONTACT_CLEARANCE
-from agile_newton.task import CourseName
+from agile_newton.task import CourseName, TaskConfig
 from train import checkpoint as ckpt
-from train.episode import (
-    EpisodeOptions,
-    EpisodeRecord,
-    PolicyCheckpoint,
-    evaluation_task,
-    load_checkpoint,
-    record_episode,
-)
 from train.errors import INPUT_ERRORS, exit_on_error
+from train.evaluation_task import EpisodeOptions, evaluation_task
 from train.figures import plot_motors, plot_trajectories
+from train.record import record_episode
+from train.stage_result import PolicyCheckpoint, load_checkpoint
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -75,22 +71,30 @@ class AnalyzeArgs(EpisodeOptions):
     """Gap start of the episode whose motor data and cost of transport are plotted [m]."""
     hurdle: Path | None = None
     """Checkpoint or run directory of a hurdle-course policy: adds its episode over the hurdle."""
+    gap_size: float | None = None
+    """Gap size of the gap episodes [m]; default: the course's (0.9 m on the gap course)."""
     hurdle_gap_start: float = 2.5
     """Gap start of the hurdle episode [m]."""
     contact_threshold: float = FOOT_CONTACT_CLEARANCE
     """Largest gap between toe sphere and course surface that counts as contact [m] (the env's)."""
 
 
-def _episode(
-    policy: PolicyCheckpoint, course: CourseName, gap_start: float, args: AnalyzeArgs
-) -> tuple[EpisodeRecord, MentorEnv]:
-    task = evaluation_task(
+def _task(policy: PolicyCheckpoint, course: CourseName, gap_start: float, args: AnalyzeArgs) -> TaskConfig:
+    """The evaluation task of one analysed episode (raises ``ValueError`` for a gap off the course)."""
+    gap_size = args.gap_size if args.gap_size is not None and course != "hurdle" else GAP_SIZE[course]
+    return evaluation_task(
         args.stage or policy.stage,
         course,
         gap_start=gap_start,
-        gap_size=GAP_SIZE[course],
+        gap_size=gap_size,
         episode_seconds=args.episode_seconds,
     )
+
+
+def _episode(
+    policy: PolicyCheckpoint, course: CourseName, gap_start: float, args: AnalyzeArgs
+) -> tuple[EpisodeRecord, MentorEnv]:
+    task = _task(policy, course, gap_start, args)
     return record_episode(
         policy, task, device=args.device, seed=args.seed, desc=f"{course} episode, gap at {gap_start:g} m"
     )
@@ -113,11 +117,11 @@ def analyze(args: AnalyzeArgs) -> dict:
     if not any(abs(g - args.motors_gap_start) < 1e-9 for g in starts):
         starts.append(args.motors_gap_start)
     for g in starts:
-        check_gap(g, GAP_SIZE[course])
+        _task(policy, course, g, args)  # every gap checked before any episode runs
     hurdle_policy = None
     if args.hurdle is not None:
         hurdle_policy = load_checkpoint(args.hurdle, stage=args.stage)
-        check_gap(args.hurdle_gap_start, GAP_SIZE["hurdle"])
+        _task(hurdle_policy, "hurdle", args.hurdle_gap_start, args)
     args.out_dir.mkdir(parents=True, exist_ok=True)
 
     # (policy, course, gap start, shown in the trajectory figure)

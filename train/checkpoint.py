@@ -16,14 +16,16 @@ A stage's files also record the revision of the code that wrote them (:mod:`trai
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import pickle
 import re
 import secrets
+import shutil
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +51,8 @@ __all__ = [
     "remove_temporaries",
     "save",
     "save_json",
+    "write_failure",
+    "writing",
 ]
 
 _TMP_SUFFIX = ".tmp"
@@ -65,18 +69,48 @@ def _umask() -> int:
     return mask
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=_TMP_SUFFIX, dir=path.parent)
+def write_failure(path: str | Path, exc: OSError) -> OutputError:
+    """The :class:`OutputError` of a write to ``path`` that failed with ``exc``: reason, free space."""
+    path = Path(path)
+    directory = next((p for p in (path.parent, *path.parents) if p.is_dir()), None)
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # the permissions of a plainly created file, not mkstemp's 0600
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        free = f"{shutil.disk_usage(directory).free / 1e6:.1f} MB free there" if directory else "no directory"
+    except OSError:
+        free = "its free space unknown"
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return OutputError(f"cannot write {path}: {reason} ({free})")
+
+
+@contextlib.contextmanager
+def writing(path: str | Path) -> Iterator[None]:
+    """Turn an ``OSError`` of the ``with`` block, a write to ``path``, into :func:`write_failure`'s error."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise write_failure(path, exc) from exc
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write ``path`` through ``write(file)`` into a temporary file renamed into place.
+
+    Raises:
+        OutputError: The write failed (a full disk, a read-only directory, ...); nothing of it is left.
+    """
+    tmp = None
+    try:
+        with writing(path):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=_TMP_SUFFIX, dir=path.parent)
+            os.chmod(tmp, 0o666 & ~_umask())  # the permissions of a plainly created file, not mkstemp's 0600
+            with os.fdopen(fd, "wb") as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
         raise
 
@@ -141,8 +175,12 @@ def save(obj: Any, path: str | Path, *, per_member: str | None = None, populatio
             ``<stem>.<tag>.member<i>.pt`` beside ``path``, where ``path`` holds the rest of ``obj``
             and the member files' names. The member files are written first, then ``path``, then
             the member files of earlier saves are removed, so a crash at any point leaves ``path``
-            naming a complete set of one save.
+            naming a complete set of one save; a save that fails removes the files it wrote.
         population: Number of members of ``obj[per_member]`` (with ``per_member``).
+
+    Raises:
+        OutputError: A file could not be written (:func:`write_failure`); the previous save is
+            left as it was and nothing of this one remains.
     """
     path = Path(path)
     data = plain(obj)
@@ -157,13 +195,20 @@ def save(obj: Any, path: str | Path, *, per_member: str | None = None, populatio
             )
         tag = secrets.token_hex(4)
         names = [f"{path.stem}.{tag}.member{i}.pt" for i in range(population)]
-        for i, name in enumerate(names):
-            member_state = slice_member_state(data[per_member], range(i, i + 1))
-            part = {"tag": tag, "member": i, per_member: member_state}
-            _atomic_write(path.parent / name, lambda f, part=part: torch.save(part, f))
-        data = {key: value for key, value in data.items() if key != per_member}
-        data[_MEMBER_FILES] = {"key": per_member, "tag": tag, "names": names}
-    _atomic_write(path, lambda f: torch.save(data, f))
+        try:
+            for i, name in enumerate(names):
+                member_state = slice_member_state(data[per_member], range(i, i + 1))
+                part = {"tag": tag, "member": i, per_member: member_state}
+                _atomic_write(path.parent / name, lambda f, part=part: torch.save(part, f))
+            data = {key: value for key, value in data.items() if key != per_member}
+            data[_MEMBER_FILES] = {"key": per_member, "tag": tag, "names": names}
+            _atomic_write(path, lambda f: torch.save(data, f))
+        except Exception:  # an error before the main file was replaced: it names the previous set
+            for name in names:
+                (path.parent / name).unlink(missing_ok=True)
+            raise
+    else:
+        _atomic_write(path, lambda f: torch.save(data, f))
     if per_member is not None:
         for stale in _member_files(path):
             if stale.name not in names:

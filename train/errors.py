@@ -37,12 +37,34 @@ class TrainingError(UserError, RuntimeError):
     """Training cannot go on (its loss or parameters became non-finite)."""
 
 
+class RunLockedError(UserError, RuntimeError):
+    """Another process trains in the run directory (:mod:`train.run_lock`)."""
+
+
+class WorkerLostError(UserError, RuntimeError):
+    """A worker process of a run died (SIGKILL, out of memory, its machine lost)."""
+
+
+class RunStopped(UserError, RuntimeError):
+    """A run stopped part-way through no fault of its options: a save failed, or a worker was lost.
+
+    Args:
+        message: What happened and what the run kept.
+        resumable: Whether a complete save is there to resume from; :func:`exit_on_error` then
+            prints the command line that resumes the run.
+    """
+
+    def __init__(self, message: str, *, resumable: bool):
+        super().__init__(message)
+        self.resumable = resumable
+
+
 def resume_hint(module: str, argv: list[str] | None) -> str:
     """The command line that resumes an interrupted run of ``python -m <module> <argv>``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--resume" not in argv:
         argv.append("--resume")
-    return f"interrupted; resume with: python -m {module} {shlex.join(argv)}"
+    return f"resume with: python -m {module} {shlex.join(argv)}"
 
 
 def close_progress_bars() -> None:
@@ -61,7 +83,9 @@ def exit_on_error(
     """Report what the ``with`` block raises the way every command-line tool does.
 
     Args:
-        catch: Errors reported as one ``error: <message>`` line on stderr, exit status 2.
+        catch: Errors reported as one ``error: <message>`` line on stderr, exit status 2; a
+            resumable :class:`RunStopped` of a tool with ``resume`` is followed by the line that
+            resumes it.
         resume: Module of a tool that can resume an interrupted run (``"train.stage"``): Ctrl-C,
             or a SIGTERM (``kill``, a job scheduler; a process started in the background of a
             script ignores Ctrl-C's SIGINT), then prints the command line that resumes it
@@ -80,12 +104,14 @@ def exit_on_error(
     except catch as exc:
         close_progress_bars()
         print(f"error: {exc}", file=sys.stderr)
+        if resume is not None and isinstance(exc, RunStopped) and exc.resumable:
+            print(resume_hint(resume, argv), file=sys.stderr)
         raise SystemExit(2) from None
     except KeyboardInterrupt:
         if resume is None:
             raise
         close_progress_bars()
-        print(resume_hint(resume, argv), file=sys.stderr)
+        print(f"interrupted; {resume_hint(resume, argv)}", file=sys.stderr)
         raise SystemExit(130) from None
     finally:
         if previous is not None:

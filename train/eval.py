@@ -6,7 +6,7 @@ Example::
     python -m train.eval --checkpoint runs/gap/stage_1/best.pt --episodes 200 --json eval.json
     python -m train.eval --checkpoint runs/gap --stage 2 --course hurdle
 
-Protocol (the end state of the stage's curriculum, :func:`~train.episode.evaluation_task`):
+Protocol (the end state of the stage's curriculum, :func:`~train.evaluation_task.evaluation_task`):
 stage 1 has the gap at 2 m with mentor-target observations, stage 2 a gap start ~ U(2, 3) m with
 mentor-target observations, stage 3 and the baseline a gap start ~ U(2, 3) m without them. Every
 episode is the first episode of its own env; episodes run as parallel envs of one batched world,
@@ -22,18 +22,14 @@ from pathlib import Path
 import numpy as np
 import tyro
 
+from agile_newton.episode_record import OUTCOMES
 from agile_newton.task import CLEAR_MARGIN
 from train import checkpoint as ckpt
-from train.episode import (
-    OUTCOMES,
-    EpisodeOptions,
-    EpisodeResults,
-    evaluation_task,
-    load_checkpoint,
-    run_episodes,
-)
 from train.errors import INPUT_ERRORS, OutputError, exit_on_error
+from train.evaluation_task import EpisodeOptions, evaluation_task
 from train.provenance import CODE_KEY, describe
+from train.record import EpisodeResults, run_episodes
+from train.stage_result import load_checkpoint
 
 
 @dataclasses.dataclass(kw_only=True)

@@ -28,8 +28,8 @@ import tyro
 
 from agile_newton.learn import Trainer
 from agile_newton.task import Stage
-from train.episode import PolicyCheckpoint, load_checkpoint
 from train.errors import INPUT_ERRORS, exit_on_error
+from train.stage_result import PolicyCheckpoint, load_checkpoint
 
 CHECK_SAMPLES = 256
 """Random observations the onnxruntime check runs."""

@@ -31,18 +31,14 @@ import numpy as np
 import tyro
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
-from agile_newton.course import GAP_SIZE, GAP_START, check_gap
+from agile_newton.course import GAP_SIZE, GAP_START
+from agile_newton.episode_record import EpisodeRecord
 from scenes.make_scenes import write_scene
 from train import checkpoint
-from train.episode import (
-    EpisodeOptions,
-    EpisodeRecord,
-    PolicyCheckpoint,
-    evaluation_task,
-    load_checkpoint,
-    record_episode,
-)
 from train.errors import INPUT_ERRORS, exit_on_error
+from train.evaluation_task import EpisodeOptions, evaluation_task
+from train.record import record_episode
+from train.stage_result import PolicyCheckpoint, load_checkpoint
 
 if TYPE_CHECKING:
     from agile_newton.env import MentorEnv
@@ -234,8 +230,6 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
     policy = load_checkpoint(args.checkpoint, stage=args.stage, member=args.member)
     course = args.course or policy.course
     gap_size = GAP_SIZE[course] if args.gap_size is None else args.gap_size
-    check_gap(args.gap_start, gap_size)
-    checkpoint.check_writable(args.out.parent, what="--out directory")  # before the episode runs
     task = evaluation_task(
         args.stage or policy.stage,
         course,
@@ -243,6 +237,7 @@ def export(args: ExportArgs) -> tuple[EpisodeRecord, Path]:
         gap_size=gap_size,
         episode_seconds=args.episode_seconds,
     )
+    checkpoint.check_writable(args.out.parent, what="--out directory")  # before the episode runs
     record, env = record_episode(policy, task, device=args.device, seed=args.seed, desc="episode")
     write_episode_usd(record, env, args.out, policy=policy)
     return record, args.out

@@ -12,7 +12,7 @@ from agile_newton.course import HURDLE_THICKNESS
 
 if TYPE_CHECKING:
     from agile_newton.analysis import EpisodeAnalysis, RobotGeometry
-    from train.episode import EpisodeRecord
+    from agile_newton.episode_record import EpisodeRecord
 
 _LEG_COLORS = {"FR": "tab:red", "FL": "tab:blue", "RR": "tab:orange", "RL": "tab:green"}
 _JOINT_STYLES = (":", "--", "-")  # abduction, hip, knee

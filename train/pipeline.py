@@ -38,7 +38,7 @@ import warp as wp
 from agile_newton.errors import OptionError
 from agile_newton.learn import Algorithm
 from agile_newton.task import Stage
-from train import checkpoint
+from train import checkpoint, run_lock
 from train.errors import exit_on_error
 from train.search import SearchConfig
 from train.stage import (
@@ -209,18 +209,23 @@ def run_pipeline(args: PipelineArgs) -> dict[str, dict]:
         The summary of every stage by name (``"1"``, ``"2"``, ``"3"``, ``"baseline"``), also
         written to ``RUN_DIR/summary.json``.
 
+    The run directory is held exclusively meanwhile (:func:`train.run_lock.hold_run`).
+
     Raises:
         ValueError: Unusable options, or a run directory with results and no ``resume``.
         checkpoint.CheckpointError: A stage result or checkpoint is missing or unreadable.
+        RunLockedError: Another process trains in the run directory.
+        RunStopped: A stage stopped part-way (a failed save, a lost worker).
     """
     validate_pipeline(args)
-    summaries = {stage: _run_or_keep(stage_args(args, stage), resume=args.resume) for stage in STAGES}
-    if args.baseline:
-        iterations = baseline_iterations(
-            list(summaries.values()), steps_per_iteration=args.ppo.num_steps_per_env * args.envs_per_member
-        )
-        summaries["baseline"] = _run_or_keep(baseline_args(args, iterations=iterations), resume=args.resume)
-    checkpoint.save_json(summaries, args.run_dir / "summary.json")
+    with run_lock.hold_run(args.run_dir):
+        summaries = {stage: _run_or_keep(stage_args(args, stage), resume=args.resume) for stage in STAGES}
+        if args.baseline:
+            per_iteration = args.ppo.num_steps_per_env * args.envs_per_member
+            iterations = baseline_iterations(list(summaries.values()), steps_per_iteration=per_iteration)
+            baseline = baseline_args(args, iterations=iterations)
+            summaries["baseline"] = _run_or_keep(baseline, resume=args.resume)
+        checkpoint.save_json(summaries, args.run_dir / "summary.json")
     return summaries
 
 

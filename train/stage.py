@@ -18,7 +18,7 @@ Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``m
 (per member and iteration, with the iteration's wall time and, for PPO, the update's share
 of it in seconds), ``last.pt`` (full trainer state and the options, for ``--resume``), ``best.pt``
 (the best member's policy, normaliser, mentor, config, the simulation and PMTG settings, and the
-observation layout and action width it was trained for: :func:`train.episode.stage_result`) and
+observation layout and action width it was trained for: :func:`train.stage_result.stage_result`) and
 ``summary.json``. ``config.json``, ``last.pt`` and ``best.pt`` also record the code that wrote
 them: its git commit, whether the checkout differed from it, and a hash of the difference
 (``"code"``, :func:`train.provenance.code_revision`).
@@ -37,6 +37,7 @@ member's loss or parameters become non-finite; ``last.pt`` then keeps the last f
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -44,6 +45,7 @@ import math
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -62,13 +64,15 @@ from agile_newton.task import (
     GapLevels,
     MentorRanges,
     Stage,
+    TaskConfig,
+    final_task,
     make_task,
 )
-from train import checkpoint
-from train.episode import PolicyCheckpoint, load_checkpoint, stage_result
-from train.errors import TrainingError, exit_on_error
+from train import checkpoint, run_lock
+from train.errors import OutputError, RunStopped, TrainingError, WorkerLostError, exit_on_error
 from train.provenance import CODE_KEY, code_revision
 from train.search import SearchConfig, plan_exploits, rank_members
+from train.stage_result import PolicyCheckpoint, load_checkpoint, stage_result
 from train.tensorboard_log import EVENT_DIR, Logger, TensorBoardLog, check_logger
 from train.worker import LEARNING_METRICS, WorkerGroup, WorkerSpec, check_ray_address
 
@@ -140,12 +144,17 @@ class RunOptions:
     training_episode_seconds: float | None = None
     """Time limit of training episodes [s]; None keeps the stage task's 4 s (the paper's rule).
     Evaluations always last 4 s."""
+    gap_size: float | None = None
+    """Final gap size [m]: the gap of stages 2 and 3, the baseline and every stage's evaluation;
+    stage 1's curriculum ends at it (the linear one rises from min(0.3, GAP_SIZE), the levels top
+    out at it). None: the course's, the paper's 0.9 m (gap) or 0.45 m (hurdle). Stages 2 and 3
+    refuse a previous stage trained for another."""
     gap_curriculum: GapCurriculum = "linear"
     """Gap sizes of training episodes: ``linear``, the paper's U(0.3, 0.3 -> 0.9 m) over the
     iterations, or ``levels``, a level per env that moves up when it clears and down when it falls
     short (``--gap-levels``). Evaluations take the curriculum's last gap (0.9 m)."""
     gap_levels: GapLevels = GapLevels()
-    """Levels of ``--gap-curriculum levels``."""
+    """Levels of ``--gap-curriculum levels`` (their top is the final gap, ``--gap-size``)."""
     workers: int = 1
     """Worker processes the population is split over; 1 trains in this process, more start a
     local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
@@ -218,6 +227,13 @@ def validate(args: StageArgs) -> None:
         raise OptionError(
             "--search.kind pbt searches stage-1 mentors; stages 2, 3 and the baseline keep theirs"
         )
+    if args.gap_levels.high is not None:
+        raise OptionError("--gap-levels.high: the top level is the final gap; set it with --gap-size")
+    try:
+        stage_task(args)
+    except ValueError as exc:
+        given = "" if args.gap_size is None else f" {args.gap_size:g}"
+        raise OptionError(f"--gap-size{given}: {exc}") from None
     if not 0.0 <= args.running_start <= 1.0:
         raise OptionError(f"--running-start must be in [0, 1], got {args.running_start}")
     seconds = args.training_episode_seconds
@@ -235,6 +251,21 @@ def validate(args: StageArgs) -> None:
             f"stage-{PREVIOUS_STAGE[args.stage]} result"
         )
     check_logger(args.logger)
+
+
+def stage_task(args: StageArgs) -> TaskConfig:
+    """The training task of the stage ``args`` describe (the paper's, with these options).
+
+    Raises:
+        ValueError: Its gaps do not fit the course (:func:`~agile_newton.task.check_task`).
+    """
+    return dataclasses.replace(
+        make_task(args.stage, args.course, gap_size=args.gap_size),
+        running_start=args.running_start,
+        training_episode_seconds=args.training_episode_seconds,
+        gap_curriculum=args.gap_curriculum,
+        gap_levels=args.gap_levels,
+    )
 
 
 def _validate_sim(sim: SimConfig) -> None:
@@ -332,7 +363,7 @@ def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
 
     Raises:
         CheckpointError: It is no usable stage result, or one for another observation layout or
-            action width (:func:`~train.episode.load_checkpoint`); it was trained with another
+            action width (:func:`~train.stage_result.load_checkpoint`); it was trained with another
             algorithm or other simulation or PMTG settings; or its policy does not fit the
             network of these options (its input width checked first: files of older versions
             record no observation layout).
@@ -342,8 +373,9 @@ def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
     source = load_checkpoint(path)
     if source.algo != args.algo:
         raise checkpoint.CheckpointError(f"{path} was trained with {source.algo}, not --algo {args.algo}")
-    for key in ("sim", "pmtg"):
-        if getattr(source, key) != getattr(args, key):
+    same = {"sim": source.sim.same_physics(args.sim), "pmtg": source.pmtg == args.pmtg}
+    for key, equal in same.items():
+        if not equal:
             raise checkpoint.CheckpointError(
                 f"{path} was trained with other --{key} settings than these; warm-start it with its own"
             )
@@ -366,7 +398,25 @@ def _previous_result(args: StageArgs) -> PolicyCheckpoint | None:
         raise checkpoint.CheckpointError(
             f"--stage {args.stage} needs the stage-{previous} result {path}; run --stage {previous} first"
         )
+    trained_for = _trained_gap_size(path.parent / "config.json")
+    final = final_task(stage_task(args)).gap_size.low
+    if trained_for is not None and not math.isclose(trained_for, final):
+        raise checkpoint.CheckpointError(
+            f"{path} was trained for a final gap of {trained_for:g} m, not --gap-size {final:g}: "
+            "give the stages one --gap-size"
+        )
     return _warm_start(path, args)
+
+
+def _trained_gap_size(config_path: Path) -> float | None:
+    """The final gap [m] of the task a stage's ``config.json`` records (``None`` if it records none)."""
+    try:
+        task = json.loads(config_path.read_text())["task"]
+        if task.get("gap_curriculum") == "levels":
+            return float(task["gap_levels"]["high"])
+        return float(task["gap_size"]["high"]["end"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _initial_mentors(args: StageArgs, previous: PolicyCheckpoint | None) -> np.ndarray:
@@ -381,7 +431,7 @@ def _write_metrics(path: Path, rows: list[dict]) -> None:
     if not new:
         with path.open(newline="") as f:
             fields = next(csv.reader(f), None) or fields
-    with path.open("a", newline="") as f:
+    with checkpoint.writing(path), path.open("a", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields, restval="nan")
         if new:
             writer.writeheader()
@@ -408,11 +458,21 @@ def _truncate_log(path: Path, iterations_done: int, fields: tuple[str, ...] = ()
         reader = csv.DictReader(f)
         reader.fieldnames = [checkpoint.RENAMED_COLUMNS.get(n, n) for n in reader.fieldnames or []]
         columns = list(fields) + [n for n in reader.fieldnames if n not in fields]
-        rows = [r for r in reader if int(r["iteration"]) < iterations_done]
-    with path.open("w", newline="") as f:
+        rows = [r for r in reader if _iteration(r) < iterations_done]
+    with checkpoint.writing(path), path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns, restval="nan")
         writer.writeheader()
         writer.writerows(rows)
+
+
+def _iteration(row: dict) -> float:
+    """The iteration of a CSV log row; infinite for a row that a failed write cut short."""
+    if None in row.values():
+        return math.inf
+    try:
+        return int(row["iteration"])
+    except (TypeError, ValueError, KeyError):
+        return math.inf
 
 
 def _float(x) -> float:
@@ -425,31 +485,36 @@ class _StageRun:
 
     out: Path
     group: WorkerGroup
+    task: TaskConfig
+    """The stage's training task."""
     start_iteration: int
     env_steps: int
     search_returns: list[np.ndarray] = dataclasses.field(default_factory=list)
     """Training returns of the iterations since the last PBT step."""
     search_cleared: list[np.ndarray] = dataclasses.field(default_factory=list)
     """Training cleared-gap rates of the iterations since the last PBT step."""
+    saved_iteration: int = 0
+    """Iterations that ``last.pt`` holds (0: none saved)."""
     events: TensorBoardLog | None = None
     """The TensorBoard copy of ``metrics.csv`` (``--logger tensorboard``)."""
     code: dict = dataclasses.field(default_factory=dict)
     """The code revision the run records in its files (:func:`~train.provenance.code_revision`)."""
 
 
-def _setup(args: StageArgs) -> _StageRun:
-    """Check the options and the run dir, start the workers from scratch, a warm start or ``last.pt``."""
-    validate(args)
+def _setup(args: StageArgs, hold: Callable[[], None]) -> _StageRun:
+    """Check the run dir, start the workers from scratch, a warm start or ``last.pt`` (options checked).
+
+    ``hold()`` takes the stage's lock (:func:`train.run_lock.hold_stage`): before its files are read
+    when the stage directory exists, else before it is created, so that nothing of a refused run
+    is left behind.
+    """
     if args.ray_address is not None:
         check_ray_address(args.ray_address)  # before any file is read or written
     out = args.stage_dir
-    task = dataclasses.replace(
-        make_task(args.stage, args.course),
-        running_start=args.running_start,
-        training_episode_seconds=args.training_episode_seconds,
-        gap_curriculum=args.gap_curriculum,
-        gap_levels=args.gap_levels,
-    )
+    held = out.is_dir()
+    if held:
+        hold()
+    task = stage_task(args)
     previous = _previous_result(args)
     start = previous
     if args.init_from is not None and not args.resume:  # a resumed run starts from last.pt
@@ -468,6 +533,8 @@ def _setup(args: StageArgs) -> _StageRun:
         _check_finite(resumed.get("trainer"), last_path)
     elif last_path.exists() or (out / "best.pt").exists():
         raise OptionError(f"{out} already holds a stage result; pass --resume or choose another --run-dir")
+    if not held:
+        hold()
     checkpoint.check_writable(out, what="run directory")  # before any world is built
     checkpoint.remove_temporaries(out)  # left by a save that was killed
 
@@ -493,7 +560,7 @@ def _setup(args: StageArgs) -> _StageRun:
         worker_count=args.workers,
         ray_address=args.ray_address,
     )
-    run = _StageRun(out=out, group=group, start_iteration=0, env_steps=0, code=code)
+    run = _StageRun(out=out, group=group, task=task, start_iteration=0, env_steps=0, code=code)
     try:
         if resumed is not None:
             try:
@@ -503,6 +570,7 @@ def _setup(args: StageArgs) -> _StageRun:
                     f"{last_path} does not match these options (population, network sizes, algorithm): {exc}"
                 ) from exc
             run.start_iteration, run.env_steps = resumed["iteration"], resumed["env_steps"]
+            run.saved_iteration = run.start_iteration
             run.search_returns = [np.asarray(r) for r in resumed.get("search_returns", [])]
             run.search_cleared = [np.asarray(r) for r in resumed.get("search_cleared", [])]
         elif start is not None:
@@ -582,7 +650,7 @@ def _search_step(
         group.call_member(e.target, "copy_member", states[e.source], e.mentor)
     path = run.out / "pbt.csv"
     new = not path.exists()
-    with path.open("a", newline="") as f:
+    with checkpoint.writing(path), path.open("a", newline="") as f:
         writer = csv.writer(f)
         if new:
             writer.writerow(
@@ -674,6 +742,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
             per_member="trainer",
             population=args.population,
         )
+        run.saved_iteration = iteration + 1
         finite = train_return[np.isfinite(train_return)]
         bar.set_postfix(
             best=f"{finite.max():.2f}" if finite.size else "-",
@@ -749,6 +818,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
         "workers": args.workers,
         "iterations": args.iterations,
         "env_steps": run.env_steps,
+        "gap_size": final_task(run.task).gap_size.low,
         "best_member": best,
         "best_mentor": [float(v) for v in mentors[best]],
         "eval_return": [_float(v) for v in eval_return],
@@ -762,15 +832,35 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
 
 
 def run_stage(args: StageArgs) -> dict:
-    """Train one stage and return its summary (also written to ``summary.json``)."""
-    run = _setup(args)
-    try:
-        _train(args, run)
-        return _finish(args, run)
-    finally:
-        run.group.close()
-        if run.events is not None:
-            run.events.close()
+    """Train one stage and return its summary (also written to ``summary.json``).
+
+    The stage's directory is held exclusively while it trains (:func:`train.run_lock.hold_stage`).
+
+    Raises:
+        RunLockedError: Another process trains this stage or runs a pipeline in ``run_dir``.
+        RunStopped: A save failed (a full disk, ...) or a worker was lost; the message says what
+            the stage's files keep.
+    """
+    validate(args)
+    with contextlib.ExitStack() as locks:
+        run = _setup(args, lambda: locks.enter_context(run_lock.hold_stage(args.run_dir, args.stage)))
+        try:
+            _train(args, run)
+            return _finish(args, run)
+        except (OutputError, WorkerLostError) as exc:
+            raise _stopped(exc, run) from None
+        finally:
+            run.group.close()
+            if run.events is not None:
+                run.events.close()
+
+
+def _stopped(exc: Exception, run: _StageRun) -> RunStopped:
+    """The error of a run stopped by ``exc``, naming what its files keep to resume from."""
+    last = run.out / "last.pt"
+    if run.saved_iteration:
+        return RunStopped(f"{exc}; {last} keeps iteration {run.saved_iteration}", resumable=True)
+    return RunStopped(f"{exc}; nothing was saved: start the stage again", resumable=False)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -46,11 +46,13 @@ from agile_newton.learn import (
 from agile_newton.pmtg import ACTION_LAYOUT, PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import TaskConfig, final_task
+from train.errors import WorkerLostError
 
 __all__ = [
     "LEARNING_METRICS",
     "MemberWorker",
     "WorkerGroup",
+    "WorkerLostError",
     "WorkerSpec",
     "check_ray_address",
     "connect_ray",
@@ -273,6 +275,12 @@ def _keeping_sigterm_handler() -> Iterator[None]:
         signal.signal(signal.SIGTERM, handler if handler is not None else signal.SIG_DFL)
 
 
+def _lost_worker_errors(ray) -> tuple[type[Exception], ...]:
+    """Ray's errors for a worker whose process or node died (not an error raised by its code)."""
+    names = ("RayActorError", "WorkerCrashedError", "NodeDiedError", "ActorUnavailableError")
+    return tuple(getattr(ray.exceptions, name) for name in names if hasattr(ray.exceptions, name))
+
+
 def start_local_ray(cpu_count: int) -> None:
     """Start a local Ray with ``cpu_count`` CPUs whose workers keep the priority of this process.
 
@@ -422,19 +430,48 @@ class WorkerGroup:
         ]
 
     def call(self, method: str, *args, **kwargs) -> list[Any]:
-        """Call ``method`` on every worker at once; the results in worker (member) order."""
+        """Call ``method`` on every worker at once; the results in worker (member) order.
+
+        Raises:
+            WorkerLostError: A worker's process died (SIGKILL, out of memory, its node lost).
+        """
         if self._ray is None:
             return [getattr(w, method)(*args, **kwargs) for w in self.workers]
-        return self._ray.get([getattr(w, method).remote(*args, **kwargs) for w in self.workers])
+        return self._get([getattr(w, method).remote(*args, **kwargs) for w in self.workers], self.ranges)
 
     def call_member(self, member: int, method: str, *args) -> Any:
-        """Call ``method(local_index, *args)`` on the worker that owns ``member``."""
+        """Call ``method(local_index, *args)`` on the worker that owns ``member``.
+
+        Raises:
+            WorkerLostError: The worker's process died.
+        """
         for worker, members in zip(self.workers, self.ranges, strict=True):
             if member in members:
                 if self._ray is None:
                     return getattr(worker, method)(member - members.start, *args)
-                return self._ray.get(getattr(worker, method).remote(member - members.start, *args))
+                ref = getattr(worker, method).remote(member - members.start, *args)
+                return self._get([ref], [members])[0]
         raise IndexError(f"no worker owns member {member}")
+
+    def _get(self, refs: list[Any], ranges: Sequence[range]) -> list[Any]:
+        """``ray.get(refs)`` (one per worker of ``ranges``); a lost worker raises :class:`WorkerLostError`."""
+        lost_errors = _lost_worker_errors(self._ray)
+        try:
+            return self._ray.get(refs)
+        except lost_errors as exc:
+            ready, _ = self._ray.wait(refs, num_returns=len(refs), timeout=1.0)
+            members = []
+            for ref, member_range in zip(refs, ranges, strict=True):
+                if any(ref == r for r in ready):
+                    try:
+                        self._ray.get(ref)
+                    except lost_errors:
+                        members.extend(member_range)
+                    except Exception:  # another worker's own error: not a lost worker
+                        pass
+            who = f"member(s) {members}" if members else "its member(s)"
+            reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise WorkerLostError(f"the worker of {who} died ({type(exc).__name__}: {reason})") from None
 
     def per_member(self, results: Sequence[Mapping[str, np.ndarray]], key: str) -> np.ndarray:
         """Join the per-member arrays ``key`` of every worker's result into one ``(population,)`` array."""
@@ -449,11 +486,12 @@ class WorkerGroup:
         if self._ray is None:
             self.workers[0].load_state_dict(state)
             return
-        self._ray.get(
+        self._get(
             [
                 w.load_state_dict.remote(slice_member_state(state, r))
                 for w, r in zip(self.workers, self.ranges, strict=True)
-            ]
+            ],
+            self.ranges,
         )
 
     def close(self) -> None:

@@ -2,16 +2,18 @@
 
 One concern per module, as rsl_rl splits algorithm, storage and runner:
 
-* :mod:`~agile_newton.learn.ppo` and :mod:`~agile_newton.learn.ars`, the algorithms;
-* :mod:`~agile_newton.learn.runner`, how they step the env in a training iteration and an
-  evaluation;
+* :mod:`~agile_newton.learn.ppo` and :mod:`~agile_newton.learn.ars`, the algorithms (they step
+  no env);
+* :mod:`~agile_newton.learn.runner`, the env stepping of a training iteration and an evaluation,
+  which needs of an algorithm only the protocols it names;
 * :mod:`~agile_newton.learn.storage`, PPO's rollout storage;
 * :mod:`~agile_newton.learn.optimizer`, Adam and gradient clipping per member;
 * :mod:`~agile_newton.learn.networks` and :mod:`~agile_newton.learn.normalizer`, the stacked
   networks and observation statistics;
 * :mod:`~agile_newton.learn.first_episodes`, the first episode of every env (ARS's rollouts and
   every evaluation);
-* :mod:`~agile_newton.learn.trainer`, the interface all learners share, :func:`make_trainer`, and
+* :mod:`~agile_newton.learn.trainer`, the interface all learners share, the trainers that join an
+  algorithm and the runner (:class:`PPOTrainer`, :class:`ARSTrainer`), :func:`make_trainer`, and
   the joining and splitting of member-first states;
 * :mod:`~agile_newton.learn.vec_env`, the environment interface they expect;
 * :mod:`~agile_newton.learn.options`, the checks of their options.
@@ -25,6 +27,8 @@ from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.learn.trainer import (
     ALGORITHMS,
     Algorithm,
+    ARSTrainer,
+    PPOTrainer,
     Trainer,
     TrainerConfig,
     concat_member_states,
@@ -37,11 +41,13 @@ __all__ = [
     "ALGORITHMS",
     "ARS",
     "ARSConfig",
+    "ARSTrainer",
     "Algorithm",
     "EnvSpec",
     "EpisodeOutcome",
     "PPO",
     "PPOConfig",
+    "PPOTrainer",
     "Trainer",
     "TrainerConfig",
     "VecEnv",

@@ -12,6 +12,9 @@ horizon). The ``b`` directions with the largest ``max(r+_k, r-_k)`` give the upd
 where ``sigma_R`` is the standard deviation of the 2b returns used. Observations are normalised by
 per-member running statistics over every state visited in the member's rollouts ("V2"); the
 statistics are frozen during a rollout and merged after it.
+
+The algorithm steps no env: its driver runs the parameter sets of :meth:`ARS.perturbations`
+through :meth:`ARS.policy_actions` and hands the returns to :meth:`ARS.update`.
 """
 
 from __future__ import annotations
@@ -27,7 +30,6 @@ from agile_newton.errors import OptionError
 from agile_newton.learn.networks import ARSPolicy, load_member_state_dict, member_state_dict
 from agile_newton.learn.normalizer import RunningNormalizer
 from agile_newton.learn.options import POSITIVE, POSITIVE_INT, WIDTHS, check_fields, flag
-from agile_newton.learn.runner import ars_iteration, evaluate
 from agile_newton.learn.vec_env import VecEnv
 from agile_newton.seeding import MemberStreams
 
@@ -98,7 +100,7 @@ _ARS_RULES = {
 
 
 class ARS:
-    """ARS V2-t trainer of P independent policies (see module docstring)."""
+    """ARS V2-t of P independent policies (see module docstring)."""
 
     def __init__(
         self,
@@ -235,17 +237,6 @@ class ARS:
             "noise_std": torch.full_like(reward_std, cfg.noise_std),
         }
 
-    def train_iteration(
-        self, env: VecEnv, obs: torch.Tensor | None = None, *, seed: int | None = None
-    ) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
-        """Run the perturbed rollouts of every member, then the update.
-
-        The iteration is :func:`~agile_newton.learn.runner.ars_iteration`.
-
-        ``obs`` is unused and returned as given: every iteration starts from ``env.reset(seed=seed)``.
-        """
-        return obs, ars_iteration(self, env, seed=seed)
-
     def nonfinite_loss(self) -> torch.Tensor:
         """``(P,)`` bool, all false: random search has no loss."""
         return torch.zeros(self.population, dtype=torch.bool, device=self.device)
@@ -256,15 +247,6 @@ class ARS:
         It maps raw observations ``(B, obs_dim)`` to actions ``(B, action_dim)``.
         """
         return _InferencePolicy(self)
-
-    def evaluate(
-        self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None
-    ) -> dict[str, torch.Tensor]:
-        """The unperturbed policies' first episode in every env (:func:`~agile_newton.learn.runner.evaluate`).
-
-        Episodes are at most ``horizon`` steps long (default ``config.horizon``).
-        """
-        return evaluate(self, env, horizon=self.config.horizon if horizon is None else horizon, seed=seed)
 
     def state_dict(self) -> dict[str, Any]:
         """Full trainer state (parameters, normaliser, random streams); every tensor is member-first."""

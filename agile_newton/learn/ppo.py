@@ -12,12 +12,13 @@ batched over the population. Nothing couples members:
 * :class:`PopulationAdam` is elementwise and keeps a learning rate per member, which the adaptive
   KL schedule adjusts from that member's KL divergence alone.
 
-Typical loop::
+The algorithm steps no env; its driver (the runner) does, one iteration being::
 
-    ppo = PPO.for_env(env, config=PPOConfig(), seed=0)
-    obs = env.reset(seed=0)
-    for _ in range(iterations):
-        obs, metrics = ppo.train_iteration(env, obs)   # losses and the finished episodes' returns
+    for _ in range(ppo.config.num_steps_per_env):
+        obs, rewards, terminated, truncated, info = env.step(ppo.act(obs))
+        ppo.process_step(rewards, terminated, truncated, info)
+    ppo.compute_returns(obs)
+    metrics = ppo.update()   # losses; ppo.episode_statistics() gives the finished episodes' returns
 """
 
 from __future__ import annotations
@@ -44,7 +45,6 @@ from agile_newton.learn.options import (
     check_fields,
     flag,
 )
-from agile_newton.learn.runner import evaluate, ppo_iteration
 from agile_newton.learn.storage import RolloutStorage
 from agile_newton.learn.vec_env import VecEnv
 from agile_newton.seeding import MemberStreams
@@ -174,7 +174,7 @@ def _gather_samples(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
 
 
 class PPO:
-    """PPO trainer of P independent Gaussian actor-critics (see module docstring)."""
+    """PPO of P independent Gaussian actor-critics (see module docstring)."""
 
     def __init__(
         self,
@@ -472,15 +472,6 @@ class PPO:
             "grad_norm": grad_norm,
         }
 
-    def train_iteration(
-        self, env: VecEnv, obs: torch.Tensor, *, seed: int | None = None
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """One rollout followed by one update (:func:`~agile_newton.learn.runner.ppo_iteration`).
-
-        ``seed`` is unused: PPO never resets the env itself.
-        """
-        return ppo_iteration(self, env, obs)
-
     def nonfinite_loss(self) -> torch.Tensor:
         """``(P,)`` bool: whether each member's surrogate or value loss of the last update was non-finite.
 
@@ -498,10 +489,6 @@ class PPO:
         included.
         """
         return _InferencePolicy(self)
-
-    def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
-        """Deterministic first episodes of every env (:func:`~agile_newton.learn.runner.evaluate`)."""
-        return evaluate(self, env, horizon=horizon, seed=seed)
 
     def _reset_episode_statistics(self) -> None:
         zeros = torch.zeros(self.population, device=self.device)

@@ -1,7 +1,10 @@
-"""What every learner offers its callers (:class:`Trainer`), and the learners by name.
+"""What every learner offers its callers (:class:`Trainer`), the trainers, and the learners by name.
 
-:func:`make_trainer` is the one place that maps an algorithm's name to its config and trainer
-classes.
+A trainer joins an algorithm and the runner: :class:`PPOTrainer` is the
+:class:`~agile_newton.learn.ppo.PPO` algorithm whose iterations and evaluations the runner
+(:mod:`~agile_newton.learn.runner`) drives, :class:`ARSTrainer` the same for
+:class:`~agile_newton.learn.ars.ARS`. :func:`make_trainer` is the one place that maps an
+algorithm's name to its config and trainer classes.
 """
 
 from __future__ import annotations
@@ -14,11 +17,14 @@ import torch
 from agile_newton.learn.ars import ARS, ARSConfig
 from agile_newton.learn.normalizer import RunningNormalizer
 from agile_newton.learn.ppo import PPO, PPOConfig
+from agile_newton.learn.runner import ars_iteration, evaluate, ppo_iteration
 from agile_newton.learn.vec_env import EnvSpec, VecEnv
 
 __all__ = [
     "ALGORITHMS",
+    "ARSTrainer",
     "Algorithm",
+    "PPOTrainer",
     "Trainer",
     "TrainerConfig",
     "concat_member_states",
@@ -30,11 +36,6 @@ Algorithm = Literal["ppo", "ars"]
 """Name of a learning algorithm."""
 TrainerConfig = PPOConfig | ARSConfig
 """Hyperparameters of any trainer."""
-ALGORITHMS: dict[str, tuple[type[TrainerConfig], type[Trainer]]] = {
-    "ppo": (PPOConfig, PPO),
-    "ars": (ARSConfig, ARS),
-}
-"""Config and trainer class of each algorithm name."""
 
 
 class Trainer(Protocol):
@@ -109,6 +110,60 @@ class Trainer(Protocol):
     ) -> None:
         """Copy one member's state into some (default: all) members."""
         ...
+
+
+class PPOTrainer(PPO):
+    """The PPO algorithm driven by the runner: a :class:`Trainer`.
+
+    Built as :class:`~agile_newton.learn.ppo.PPO` is (``PPOTrainer.for_env(env, ...)``).
+    """
+
+    def train_iteration(
+        self, env: VecEnv, obs: torch.Tensor, *, seed: int | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """One rollout followed by one update (:func:`~agile_newton.learn.runner.ppo_iteration`).
+
+        ``seed`` is unused: PPO never resets the env itself.
+        """
+        return ppo_iteration(self, env, obs)
+
+    def evaluate(self, env: VecEnv, *, horizon: int, seed: int | None = None) -> dict[str, torch.Tensor]:
+        """Deterministic first episodes of every env (:func:`~agile_newton.learn.runner.evaluate`)."""
+        return evaluate(self, env, horizon=horizon, seed=seed)
+
+
+class ARSTrainer(ARS):
+    """The ARS algorithm driven by the runner: a :class:`Trainer`.
+
+    Built as :class:`~agile_newton.learn.ars.ARS` is (``ARSTrainer.for_env(env, ...)``).
+    """
+
+    def train_iteration(
+        self, env: VecEnv, obs: torch.Tensor | None = None, *, seed: int | None = None
+    ) -> tuple[torch.Tensor | None, dict[str, torch.Tensor]]:
+        """Run the perturbed rollouts of every member, then the update.
+
+        The iteration is :func:`~agile_newton.learn.runner.ars_iteration`.
+
+        ``obs`` is unused and returned as given: every iteration starts from ``env.reset(seed=seed)``.
+        """
+        return obs, ars_iteration(self, env, seed=seed)
+
+    def evaluate(
+        self, env: VecEnv, *, horizon: int | None = None, seed: int | None = None
+    ) -> dict[str, torch.Tensor]:
+        """The unperturbed policies' first episode in every env (:func:`~agile_newton.learn.runner.evaluate`).
+
+        Episodes are at most ``horizon`` steps long (default ``config.horizon``).
+        """
+        return evaluate(self, env, horizon=self.config.horizon if horizon is None else horizon, seed=seed)
+
+
+ALGORITHMS: dict[str, tuple[type[TrainerConfig], type[Trainer]]] = {
+    "ppo": (PPOConfig, PPOTrainer),
+    "ars": (ARSConfig, ARSTrainer),
+}
+"""Config and trainer class of each algorithm name."""
 
 
 def make_trainer(algo: Algorithm, env: VecEnv | EnvSpec, *, config: TrainerConfig, seed: int) -> Trainer:
