@@ -96,3 +96,32 @@ def test_a_stage_trains_on_levels_and_keeps_the_member_that_clears(tmp_path):
     assert summary["ranking"] == "cleared" and len(summary["eval_cleared_gap_rate"]) == 2
     config = json.loads((out / "config.json").read_text())
     assert config["args"]["gap_curriculum"] == "levels" and config["task"]["gap_levels"]["step"] == 0.05
+
+
+@pytest.mark.slow
+def test_the_levels_are_part_of_the_training_state_and_a_resume_goes_on_from_them(tmp_path, monkeypatch):
+    from short_task import short_task
+
+    from train import checkpoint, stage
+    from train.worker import MemberWorker
+
+    monkeypatch.setattr(stage, "make_task", short_task)
+    argv = ["--stage", "1", "--num-envs", "6", "--population", "2", "--ppo.num-steps-per-env", "4",
+            "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1", "--eval-envs-per-member", "1",
+            "--gap-curriculum", "levels", "--run-dir", str(tmp_path)]
+    stage.main([*argv, "--iterations", "1"])
+    last = tmp_path / "stage_1" / "last.pt"
+    state = checkpoint.load(last)
+    assert tuple(state["gap_levels"].shape) == (2, 3)
+    state["gap_levels"] = torch.tensor([[0, 1, 2], [3, 4, 5]])
+    checkpoint.save(state, last, per_member="trainer", population=2)
+    started = []
+    original = MemberWorker.start
+
+    def start(self, seed):
+        started.append(self.env.gap_level.clone())
+        original(self, seed)
+
+    monkeypatch.setattr(MemberWorker, "start", start)
+    stage.main([*argv, "--iterations", "2", "--resume"])
+    assert torch.equal(started[0], torch.arange(6))

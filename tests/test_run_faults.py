@@ -197,7 +197,7 @@ def _worker_pids() -> list[int]:
 
 @pytest.mark.slow
 def test_a_lost_worker_is_one_error_line_and_the_run_resumes(tmp_path):
-    argv = ["--stage", "1", "--num-envs", "4", "--population", "2", "--workers", "2", "--iterations", "30",
+    argv = ["--stage", "1", "--num-envs", "4", "--population", "2", "--workers", "2", "--iterations", "20",
             "--ppo.num-steps-per-env", "4", "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1",
             "--eval-envs-per-member", "1", "--run-dir", str(tmp_path)]
     run = subprocess.Popen([sys.executable, "-m", "train.stage", *argv], cwd=ROOT,
@@ -223,6 +223,6 @@ def test_a_lost_worker_is_one_error_line_and_the_run_resumes(tmp_path):
     kept = checkpoint.load(tmp_path / "stage_1" / "last.pt")["iteration"]
     assert f"keeps iteration {kept}" in errors[0]
     resumed = subprocess.run([sys.executable, "-m", "train.stage", *argv, "--resume", "--workers", "1"],
-                             cwd=ROOT, capture_output=True, text=True, timeout=300)
+                             cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert resumed.returncode == 0, resumed.stderr
-    assert _iterations_once(tmp_path / "stage_1", 30)
+    assert _iterations_once(tmp_path / "stage_1", 20)

@@ -573,6 +573,11 @@ def _setup(args: StageArgs, hold: Callable[[], None]) -> _StageRun:
             run.saved_iteration = run.start_iteration
             run.search_returns = [np.asarray(r) for r in resumed.get("search_returns", [])]
             run.search_cleared = [np.asarray(r) for r in resumed.get("search_cleared", [])]
+            if "gap_levels" in resumed:  # files of older versions start every env at level 0
+                try:
+                    group.call_per_member("set_gap_levels", resumed["gap_levels"])
+                except ValueError as exc:
+                    raise checkpoint.CheckpointError(f"{last_path}: {exc}") from None
         elif start is not None:
             group.call("load_member_state_dict", start.policy)
         _truncate_log(out / "metrics.csv", run.start_iteration, METRIC_FIELDS)
@@ -733,6 +738,7 @@ def _train(args: StageArgs, run: _StageRun) -> None:
                 "iteration": iteration + 1,
                 "env_steps": run.env_steps,
                 "mentors": np.concatenate(group.call("mentors")),
+                "gap_levels": np.concatenate(group.call("gap_levels")),
                 "search_returns": [r.tolist() for r in run.search_returns],
                 "search_cleared": [r.tolist() for r in run.search_cleared],
                 "args": _plain_args(args),

@@ -178,6 +178,20 @@ class MemberWorker:
         """Mentor parameters of the worker's members, ``(member_count, 5)``."""
         return self.env.mentors.cpu().numpy()
 
+    def gap_levels(self) -> np.ndarray:
+        """Gap level of each training env (``--gap-curriculum levels``), ``(members, envs_per_member)``."""
+        return self.env.gap_level.view(self.spec.member_count, -1).cpu().numpy()
+
+    def set_gap_levels(self, levels: np.ndarray) -> None:
+        """Restore the levels of :meth:`gap_levels`, before :meth:`start` (its reset draws gaps from them)."""
+        levels = torch.as_tensor(np.asarray(levels), dtype=torch.int64)
+        if tuple(levels.shape) != (self.spec.member_count, self.spec.envs_per_member):
+            raise ValueError(
+                f"gap levels of shape {tuple(levels.shape)} do not fit {self.spec.member_count} members "
+                f"of {self.spec.envs_per_member} envs"
+            )
+        self.env.gap_level.copy_(levels.reshape(-1).to(self.env.gap_level.device))
+
     # ------------------------------------------------------------------ training
     def start(self, seed: int) -> None:
         """Reset the training envs with ``seed`` (before the first iteration of a run or a resume)."""
@@ -472,6 +486,15 @@ class WorkerGroup:
             who = f"member(s) {members}" if members else "its member(s)"
             reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise WorkerLostError(f"the worker of {who} died ({type(exc).__name__}: {reason})") from None
+
+    def call_per_member(self, method: str, values: np.ndarray) -> list[Any]:
+        """Call ``method(values[members])`` on every worker with the slice of its members (member-first)."""
+        values = np.asarray(values)
+        if self._ray is None:
+            return [getattr(self.workers[0], method)(values)]
+        workers = zip(self.workers, self.ranges, strict=True)
+        refs = [getattr(w, method).remote(values[r.start : r.stop]) for w, r in workers]
+        return self._get(refs, self.ranges)
 
     def per_member(self, results: Sequence[Mapping[str, np.ndarray]], key: str) -> np.ndarray:
         """Join the per-member arrays ``key`` of every worker's result into one ``(population,)`` array."""

@@ -1,0 +1,175 @@
+"""Leap programs over the gap: their decoding, their timing on the distance to the edge, the search."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from agile_newton.leap_program import HEADER_LAYOUT, KNOT_DIM, KNOT_LAYOUT, LeapController, LeapFamily
+from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT
+from train import leap_search
+
+DT = 0.01
+BASE = np.linspace(-0.7, 0.7, GAIT_DIM)
+
+
+def _theta(family: LeapFamily, *, trigger=0.0, spacing=0.0, approach=(0.0, 0.0, 0.0), knots=None):
+    theta = np.zeros(family.dim)
+    theta[:2] = trigger, spacing
+    theta[2:5] = approach
+    if knots is not None:
+        theta[len(HEADER_LAYOUT) :] = np.asarray(knots).ravel()
+    return theta
+
+
+def test_zero_program_is_the_gait_and_decodes_to_the_middle_of_the_ranges():
+    family = LeapFamily(knot_count=4, trigger_distance=(0.2, 1.0), knot_spacing=(0.04, 0.12))
+    assert family.dim == len(HEADER_LAYOUT) + 4 * KNOT_DIM == len(family.layout())
+    decoded = family.decode(np.zeros(family.dim))
+    assert decoded["trigger_distance"] == pytest.approx(0.6)
+    assert decoded["knot_spacing"] == pytest.approx(0.08)
+    assert decoded["knots"].shape == (4, KNOT_DIM) and not decoded["knots"].any()
+    low = family.decode(-np.ones(family.dim) * 3.0)  # clipped to [-1, 1]
+    assert low["trigger_distance"] == pytest.approx(0.2) and low["knot_spacing"] == pytest.approx(0.04)
+    control = LeapController(family, BASE, np.zeros((3, family.dim)), dt=DT, device=torch.device("cpu"))
+    for x in (0.0, 1.5, 1.9, 2.5, 3.0):
+        control.observe(torch.full((3,), x), torch.full((3,), 2.0))
+        assert torch.allclose(control.gait(), torch.as_tensor(BASE, dtype=torch.float32).expand(3, -1))
+    with pytest.raises(ValueError, match="takes"):
+        family.decode(np.zeros(family.dim + 1))
+
+
+def test_program_starts_at_the_trigger_distance_from_each_envs_own_edge():
+    family = LeapFamily(knot_count=2, trigger_distance=(0.5, 0.5), knot_spacing=(0.05, 0.05), knot_scale=1.0)
+    knots = np.zeros((2, KNOT_DIM))
+    knots[0, 0] = 0.4  # frequency offset of knot 0
+    knots[1, 0] = -0.2
+    theta = _theta(family, approach=(0.8, 0.0, 0.0), knots=knots)  # approach_scale 0.5: +0.4
+    control = LeapController(family, BASE, np.stack([theta, theta]), dt=DT, device=torch.device("cpu"))
+    gap_start = torch.tensor([2.0, 2.5])
+    xs = np.arange(0.0, 3.0, 0.05)  # the trunk moves 5 cm per step
+    times, frequency = [], []
+    for x in xs:
+        times.append(control.program_time().clone())
+        frequency.append(control.delta()[:, 0].clone())
+        control.observe(torch.full((2,), float(x)), gap_start)
+    times, frequency = torch.stack(times), torch.stack(frequency)
+    # the trigger fires in the step after which the trunk is 0.5 m from the env's near edge
+    fired = [int(np.argmax(xs >= 1.5 - 1e-9)), int(np.argmax(xs >= 2.0 - 1e-9))]
+    assert control.trigger_step.tolist() == [f + 1 for f in fired]
+    for env, f in enumerate(fired):
+        # before (and at) the trigger's own step the delta is the approach's
+        assert torch.all(times[: f + 1, env] < 0) and torch.allclose(
+            frequency[: f + 1, env], torch.tensor(0.4)
+        )
+        t = times[f + 1 :, env]
+        assert torch.allclose(t[:4], torch.tensor([0.0, 0.01, 0.02, 0.03]))
+        # spline: approach 0.4 at t = 0, knot 0 at T, knot 1 at 2T, zero at 3T (T = 0.05 s)
+        expected = np.interp(t.numpy(), [0.0, 0.05, 0.10, 0.15], [0.4, 0.4, -0.2, 0.0], right=0.0)
+        assert torch.allclose(
+            frequency[f + 1 :, env], torch.as_tensor(expected, dtype=torch.float32), atol=1e-5
+        )
+    assert torch.allclose(control.duration, torch.tensor([0.15, 0.15]))
+    control.reset()
+    assert control.trigger_step.tolist() == [-1, -1] and control.program_time()[0] < 0
+
+
+def test_knot_moves_the_named_terms_of_the_gait_program():
+    family = LeapFamily(knot_count=1, knot_spacing=(0.05, 0.05), knot_scale=1.0)
+    knot = np.zeros(KNOT_DIM)
+    knot[KNOT_LAYOUT.index("amplitude")] = -0.5
+    knot[KNOT_LAYOUT.index("front_knee")] = 0.3
+    knot[KNOT_LAYOUT.index("rear_hip")] = -0.2
+    knot[KNOT_LAYOUT.index("series_scale")] = -1.0  # the phase-locked residuals out
+    control = LeapController(
+        family, BASE, _theta(family, knots=knot)[None], dt=DT, device=torch.device("cpu")
+    )
+    control.observe(torch.tensor([5.0]), torch.tensor([2.0]))  # triggered at once
+    for _ in range(5):
+        control.observe(torch.tensor([5.0]), torch.tensor([2.0]))
+    assert control.program_time().item() == pytest.approx(0.05)  # at the knot
+    gait = control.gait()[0].numpy()
+    delta = dict(zip(GAIT_LAYOUT, gait - BASE, strict=True))
+    assert delta["amplitude"] == pytest.approx(-0.5) and delta["front_knee_c"] == pytest.approx(0.3)
+    assert delta["rear_hip_c"] == pytest.approx(-0.2)
+    for name in ("frequency", "height", "front_hip_c", "rear_knee_c"):
+        assert delta[name] == pytest.approx(0.0, abs=1e-6)
+    for name in GAIT_LAYOUT:
+        if name.endswith(("_cos", "_sin")):
+            assert gait[GAIT_LAYOUT.index(name)] == pytest.approx(0.0, abs=1e-4)
+
+
+def test_layouts_cycle_over_gap_starts_and_sizes():
+    grid = leap_search.layouts((2.0, 2.5), (0.5, 0.9), 6)
+    assert grid.tolist() == [[2.0, 0.5], [2.5, 0.5], [2.0, 0.9], [2.5, 0.9], [2.0, 0.5], [2.5, 0.5]]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--population", "0"], "--population must be positive"),
+        (["--gap-sizes", "3.8"], "leaves no room"),
+        (["--gap-starts", "1.2"], "trigger distance"),
+        (["--evaluate", "/nonexistent/best.json"], "cannot read"),
+    ],
+)
+def test_a_bad_option_is_one_error_line(argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        leap_search.main([*argv, "--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
+
+
+@pytest.mark.slow
+def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
+    out = tmp_path / "leap"
+    common = ["--seconds", "0.3", "--family.trigger-distance", "1.9", "1.9", "--gap-starts", "2.0"]
+    leap_search.main(
+        [
+            *common,
+            "--out",
+            str(out),
+            "--population",
+            "2",
+            "--starts",
+            "2",
+            "--generations",
+            "2",
+            "--final-candidates",
+            "2",
+            "--gap-sizes",
+            "0.5",
+        ]
+    )
+    best = json.loads((out / "best.json").read_text())
+    assert len(best["pmtg"]["gait"]) == GAIT_DIM and best["final_starts"] == 2
+    assert len(best["leap"]["theta"]) == LeapFamily().dim == len(best["leap"]["layout"])
+    assert best["env_steps"] > 0 and best["wall_s"] > 0
+    assert (out / "generations.csv").read_text().count("\n") == 3
+    assert "gen   1" in capsys.readouterr().out
+    report = tmp_path / "eval.json"
+    leap_search.main(
+        [
+            *common,
+            "--evaluate",
+            str(out / "best.json"),
+            "--gap-size",
+            "0.7",
+            "--evaluation-starts",
+            "3",
+            "--evaluation-seconds",
+            "0.3",
+            "--json",
+            str(report),
+        ]
+    )
+    result = json.loads(report.read_text())
+    assert result["starts"] == 3 and result["gap_size"] == 0.7
+    for key in ("cleared_rate", "crossed_rate", "fell_rate", "triggered_rate"):
+        assert 0.0 <= result[key] <= 1.0
+    assert len(result["by_start"]["cleared"]) == 3
+    knee = result["motors"]["episode"]["knee"]
+    assert 0.0 <= knee["saturated_share"] <= 1.0
+    assert 0.0 < knee["max_torque"] <= result["actuator"]["peak_torque"] + 1e-4

@@ -1,0 +1,662 @@
+"""Open-loop leap search: a batched cross-entropy search over leap programs for the stage-1 gap task.
+
+A leap program (:mod:`agile_newton.leap_program`) modulates a gait program (``--gait``, by
+default the bound of ``results/gait/best.json``) over the gap: approach offsets of the TG
+actions in the run-up, and from the moment the trunk comes within a searched trigger distance
+of the near edge, a piecewise-linear spline of ``--family.knot-count`` knots (TG actions, the
+constant hip and knee residuals of each leg pair, and a scale of the gait's phase-locked
+residuals) through the last strides, the flight and the landing. No policy and no feedback
+but the trigger.
+
+Each generation, ``--population`` programs run from rest, each from ``--starts`` perturbed
+starts (:class:`train.gait_search.StartPerturbation`: joint-angle noise, a push, a yaw rate, a
+friction coefficient) over the gap layouts of ``--gap-starts`` x ``--gap-sizes`` (cycled over
+the starts), all in one batched :class:`~agile_newton.env.MentorEnv`. A start scores how far
+its trunk got past the far edge (at most :data:`~agile_newton.task.CLEAR_MARGIN`), plus
+``--clear-bonus`` when it cleared the gap (trunk ``CLEAR_MARGIN`` past the far edge and upright
+``--settle-seconds`` later), minus ``--fall-cost`` when it fell (into the gap, or over). A
+program's fitness is its mean score over the starts. The cross-entropy method keeps the
+``--elite-fraction`` best and draws the next generation from their mean and std; the best
+program so far is carried over unchanged. At the end the ``--final-candidates`` best distinct
+programs run again from ``population * starts / final_candidates`` new starts each, and the
+best by that run is written to ``OUT/best.json`` (program, decoded knots, PMTG settings, the
+options, env steps, wall time) beside ``OUT/generations.csv``::
+
+    python -m train.leap_search --gap-sizes 0.7 --out results/leap_search
+    python -m train.leap_search --evaluate results/leap_search/best.json --gap-size 0.9 --json eval.json
+
+``--evaluate`` runs a program file from rest over ``--evaluation-starts`` perturbed starts at
+``--gap-start`` / ``--gap-size`` for a whole evaluation episode (4 s, or to the track end), and
+reports the cleared rate (the env's rule: 0.5 m past the far edge, no fall), the crossed rate
+(trunk past the far edge), the edge speed, the longest flight, and the motors: joint speeds and
+how often the PD asked for more torque than the AK80-6 gives (sampled once per policy step),
+over the episode and over the program's window.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import tyro
+import warp as wp
+from tqdm import tqdm
+
+from agile_newton.course import COURSE_LENGTH, check_gap
+from agile_newton.leap_program import LeapController, LeapFamily, describe
+from agile_newton.pmtg import PMTGConfig
+from agile_newton.task import CLEAR_MARGIN, UniformCurriculum, fixed, make_task
+from train import checkpoint as ckpt
+from train import gait_search
+from train.errors import INPUT_ERRORS, OutputError, exit_on_error
+from train.gait_search import StartPerturbation
+
+EPISODE_SECONDS = 4.0
+"""Length of an evaluation episode, the task's time limit [s]."""
+JOINT_TYPES = ("abduction", "hip", "knee")
+
+
+@dataclasses.dataclass(kw_only=True)
+class Args:
+    """Options of the leap search."""
+
+    out: Path = Path("runs/leap_search")
+    """Directory of ``best.json`` and ``generations.csv``."""
+    evaluate: Path | None = None
+    """Evaluate this program file (a ``best.json``) instead of searching."""
+    json: Path | None = None
+    """Also write the evaluation (or the search's result) to this JSON file."""
+    gait: Path = Path("results/gait/best.json")
+    """Gait program file (``train.gait_search``'s ``best.json``) the leap programs modulate."""
+    start: Path | None = None
+    """Centre the first generation on this leap program file (a ``best.json`` of this search, whose
+    gait and family it takes) instead of on the plain gait. Its knots keep their numbers, in action
+    units of the ranges in use."""
+    family: LeapFamily = LeapFamily()
+    """The program family: knots and ranges."""
+    residual: float | None = None
+    """Largest PMTG residual [rad] instead of the gait file's (0.4); the gait's residual numbers
+    are rescaled so that its joint targets stay the same (:func:`with_ranges`)."""
+    height: tuple[float, float] | None = None
+    """PMTG walking-height range [rad of knee] instead of the gait file's ((-0.4, 0.2)); the gait's
+    height number is moved so that its height stays the same."""
+    gap_starts: tuple[float, ...] = (2.0, 2.2, 2.5)
+    """Gap starts of the search's layouts [m]."""
+    gap_sizes: tuple[float, ...] = (0.9,)
+    """Gap sizes of the search's layouts [m]."""
+    population: int = 64
+    """Programs per generation."""
+    starts: int = 6
+    """Perturbed starts per program and generation, over the layouts in turn."""
+    generations: int = 12
+    """Generations of the search."""
+    elite_fraction: float = 0.15
+    """Fraction of each generation the next one is drawn around."""
+    init_std: float = 0.5
+    """Initial std of every number of the search distribution (programs are clipped to [-1, 1])."""
+    min_std: float = 0.05
+    """Floor of the search distribution's std."""
+    seconds: float = 2.6
+    """Longest run of a search episode from rest [s]."""
+    settle_seconds: float = 0.3
+    """Time a search episode must stay upright after the trunk passed the clearing line [s]."""
+    clear_bonus: float = 1.0
+    """Score of a cleared gap on top of the distance past the far edge [m]."""
+    fall_cost: float = 0.5
+    """Score a fall costs [m]."""
+    final_candidates: int = 8
+    """Best distinct programs run again at the end, from ``population * starts / final_candidates``
+    starts each."""
+    evaluation_starts: int = 32
+    """Perturbed starts of ``--evaluate``."""
+    evaluation_seconds: float = EPISODE_SECONDS
+    """Longest evaluation episode [s] (the task's time limit)."""
+    gap_start: float = 2.0
+    """Gap start of ``--evaluate`` [m] (stage 1)."""
+    gap_size: float = 0.9
+    """Gap size of ``--evaluate`` [m] (the task's gap)."""
+    perturbation: StartPerturbation = StartPerturbation()
+    """Perturbation of the starts."""
+    device: str = "cpu"
+    """Device: cpu or cuda:N."""
+    seed: int = 0
+    """Seed of the search and of the starts."""
+
+    def validate(self) -> None:
+        """Raise :class:`ValueError` for options that cannot work."""
+        positive = ("population", "starts", "generations", "final_candidates", "evaluation_starts")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
+        if not 0.0 < self.elite_fraction <= 1.0:
+            raise ValueError(f"--elite-fraction must be in (0, 1], got {self.elite_fraction}")
+        for name in ("seconds", "evaluation_seconds"):
+            if not 0.0 < getattr(self, name) <= EPISODE_SECONDS:
+                flag = "--" + name.replace("_", "-")
+                raise ValueError(f"{flag} must be in (0, {EPISODE_SECONDS:g}], got {getattr(self, name)}")
+        for name in ("init_std", "min_std", "settle_seconds", "clear_bonus", "fall_cost"):
+            if not getattr(self, name) >= 0.0:
+                flag = "--" + name.replace("_", "-")
+                raise ValueError(f"{flag} must be non-negative, got {getattr(self, name)}")
+        if (self.population * self.starts) % self.final_candidates:
+            raise ValueError(
+                f"--final-candidates ({self.final_candidates}) must divide --population x --starts "
+                f"({self.population * self.starts})"
+            )
+        if not self.gap_starts or not self.gap_sizes:
+            raise ValueError("--gap-starts and --gap-sizes need at least one value each")
+        for g_x in (*self.gap_starts, self.gap_start):
+            for g_s in (*self.gap_sizes, self.gap_size):
+                _check_layout(g_x, g_s, self.family)
+        lo, hi = self.perturbation.friction
+        if not 0.0 < lo <= hi:
+            raise ValueError(f"--perturbation.friction must be 0 < low <= high, got {lo} {hi}")
+
+
+def _check_layout(gap_start: float, gap_size: float, family: LeapFamily) -> None:
+    check_gap(gap_start, gap_size)
+    if gap_start + gap_size + CLEAR_MARGIN > COURSE_LENGTH:
+        raise ValueError(
+            f"a gap at {gap_start:g} m of {gap_size:g} m leaves no room to clear it ({CLEAR_MARGIN:g} m "
+            f"past its far edge within the {COURSE_LENGTH:g} m course)"
+        )
+    if gap_start - family.trigger_distance[1] <= 0.0:
+        raise ValueError(
+            f"a gap at {gap_start:g} m is nearer the start than the largest trigger distance "
+            f"({family.trigger_distance[1]:g} m)"
+        )
+
+
+def layouts(gap_starts, gap_sizes, count: int) -> np.ndarray:
+    """``count`` gap layouts ``(count, 2)``: ``(start, size)`` over ``gap_starts x gap_sizes``, cycled."""
+    grid = [(g_x, g_s) for g_s in gap_sizes for g_x in gap_starts]
+    return np.asarray([grid[i % len(grid)] for i in range(count)], dtype=np.float64)
+
+
+class LeapRunner:
+    """Runs leap programs open loop from perturbed starts on gap layouts, in one batched world.
+
+    The world is a :class:`~agile_newton.env.MentorEnv` of the stage-1 gap task; each env's gap is
+    laid out after every reset, and each start is perturbed as
+    :class:`~train.gait_search.StartPerturbation` describes.
+
+    Args:
+        num_envs: Envs of the world (programs x starts per call).
+        args: Options (perturbation, scoring, device, seed).
+        gait: The gait program the leap programs modulate (leg offsets and ``gait``).
+        family: The program family.
+    """
+
+    def __init__(self, num_envs: int, args: Args, gait: PMTGConfig, family: LeapFamily):
+        from agile_newton.env import MentorEnv
+
+        task = dataclasses.replace(make_task("1"), episode_seconds=EPISODE_SECONDS)
+        self.env = MentorEnv(
+            num_envs,
+            task=dataclasses.replace(task, gap_size=UniformCurriculum(low=0.9, high=fixed(0.9))),
+            device=args.device,
+            seed=args.seed,
+            pmtg_config=dataclasses.replace(gait, gait=()),
+        )
+        self.args = args
+        self.gait = gait
+        self.family = family
+        self.env_steps = 0
+        sim = self.env.sim
+        self._initial_q = wp.to_torch(sim.initial_q)
+        self._initial_qd = wp.to_torch(sim.initial_qd)
+        self._standing_q = self._initial_q.clone()
+        self._mu = wp.to_torch(sim.model.shape_material_mu)
+        world = wp.to_torch(sim.model.shape_world).long()
+        self._shape_world = world.clamp(min=0)
+        self._world_shapes = world >= 0
+        self._torque = wp.to_torch(sim.drive.torque)
+        self._demand = wp.to_torch(sim.drive.tau_demand)
+        self._speed = wp.to_torch(sim.drive.speed)
+        self._zero = torch.zeros(num_envs, self.env.action_dim, device=self.env.device)
+
+    def perturb(self, rng: np.random.Generator) -> None:
+        """Draw a new perturbed start for every env (takes effect at the next reset)."""
+        p, n, dev = self.args.perturbation, self.env.num_envs, self.env.device
+
+        def uniform(low, high, *shape):
+            return torch.as_tensor(rng.uniform(low, high, size=shape), dtype=torch.float32, device=dev)
+
+        self._initial_q.copy_(self._standing_q)
+        self._initial_q[:, 7:] += uniform(-p.joint_noise, p.joint_noise, n, self._standing_q.shape[1] - 7)
+        self._initial_qd.zero_()
+        self._initial_qd[:, 0:2] = uniform(-p.push_speed, p.push_speed, n, 2)
+        self._initial_qd[:, 5] = uniform(-p.yaw_rate, p.yaw_rate, n)
+        friction = uniform(*p.friction, n)
+        self._mu.copy_(torch.where(self._world_shapes, friction[self._shape_world], self._mu))
+
+    def _lay_out(self, gap_start: torch.Tensor, gap_size: torch.Tensor) -> None:
+        course = self.env.course
+        course.apply_and_notify(
+            self.env.sim.solver, wp.from_torch(gap_start), wp.from_torch(gap_size), validate=False
+        )
+
+    @torch.no_grad()
+    def run(
+        self,
+        programs: np.ndarray,
+        layout: np.ndarray,
+        rng: np.random.Generator,
+        *,
+        seed: int,
+        episode: bool = False,
+    ) -> dict[str, np.ndarray]:
+        """Run ``programs`` ``(K, dim)``, each from ``len(layout)`` new perturbed starts.
+
+        Args:
+            programs: Leap programs in [-1, 1].
+            layout: Gap ``(start, size)`` [m] of each start, ``(starts, 2)``; ``num_envs`` must be
+                ``K * starts``.
+            rng: Draws the perturbed starts.
+            seed: Seed of the env's reset.
+            episode: Run evaluation episodes (to a fall, the track end or the time limit, at most
+                ``--evaluation-seconds``) and record the motors; otherwise search episodes (to a
+                fall or ``--settle-seconds`` past the clearing line, at most ``--seconds``).
+
+        Returns:
+            ``(K, starts)`` arrays: ``score``, ``cleared``, ``crossed``, ``fell``,
+            ``fell_into_gap``, ``overflow`` (ended by a solver buffer overflow), ``max_x`` [m] past
+            the far edge, ``edge_speed`` and ``peak_speed`` [m/s], ``longest_flight`` [s],
+            ``triggered``; with ``episode`` also ``motors``, the motor figures of all the envs
+            (:meth:`_MotorTally.summary`).
+        """
+        env, args, k, starts = self.env, self.args, len(programs), len(layout)
+        if k * starts != env.num_envs:
+            raise ValueError(f"{k} programs x {starts} starts do not fill {env.num_envs} envs")
+        dev = env.device
+        gap_start = torch.as_tensor(np.tile(layout[:, 0], k), dtype=torch.float32, device=dev)
+        gap_size = torch.as_tensor(np.tile(layout[:, 1], k), dtype=torch.float32, device=dev)
+        far = gap_start + gap_size
+        control = LeapController(
+            self.family, self.gait.gait, np.repeat(programs, starts, axis=0), dt=env.dt, device=dev
+        )
+        self.perturb(rng)
+        env.reset(seed=seed)
+        self._lay_out(gap_start, gap_size)
+        before = env.total_env_steps
+        n = env.num_envs
+        alive = torch.ones(n, dtype=torch.bool, device=dev)
+        zeros = torch.zeros(n, device=dev)
+        fell, fell_in, overflow = (torch.zeros(n, dtype=torch.bool, device=dev) for _ in range(3))
+        env_cleared = torch.zeros(n, dtype=torch.bool, device=dev)
+        max_x = torch.full((n,), -math.inf, device=dev)
+        edge_speed = torch.full((n,), math.nan, device=dev)
+        peak_speed, flight, settled = zeros.clone(), zeros.clone(), zeros.clone()
+        motors = _MotorTally(env.sim.drive.actuator, dev) if episode else None
+        settle_steps = round(args.settle_seconds / env.dt)
+        seconds = args.evaluation_seconds if episode else args.seconds
+        horizon = max(1, round(seconds / env.dt))
+        for _ in range(horizon):
+            program_time = control.program_time()
+            env.pmtg.set_gait(control.gait())
+            _, _, terminated, truncated, info = env.step(self._zero)
+            x = info["trunk_x"]
+            control.observe(x, gap_start)
+            if motors is not None:
+                window = (program_time >= 0.0) & (program_time <= control.duration)
+                motors.add(alive, window, self._torque, self._demand, self._speed)
+            done = alive & (terminated | truncated)
+            max_x = torch.where(alive, torch.maximum(max_x, x), max_x)
+            edge_speed = torch.where(alive, info["edge_speed"], edge_speed)
+            peak_speed = torch.where(alive, torch.maximum(peak_speed, info["forward_velocity"]), peak_speed)
+            flight = torch.where(alive, info["longest_flight"], flight)
+            over = info.get("overflow", torch.zeros_like(done))
+            fall = info["fell_over"] | info["fell_into_gap"] | info["nonfinite"]
+            fell |= done & fall & ~over
+            fell_in |= done & info["fell_into_gap"] & ~over
+            overflow |= done & over
+            env_cleared |= done & info["cleared_gap"]
+            alive &= ~done
+            settled = torch.where(alive & (max_x >= far + CLEAR_MARGIN), settled + 1.0, settled)
+            if not alive.any() or (not episode and bool(((~alive) | (settled >= settle_steps)).all())):
+                break
+        self.env_steps += env.total_env_steps - before
+        past = max_x >= far + CLEAR_MARGIN
+        # an ended episode has the env's verdict; one still running has cleared once it got past the
+        # line (and, in a search, stayed upright --settle-seconds after)
+        cleared = env_cleared | (alive & past & (settled >= (0 if episode else settle_steps)))
+        beyond = max_x - far
+        score = (
+            beyond.clamp(max=CLEAR_MARGIN)
+            + args.clear_bonus * cleared.float()
+            - args.fall_cost * (fell | overflow).float()
+        )
+        out = {
+            "score": score,
+            "cleared": cleared,
+            "crossed": max_x >= far,
+            "fell": fell,
+            "fell_into_gap": fell_in,
+            "overflow": overflow,
+            "max_x": beyond,
+            "edge_speed": edge_speed,
+            "peak_speed": peak_speed,
+            "longest_flight": flight,
+            "triggered": control.trigger_step >= 0,
+        }
+        result = {key: v.cpu().numpy().reshape(k, starts) for key, v in out.items()}
+        if motors is not None:
+            result["motors"] = motors.summary()
+        return result
+
+
+class _MotorTally:
+    """Motor figures of the envs' first episodes, per joint type, sampled once per policy step.
+
+    Rows: the whole episode, and the program's window (program time 0 to its end).
+    """
+
+    def __init__(self, actuator, device: torch.device):
+        self.actuator = actuator
+        self.samples, self.saturated, self.fast, self.torque, self.speed = (
+            torch.zeros(2, 3, device=device) for _ in range(5)
+        )
+
+    def add(self, alive, window, torque, demand, speed) -> None:
+        """Count one step of the ``alive`` envs (and of those in their ``window``)."""
+        a = self.actuator
+        w = speed.abs()
+        scale = ((a.zero_torque_speed - w) / (a.zero_torque_speed - a.rated_speed)).clamp(0.0, 1.0)
+        available = a.torque_constant * a.current_limit * scale
+        for row, mask in enumerate((alive, alive & window)):
+            m = mask[:, None].expand(-1, 12).reshape(-1, 4, 3)
+            self.samples[row] += m.sum((0, 1))
+            self.saturated[row] += (m & (demand.abs() >= 0.99 * available).view(-1, 4, 3)).sum((0, 1))
+            self.fast[row] += (m & (w > a.rated_speed).view(-1, 4, 3)).sum((0, 1))
+            zero = torch.zeros_like(w).view(-1, 4, 3)
+            self.torque[row] = torch.maximum(
+                self.torque[row], torch.where(m, torque.abs().view(-1, 4, 3), zero).amax((0, 1))
+            )
+            self.speed[row] = torch.maximum(
+                self.speed[row], torch.where(m, w.view(-1, 4, 3), zero).amax((0, 1))
+            )
+
+    def summary(self) -> dict:
+        """The figures per row and joint type.
+
+        ``saturated_share`` (the PD asked for at least the torque the motor gives at its speed),
+        ``over_rated_speed_share`` (faster than the rated speed), ``max_torque`` [N m] and
+        ``max_speed`` [rad/s].
+        """
+        n = self.samples.clamp(min=1.0)
+        return {
+            row: {
+                joint: {
+                    "saturated_share": float(self.saturated[r, j] / n[r, j]),
+                    "over_rated_speed_share": float(self.fast[r, j] / n[r, j]),
+                    "max_torque": float(self.torque[r, j]),
+                    "max_speed": float(self.speed[r, j]),
+                }
+                for j, joint in enumerate(JOINT_TYPES)
+            }
+            for r, row in enumerate(("episode", "program_window"))
+        }
+
+
+def with_ranges(
+    gait: PMTGConfig, *, residual: float | None, height: tuple[float, float] | None
+) -> PMTGConfig:
+    """``gait`` with other PMTG ranges and its program moved so that its joint targets stay the same.
+
+    The residual numbers scale by ``old / new`` residual, the height number maps the same height
+    into the new range; the program's other numbers keep their values.
+
+    Raises:
+        ValueError: A range does not hold the gait's value (the numbers would leave [-1, 1]).
+    """
+    program = np.asarray(gait.gait, dtype=np.float64)
+    changes = {}
+    if residual is not None:
+        if not residual >= gait.residual:
+            raise ValueError(
+                f"--residual must be at least the gait's {gait.residual:g} rad, got {residual:g}"
+            )
+        program[3:] *= gait.residual / residual
+        changes["residual"] = residual
+    if height is not None:
+        (lo, hi), (new_lo, new_hi) = gait.height, height
+        h = lo + 0.5 * (program[2] + 1.0) * (hi - lo)
+        if not new_lo <= h <= new_hi or not new_lo < new_hi:
+            raise ValueError(f"--height must hold the gait's height {h:.3f}, got {new_lo:g} {new_hi:g}")
+        program[2] = 2.0 * (h - new_lo) / (new_hi - new_lo) - 1.0
+        changes["height"] = (float(new_lo), float(new_hi))
+    return dataclasses.replace(gait, gait=tuple(float(v) for v in program), **changes)
+
+
+def _pmtg_data(gait: PMTGConfig) -> dict:
+    return {
+        "leg_offsets": list(gait.leg_offsets),
+        "gait": [float(v) for v in gait.gait],
+        "residual": gait.residual,
+        "height": list(gait.height),
+    }
+
+
+def load_leap(path: Path) -> tuple[PMTGConfig, LeapFamily, np.ndarray, dict]:
+    """The gait, the family and the program of a leap program file (``best.json`` of this search).
+
+    Returns:
+        ``(gait, family, theta, data)``: the file's whole content last.
+
+    Raises:
+        CheckpointError: The file is missing or is not a leap program file.
+    """
+    gait = gait_search.load_program(path)
+    try:
+        data = json.loads(Path(path).read_text())
+        pmtg = data["pmtg"]
+        gait = dataclasses.replace(
+            gait,
+            residual=float(pmtg.get("residual", gait.residual)),
+            height=tuple(pmtg.get("height", gait.height)),
+        )
+        leap = data["leap"]
+        family = LeapFamily(**{k: tuple(v) if isinstance(v, list) else v for k, v in leap["family"].items()})
+        theta = np.asarray(leap["theta"], dtype=np.float64)
+        family.decode(theta)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ckpt.CheckpointError(f"{path} is not a leap program file ({exc})") from None
+    return gait, family, theta, data
+
+
+def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict, fitness, order, elite, std):
+    best = order[0]
+    return {
+        "generation": generation,
+        "env_steps": runner.env_steps,
+        "wall_s": wall,
+        "best_fitness": float(fitness[best]),
+        "elite_fitness": float(fitness[order[:elite]].mean()),
+        "mean_fitness": float(fitness.mean()),
+        "best_cleared": float(result["cleared"][best].mean()),
+        "best_crossed": float(result["crossed"][best].mean()),
+        "best_max_x": float(result["max_x"][best].mean()),
+        "cleared": float(result["cleared"].mean()),
+        "std": float(std.mean()),
+    }
+
+
+def _summary(result: dict, index: int) -> dict:
+    """Rates and means of one program's starts."""
+
+    def mean(key):
+        values = result[key][index]
+        values = values[np.isfinite(values)]
+        return float(values.mean()) if len(values) else math.nan
+
+    flights = result["longest_flight"][index][result["cleared"][index]]
+    return {
+        "score": mean("score"),
+        "cleared_rate": float(result["cleared"][index].mean()),
+        "crossed_rate": float(result["crossed"][index].mean()),
+        "fell_rate": float(result["fell"][index].mean()),
+        "fell_into_gap_rate": float(result["fell_into_gap"][index].mean()),
+        "overflow_rate": float(result["overflow"][index].mean()),
+        "triggered_rate": float(result["triggered"][index].mean()),
+        "max_x_past_far_edge": mean("max_x"),
+        "edge_speed": mean("edge_speed"),
+        "peak_speed": mean("peak_speed"),
+        "longest_flight": mean("longest_flight"),
+        "longest_flight_cleared": float(flights.mean()) if len(flights) else math.nan,
+    }
+
+
+def search(args: Args) -> dict:
+    """Run the search; the result (also written to ``args.out``)."""
+    args.validate()
+    ckpt.check_writable(args.out)
+    start = time.perf_counter()
+    if args.start is None:
+        gait = with_ranges(gait_search.load_program(args.gait), residual=args.residual, height=args.height)
+        family, mean = args.family, None
+    else:
+        gait, family, mean, _ = load_leap(args.start)
+        gait = with_ranges(gait, residual=args.residual, height=args.height)
+    mean = np.zeros(family.dim) if mean is None else mean
+    runner = LeapRunner(args.population * args.starts, args, gait, family)
+    rng = np.random.default_rng(args.seed)
+    std = np.full(family.dim, args.init_std)
+    elite_count = max(1, round(args.elite_fraction * args.population))
+    layout = layouts(args.gap_starts, args.gap_sizes, args.starts)
+    seen: list[tuple[float, np.ndarray]] = []
+    rows = []
+    bar = tqdm(range(args.generations), desc="leap search", unit="gen", file=sys.stderr, dynamic_ncols=True)
+    for generation in bar:
+        programs = np.clip(mean + std * rng.standard_normal((args.population, family.dim)), -1.0, 1.0)
+        programs[0] = max(seen, key=lambda s: s[0])[1] if seen else np.clip(mean, -1.0, 1.0)
+        result = runner.run(programs, layout, rng, seed=args.seed + generation)
+        fitness = result["score"].mean(1)
+        order = np.argsort(-fitness)
+        elite = programs[order[:elite_count]]
+        mean, std = elite.mean(0), np.maximum(elite.std(0), args.min_std)
+        seen.extend((float(fitness[i]), programs[i].copy()) for i in order[:elite_count])
+        row = _fitness_row(
+            generation, runner, time.perf_counter() - start, result, fitness, order, elite_count, std
+        )
+        rows.append(row)
+        bar.set_postfix(best=f"{row['best_fitness']:.2f}", cleared=f"{row['best_cleared']:.0%}")
+        tqdm.write(
+            f"gen {generation:3d}  best {row['best_fitness']:5.2f} (cleared {row['best_cleared']:.0%}, "
+            f"crossed {row['best_crossed']:.0%}, {row['best_max_x']:+.2f} m past the far edge)  "
+            f"elite {row['elite_fitness']:5.2f}  mean {row['mean_fitness']:5.2f}  std {row['std']:.3f}  "
+            f"{row['wall_s'] / 60:.1f} min",
+            file=sys.stdout,
+        )
+    bar.close()
+    candidates = gait_search._distinct_best(seen, args.final_candidates)
+    final_layout = layouts(args.gap_starts, args.gap_sizes, args.population * args.starts // len(candidates))
+    final = runner.run(candidates, final_layout, rng, seed=args.seed + args.generations)
+    summaries = [_summary(final, i) for i in range(len(candidates))]
+    best = int(np.argmax([s["score"] for s in summaries]))
+    for rank, i in enumerate(np.argsort([-s["score"] for s in summaries])):
+        s = summaries[i]
+        print(
+            f"final {rank}: score {s['score']:5.2f}  cleared {s['cleared_rate']:.0%}  crossed "
+            f"{s['crossed_rate']:.0%}  edge speed {s['edge_speed']:.2f} m/s  "
+            f"flight {s['longest_flight']:.2f} s",
+            flush=True,
+        )
+    result = {
+        "pmtg": _pmtg_data(gait),
+        "leap": {
+            "family": dataclasses.asdict(family),
+            "layout": family.layout(),
+            "theta": [float(v) for v in candidates[best]],
+            "program": describe(family, candidates[best]),
+        },
+        "gait_program": str(args.gait if args.start is None else args.start),
+        "final_starts": int(final_layout.shape[0]),
+        "final_layouts": final_layout.tolist(),
+        **summaries[best],
+        "env_steps": runner.env_steps,
+        "wall_s": time.perf_counter() - start,
+        "search": _plain(args),
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    with (args.out / "generations.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    ckpt.save_json(result, args.out / "best.json")
+    print(f"best program: {args.out / 'best.json'}", flush=True)
+    return result
+
+
+def evaluate(args: Args) -> dict:
+    """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts."""
+    gait, family, theta, _ = load_leap(args.evaluate)
+    args = dataclasses.replace(args, family=family)
+    args.validate()
+    start = time.perf_counter()
+    runner = LeapRunner(args.evaluation_starts, args, gait, family)
+    rng = np.random.default_rng(args.seed)
+    layout = np.tile([[args.gap_start, args.gap_size]], (args.evaluation_starts, 1))
+    r = runner.run(theta[None], layout, rng, seed=args.seed, episode=True)
+    actuator = runner.env.sim.drive.actuator
+    program = describe(family, theta)
+    by_start = ("cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight")
+    return {
+        "program": str(args.evaluate),
+        "gap_start": args.gap_start,
+        "gap_size": args.gap_size,
+        "starts": args.evaluation_starts,
+        **_summary(r, 0),
+        "by_start": {key: r[key][0].tolist() for key in by_start},
+        "motors": r["motors"],
+        "actuator": {
+            "peak_torque": actuator.peak_torque,
+            "rated_speed": actuator.rated_speed,
+            "zero_torque_speed": actuator.zero_torque_speed,
+        },
+        "trigger_distance": program["trigger_distance"],
+        "program_duration": program["duration"],
+        "perturbation": dataclasses.asdict(args.perturbation),
+        "env_steps": runner.env_steps,
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def _plain(args: Args) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(args), default=str))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command line: search leap programs, or evaluate one (``--evaluate``); optionally write JSON."""
+    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
+    torch.set_num_threads(1)
+    with exit_on_error(catch=INPUT_ERRORS):
+        if args.evaluate is None:
+            result = search(args)
+        else:
+            result = evaluate(args)
+            print(
+                f"{args.evaluate}: gap {result['gap_size']:g} m at {result['gap_start']:g} m: cleared "
+                f"{result['cleared_rate']:.0%}, crossed {result['crossed_rate']:.0%} of {result['starts']} "
+                f"starts; edge speed {result['edge_speed']:.2f} m/s, longest flight "
+                f"{result['longest_flight']:.2f} s",
+                flush=True,
+            )
+    if args.json is not None:
+        with exit_on_error(catch=INPUT_ERRORS):
+            try:
+                ckpt.save_json(result, args.json)
+            except OSError as exc:
+                raise OutputError(f"cannot write {args.json}: {exc.strerror or exc}") from None
+
+
+if __name__ == "__main__":
+    sys.exit(main())
