@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 from short_task import short_task
 
 from train import checkpoint, pipeline, run_lock, stage
@@ -179,6 +180,29 @@ def test_a_full_disk_at_the_first_save_says_nothing_was_saved(tmp_path, monkeypa
     err = capsys.readouterr().err
     assert len(_error_lines(err)) == 1 and "nothing was saved" in err and "resume with" not in err
     assert not list((tmp_path / "stage_1").glob("*.pt")) and not list(tmp_path.rglob("*.tmp"))
+
+
+def test_an_interrupt_during_a_save_comes_once_the_save_is_whole(tmp_path, monkeypatch):
+    original = checkpoint.torch.save
+
+    def save(obj, f, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)  # as a job scheduler's stop would, mid-save
+        return original(obj, f, *args, **kwargs)
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(checkpoint.torch, "save", save)
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            checkpoint.save({"trainer": {"w": torch.zeros(2, 3)}, "iteration": 7}, tmp_path / "last.pt",
+                            per_member="trainer", population=2)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    monkeypatch.undo()
+    assert checkpoint.load(tmp_path / "last.pt")["iteration"] == 7
+    assert not list(tmp_path.glob("*.tmp"))
 
 
 def _worker_pids() -> list[int]:

@@ -24,7 +24,9 @@ import pickle
 import re
 import secrets
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -43,6 +45,7 @@ __all__ = [
     "RENAMED_FIELDS",
     "check_writable",
     "current_names",
+    "interrupts_held",
     "load",
     "nonfinite_entries",
     "nonfinite_members",
@@ -90,6 +93,30 @@ def writing(path: str | Path) -> Iterator[None]:
         raise
     except OSError as exc:
         raise write_failure(path, exc) from exc
+
+
+@contextlib.contextmanager
+def interrupts_held() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) and SIGTERM until the ``with`` block ends, then deliver them.
+
+    A save is then never cut in the middle by the interrupt that stops a run (whose handler raises
+    ``KeyboardInterrupt``, :func:`train.errors.exit_on_error`): it completes, and the interrupt
+    comes right after. Only the main thread installs signal handlers; elsewhere this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda signum, frame: received.append(signum)) for s in signals}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            if handler is not None:  # None: a handler not installed from Python, left as it is
+                signal.signal(s, handler)
+        if received:
+            signal.raise_signal(received[0])
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -182,8 +209,11 @@ def save(obj: Any, path: str | Path, *, per_member: str | None = None, populatio
         OutputError: A file could not be written (:func:`write_failure`); the previous save is
             left as it was and nothing of this one remains.
     """
-    path = Path(path)
-    data = plain(obj)
+    with interrupts_held():
+        _save(plain(obj), Path(path), per_member=per_member, population=population)
+
+
+def _save(data: Any, path: Path, *, per_member: str | None, population: int | None) -> None:
     if per_member is not None:
         if population is None or population < 1:
             raise ValueError(f"per_member needs the population (>= 1), got {population}")
@@ -223,7 +253,8 @@ def _member_files(path: Path) -> list[Path]:
 
 def save_json(obj: Any, path: str | Path) -> None:
     """Write ``obj`` as indented JSON atomically."""
-    _atomic_write(Path(path), lambda f: f.write((json.dumps(obj, indent=2, default=str) + "\n").encode()))
+    with interrupts_held():
+        _atomic_write(Path(path), lambda f: f.write((json.dumps(obj, indent=2, default=str) + "\n").encode()))
 
 
 def load(path: str | Path, *, what: str = "checkpoint") -> Any:
