@@ -136,9 +136,10 @@ class PMTG:
         gait = torch.as_tensor(gait, dtype=torch.float32, device=self.device)
         self.gait = gait.expand(self.phase.shape[0], GAIT_DIM).clone()
 
-    def _gait_residuals(self, psi: torch.Tensor) -> torch.Tensor:
-        """The program's residual actions at leg phases ``psi`` ``(E, 4)``: ``(E, 12)``."""
-        series = self.gait[:, TG_ACTION_DIM:].view(-1, 2, 2, 3)  # (E, front/rear, hip/knee, c/cos/sin)
+    def _gait_residuals(self, psi: torch.Tensor, gait: torch.Tensor | None = None) -> torch.Tensor:
+        """Residuals of program ``gait`` (default: this one's) at leg phases ``psi`` (E, 4): ``(E, 12)``."""
+        gait = self.gait if gait is None else gait
+        series = gait[:, TG_ACTION_DIM:].view(-1, 2, 2, 3)  # (E, front/rear, hip/knee, c/cos/sin)
         series = series.repeat_interleave(2, dim=1)  # legs FR, FL, RR, RL
         value = (
             series[..., 0]
@@ -148,6 +149,32 @@ class PMTG:
         residual = torch.zeros(psi.shape[0], 4, 3, device=psi.device)
         residual[:, :, 1:] = value
         return residual.view(-1, 12)
+
+    def action_for_gait(self, gait: torch.Tensor, dt: float) -> torch.Tensor:
+        """The action that gives in the next :meth:`step` the targets of gait program ``gait`` at zero action.
+
+        With this PMTG's own program as the zero action, the step's targets from the returned
+        action equal those that ``gait`` as the program would give from a zero action (both clip
+        the same sums); so an open-loop program over the gait (a leap program) reads as a sequence
+        of policy actions. The returned action may lie outside [-1, 1] where ``gait`` is far from
+        this PMTG's program.
+
+        Args:
+            gait: Gait programs, ``(num_envs, GAIT_DIM)``.
+            dt: Time step of the policy [s] (the phase advance the residuals are evaluated after).
+
+        Returns:
+            Actions, ``(num_envs, 15)``.
+        """
+        base = self.gait if self.gait is not None else torch.zeros_like(gait)
+        tg = gait[:, :TG_ACTION_DIM]
+        frequency, _, _ = self.tg_parameters(tg.clamp(-1.0, 1.0))
+        r = self.config.swing_stance_ratio
+        k = torch.where(self.phase < math.pi, (r + 1.0) / (2.0 * r), (r + 1.0) / 2.0)
+        phase = torch.remainder(self.phase + 2.0 * math.pi * frequency * k * dt, 2.0 * math.pi)
+        psi = torch.remainder(phase[:, None] + self._offsets[None, :], 2.0 * math.pi)
+        residual = self._gait_residuals(psi, gait) - self._gait_residuals(psi, base)
+        return torch.cat((tg - base[:, :TG_ACTION_DIM], residual), dim=1)
 
     def reset(self, mask: torch.Tensor) -> None:
         """Set the phase of the masked envs to 0."""
