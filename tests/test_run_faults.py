@@ -141,7 +141,10 @@ class FullDisk:
             self.calls += 1
             if self.calls >= fail_at:
                 f.write(b"part of a file")
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                try:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                except OSError:  # as torch's zip writer reports it, on closing the file
+                    raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos") from None
             return original(obj, f, *args, **kwargs)
 
         monkeypatch.setattr(checkpoint.torch, "save", save)

@@ -86,13 +86,33 @@ def write_failure(path: str | Path, exc: OSError) -> OutputError:
 
 @contextlib.contextmanager
 def writing(path: str | Path) -> Iterator[None]:
-    """Turn an ``OSError`` of the ``with`` block, a write to ``path``, into :func:`write_failure`'s error."""
+    """Turn an ``OSError`` of the ``with`` block, a write to ``path``, into :func:`write_failure`'s error.
+
+    ``torch.save`` reports a failed write (a full disk) as a ``RuntimeError`` of its zip writer
+    raised while handling the ``OSError``: that one counts as the ``OSError`` too.
+    """
     try:
         yield
     except OutputError:
         raise
     except OSError as exc:
         raise write_failure(path, exc) from exc
+    except RuntimeError as exc:
+        cause = _os_error_in(exc)
+        if cause is None:
+            raise
+        raise write_failure(path, cause) from exc
+
+
+def _os_error_in(exc: BaseException) -> OSError | None:
+    """The ``OSError`` among the exceptions ``exc`` was raised from or while handling, if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, OSError):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 @contextlib.contextmanager
