@@ -277,8 +277,10 @@ def check_task(task: TaskConfig) -> None:
 
     Every gap start the task draws is at least :data:`~agile_newton.course.MIN_GAP_START`, every
     gap size (of the linear curriculum and of the levels) is positive, wider than the hurdle on
-    the hurdle course, and every gap ends at least :data:`CLEAR_MARGIN` before the course's end
-    (:data:`~agile_newton.course.COURSE_LENGTH`), so that clearing it can be told on the course.
+    the hurdle course, and every gap ends on the course (:data:`~agile_newton.course.COURSE_LENGTH`;
+    the flat track of :mod:`train.flat_track` puts its gap at the very end, where the episodes
+    end: a gap that ends less than :data:`CLEAR_MARGIN` before the course's end never counts as
+    cleared).
 
     Raises:
         ValueError: The first value that fails, named with its unit.
@@ -311,10 +313,9 @@ def check_task(task: TaskConfig) -> None:
             f"{HURDLE_THICKNESS:g} m hurdle"
         )
     far = starts[1] + max(sizes)
-    if far + CLEAR_MARGIN > COURSE_LENGTH + 1e-9:
+    if far > COURSE_LENGTH + 1e-9:
         raise ValueError(
-            f"a gap from {starts[1]:g} m to {far:g} m leaves no room to clear it on the {COURSE_LENGTH:g} m "
-            f"course: its far edge must be at most {COURSE_LENGTH - CLEAR_MARGIN:g} m"
+            f"a gap from {starts[1]:g} m to {far:g} m does not end on the {COURSE_LENGTH:g} m course"
         )
     if not (0.0 <= task.dropout.start <= 1.0 and 0.0 <= task.dropout.end <= 1.0):
         raise ValueError(f"dropout probabilities must be in [0, 1], got {task.dropout}")

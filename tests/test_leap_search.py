@@ -173,3 +173,20 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     knee = result["motors"]["episode"]["knee"]
     assert 0.0 <= knee["saturated_share"] <= 1.0
     assert 0.0 < knee["max_torque"] <= result["actuator"]["peak_torque"] + 1e-4
+
+
+def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
+    from agile_newton.pmtg import PMTG, PMTGConfig
+
+    gait = PMTGConfig(leg_offsets=(0.0, 0.0, 0.5, 0.5), gait=tuple(BASE * 0.4))  # no residual sum clipped
+    wide = leap_search.with_ranges(gait, residual=0.6, height=(-0.5, 0.5))
+    assert wide.residual == 0.6 and wide.height == (-0.5, 0.5)
+    targets = []
+    for config in (gait, wide):
+        tg, out = PMTG(1, device=torch.device("cpu"), config=config), torch.zeros(1, 12)
+        for _ in range(7):
+            tg.step(torch.zeros(1, 15), DT, out)
+        targets.append(out.clone())
+    assert torch.allclose(targets[0], targets[1], atol=1e-5)
+    with pytest.raises(ValueError, match="at least"):
+        leap_search.with_ranges(gait, residual=0.2, height=None)

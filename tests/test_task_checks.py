@@ -19,7 +19,7 @@ from train.evaluation_task import evaluation_task
 @pytest.mark.parametrize("size, match", [
     (-0.5, "gap size -0.5 m: must be positive"),
     (0.0, "gap size 0 m: must be positive"),
-    (5.0, "leaves no room to clear it"),
+    (5.0, "does not end on the 6 m course"),
     (float("nan"), "must be finite"),
 ])
 def test_a_gap_that_does_not_fit_the_course_is_refused_where_the_task_is_built(size, match):
@@ -28,10 +28,11 @@ def test_a_gap_that_does_not_fit_the_course_is_refused_where_the_task_is_built(s
             make_task(s, gap_size=size)
 
 
-def test_the_far_edge_must_leave_room_to_clear_it():
-    make_task("3", gap_size=2.5)  # g_x up to 3 m: the far edge at 5.5 m, 0.5 m before the course's end
-    with pytest.raises(ValueError, match="far edge must be at most 5.5 m"):
-        make_task("3", gap_size=2.6)
+def test_every_gap_a_task_draws_must_end_on_the_course():
+    make_task("3", gap_size=3.0)  # g_x up to 3 m: the far edge at the course's end
+    with pytest.raises(ValueError, match="a gap from 3 m to 6.1 m does not end on the 6 m course"):
+        make_task("3", gap_size=3.1)
+    make_task("1", gap_size=3.9)  # stage 1 holds its gap at 2 m
     with pytest.raises(ValueError, match="gap start 0.2 m: must be at least 0.5 m"):
         evaluation_task("1", "gap", gap_start=0.2)
 

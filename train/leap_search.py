@@ -83,7 +83,8 @@ class Args:
     """The program family: knots and ranges."""
     residual: float | None = None
     """Largest PMTG residual [rad] instead of the gait file's (0.4); the gait's residual numbers
-    are rescaled so that its joint targets stay the same (:func:`with_ranges`)."""
+    are rescaled so that its joint targets stay the same where they were not clipped
+    (:func:`with_ranges`)."""
     height: tuple[float, float] | None = None
     """PMTG walking-height range [rad of knee] instead of the gait file's ((-0.4, 0.2)); the gait's
     height number is moved so that its height stays the same."""
@@ -103,10 +104,11 @@ class Args:
     """Initial std of every number of the search distribution (programs are clipped to [-1, 1])."""
     min_std: float = 0.05
     """Floor of the search distribution's std."""
-    seconds: float = 2.6
+    seconds: float = 3.6
     """Longest run of a search episode from rest [s]."""
-    settle_seconds: float = 0.3
-    """Time a search episode must stay upright after the trunk passed the clearing line [s]."""
+    settle_seconds: float = 1.0
+    """Time a search episode must stay upright after the trunk passed the clearing line [s] (or
+    until it reaches the track end): an evaluation episode has to run on to the end."""
     clear_bonus: float = 1.0
     """Score of a cleared gap on top of the distance past the far edge [m]."""
     fall_cost: float = 0.5
@@ -411,7 +413,9 @@ def with_ranges(
     """``gait`` with other PMTG ranges and its program moved so that its joint targets stay the same.
 
     The residual numbers scale by ``old / new`` residual, the height number maps the same height
-    into the new range; the program's other numbers keep their values.
+    into the new range; the program's other numbers keep their values. The targets stay the same
+    wherever the gait's residual sums ``c + a cos + b sin`` were within [-1, 1]; where the old range
+    clipped them, the wider one lets more through.
 
     Raises:
         ValueError: A range does not hold the gait's value (the numbers would leave [-1, 1]).

@@ -1,0 +1,227 @@
+"""Leap programs: open-loop modulations of a gait program over a gap, timed on the distance to its edge.
+
+A leap program runs on top of a gait program (:attr:`agile_newton.pmtg.PMTGConfig.gait`, the
+*base*): in every policy step it sets each env's gait program (:meth:`agile_newton.pmtg.PMTG.set_gait`)
+to the base plus a delta, and the policy's action stays zero. The delta has
+:data:`KNOT_DIM` numbers (:data:`KNOT_LAYOUT`): offsets of the TG actions ``(f, I, h)``, offsets
+of the constant term of the hip and the knee residual series of the front pair (FR, FL) and of
+the rear pair (RR, RL), and a scale of the base's phase-locked residual terms (the ``cos`` and
+``sin`` coefficients of every series), ``m = clip(1 + s, 0, 1)``: ``s = -1`` takes the gait's
+phase-locked residuals out, so that with ``I`` at 0 the targets do not depend on the gait phase.
+All numbers are in action units; :class:`~agile_newton.pmtg.PMTG` clips the sums to [-1, 1].
+
+The delta over time is a piecewise-linear spline, timed on the distance to the gap's near edge:
+
+* before the trigger: the *approach* offsets of ``(f, I, h)`` (the run-up's gait);
+* the trigger: the first policy step after which the trunk is within ``trigger_distance`` of
+  the near edge (``x >= g_x - d``); the next step's delta is at program time ``t = 0``;
+* from ``t = 0``: the approach offsets at ``t = 0``, knot ``k`` at ``t = (k + 1) T``
+  (``k = 0 .. K - 1``, ``T`` the knot spacing), zero (the base gait again) at ``(K + 1) T``,
+  linear in between, zero after.
+
+A program is a vector ``theta`` in [-1, 1]^D (:attr:`LeapFamily.dim`), decoded by
+:meth:`LeapFamily.decode`: the trigger distance and the knot spacing (affine maps of their
+ranges), the approach offsets (``approach_scale * theta``) and the knots (``knot_scale *
+theta``). ``theta = 0`` triggers at the middle of the trigger range and changes nothing: the
+base gait.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from .pmtg import GAIT_DIM, GAIT_LAYOUT, TG_ACTION_DIM
+
+KNOT_LAYOUT: tuple[str, ...] = (
+    "frequency",
+    "amplitude",
+    "height",
+    "front_hip",
+    "front_knee",
+    "rear_hip",
+    "rear_knee",
+    "series_scale",
+)
+"""Names of a knot's numbers, in order (see the module docstring)."""
+KNOT_DIM = len(KNOT_LAYOUT)
+HEADER_LAYOUT: tuple[str, ...] = (
+    "trigger_distance",
+    "knot_spacing",
+    "approach_frequency",
+    "approach_amplitude",
+    "approach_height",
+)
+"""Names of a program's first numbers, before its knots."""
+_CONST_INDEX = [
+    GAIT_LAYOUT.index(f"{pair}_{joint}_c") for pair in ("front", "rear") for joint in ("hip", "knee")
+]
+_SERIES_INDEX = [
+    GAIT_LAYOUT.index(f"{pair}_{joint}_{term}")
+    for pair in ("front", "rear")
+    for joint in ("hip", "knee")
+    for term in ("cos", "sin")
+]
+
+
+def _affine(theta, bounds: tuple[float, float]):
+    lo, hi = bounds
+    return lo + 0.5 * (theta + 1.0) * (hi - lo)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class LeapFamily:
+    """The family of leap programs: knot count and the ranges of a program's numbers."""
+
+    knot_count: int = 5
+    """Knots K of the spline after the trigger."""
+    trigger_distance: tuple[float, float] = (0.1, 1.5)
+    """Range of the trunk's distance to the near edge at which the program starts [m]."""
+    knot_spacing: tuple[float, float] = (0.03, 0.15)
+    """Range of the time between knots T [s]."""
+    approach_scale: float = 0.5
+    """Largest approach offset of the TG actions [action units]."""
+    knot_scale: float = 1.0
+    """Largest knot offset [action units]."""
+
+    def __post_init__(self):
+        if self.knot_count < 1:
+            raise ValueError(f"knot_count must be >= 1, got {self.knot_count}")
+        for name in ("trigger_distance", "knot_spacing"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo <= hi:
+                raise ValueError(f"{name} must be 0 <= low <= high, got {lo} {hi}")
+        if self.knot_spacing[0] <= 0.0:
+            raise ValueError(f"knot_spacing must be positive, got {self.knot_spacing}")
+        if self.approach_scale < 0.0 or self.knot_scale < 0.0:
+            raise ValueError("approach_scale and knot_scale must be non-negative")
+
+    @property
+    def dim(self) -> int:
+        """Numbers of a program: :data:`HEADER_LAYOUT`, then ``knot_count`` knots of :data:`KNOT_DIM`."""
+        return len(HEADER_LAYOUT) + self.knot_count * KNOT_DIM
+
+    def decode(self, theta) -> dict[str, np.ndarray]:
+        """Physical values of programs ``theta`` ``(..., dim)`` (clipped to [-1, 1]).
+
+        Returns:
+            ``trigger_distance`` [m] and ``knot_spacing`` [s], ``(...)``; ``approach`` ``(..., 3)``
+            and ``knots`` ``(..., K, KNOT_DIM)`` [action units].
+        """
+        theta = np.clip(np.asarray(theta, dtype=np.float64), -1.0, 1.0)
+        if theta.shape[-1] != self.dim:
+            raise ValueError(f"a leap program takes {self.dim} numbers, got {theta.shape[-1]}")
+        head = len(HEADER_LAYOUT)
+        return {
+            "trigger_distance": _affine(theta[..., 0], self.trigger_distance),
+            "knot_spacing": _affine(theta[..., 1], self.knot_spacing),
+            "approach": self.approach_scale * theta[..., 2:head],
+            "knots": self.knot_scale
+            * theta[..., head:].reshape(*theta.shape[:-1], self.knot_count, KNOT_DIM),
+        }
+
+    def layout(self) -> list[str]:
+        """Names of a program's numbers, in order."""
+        knots = [f"knot{k}_{name}" for k in range(self.knot_count) for name in KNOT_LAYOUT]
+        return [*HEADER_LAYOUT, *knots]
+
+
+class LeapController:
+    """Per-env leap programs over a base gait program, batched in torch.
+
+    Args:
+        family: The program family.
+        base_gait: The base gait program, :data:`~agile_newton.pmtg.GAIT_DIM` numbers.
+        programs: One program per env, ``(num_envs, family.dim)`` in [-1, 1].
+        dt: Policy step [s].
+        device: Torch device.
+    """
+
+    def __init__(self, family: LeapFamily, base_gait, programs, *, dt: float, device: torch.device):
+        base = torch.as_tensor(np.asarray(base_gait, dtype=np.float32), device=device)
+        if base.shape != (GAIT_DIM,):
+            raise ValueError(f"base_gait takes {GAIT_DIM} numbers, got {tuple(base.shape)}")
+        decoded = family.decode(programs)
+        num_envs = decoded["trigger_distance"].shape[0]
+        self.family = family
+        self.dt = dt
+        self.device = device
+        self.base = base
+        self.trigger_distance = torch.as_tensor(
+            decoded["trigger_distance"], dtype=torch.float32, device=device
+        )
+        """Trunk distance to the near edge that starts each env's program [m], ``(E,)``."""
+        self.knot_spacing = torch.as_tensor(decoded["knot_spacing"], dtype=torch.float32, device=device)
+        """Knot spacing per env [s], ``(E,)``."""
+        approach = torch.zeros(num_envs, KNOT_DIM, device=device)
+        approach[:, :TG_ACTION_DIM] = torch.as_tensor(decoded["approach"], dtype=torch.float32, device=device)
+        self.approach = approach
+        """Delta before the trigger and at program time 0, ``(E, KNOT_DIM)``."""
+        knots = torch.as_tensor(decoded["knots"], dtype=torch.float32, device=device)
+        zero = torch.zeros(num_envs, 1, KNOT_DIM, device=device)
+        self._values = torch.cat((approach[:, None], knots, zero), dim=1)  # (E, K + 2, KNOT_DIM)
+        self.trigger_step = torch.full((num_envs,), -1, dtype=torch.int64, device=device)
+        """Policy step after which each env's program started, -1 before its trigger."""
+        self.step_count = 0
+
+    def reset(self) -> None:
+        """Start every env's episode again: untriggered, at step 0."""
+        self.trigger_step.fill_(-1)
+        self.step_count = 0
+
+    @property
+    def duration(self) -> torch.Tensor:
+        """Program time after which each env's delta is zero again, ``(K + 1) T`` [s], ``(E,)``."""
+        return (self.family.knot_count + 1) * self.knot_spacing
+
+    def observe(self, trunk_x: torch.Tensor, gap_start: torch.Tensor) -> None:
+        """Count one policy step and fire the trigger of the envs now within their distance of the edge.
+
+        Args:
+            trunk_x: Trunk x after the step [m], ``(E,)``.
+            gap_start: Near edge of each env's gap [m], ``(E,)``.
+        """
+        self.step_count += 1
+        fire = (self.trigger_step < 0) & (trunk_x >= gap_start - self.trigger_distance)
+        self.trigger_step = torch.where(fire, self.step_count, self.trigger_step)
+
+    def program_time(self) -> torch.Tensor:
+        """Program time of the next step's delta [s], ``(E,)``; negative before the trigger."""
+        steps = torch.where(self.trigger_step >= 0, self.step_count - self.trigger_step, -1)
+        return steps.float() * self.dt
+
+    def delta(self) -> torch.Tensor:
+        """The next step's delta, ``(E, KNOT_DIM)`` (see the module docstring)."""
+        t = self.program_time()
+        u = (t / self.knot_spacing).clamp(min=0.0)
+        last = self.family.knot_count + 1
+        index = u.floor().clamp(max=last - 1).long()
+        frac = (u - index.float()).clamp(0.0, 1.0)[:, None]
+        rows = torch.arange(len(t), device=self.device)
+        value = self._values[rows, index] * (1.0 - frac) + self._values[rows, index + 1] * frac
+        value = torch.where((u >= last)[:, None], torch.zeros_like(value), value)
+        return torch.where((t < 0.0)[:, None], self.approach, value)
+
+    def gait(self) -> torch.Tensor:
+        """The next step's gait program per env, base plus delta, ``(E, GAIT_DIM)``."""
+        d = self.delta()
+        gait = self.base.expand(d.shape[0], GAIT_DIM).clone()
+        gait[:, :TG_ACTION_DIM] += d[:, :TG_ACTION_DIM]
+        gait[:, _CONST_INDEX] += d[:, TG_ACTION_DIM : TG_ACTION_DIM + 4]
+        scale = (1.0 + d[:, -1:]).clamp(0.0, 1.0)
+        gait[:, _SERIES_INDEX] *= scale
+        return gait
+
+
+def describe(family: LeapFamily, theta) -> dict:
+    """A program's decoded values as plain data (lists), for a JSON file."""
+    decoded = family.decode(theta)
+    return {
+        "trigger_distance": float(decoded["trigger_distance"]),
+        "knot_spacing": float(decoded["knot_spacing"]),
+        "duration": float((family.knot_count + 1) * decoded["knot_spacing"]),
+        "approach": [float(v) for v in decoded["approach"]],
+        "knots": [dict(zip(KNOT_LAYOUT, (float(v) for v in knot), strict=True)) for knot in decoded["knots"]],
+    }
