@@ -298,13 +298,21 @@ class MentorEnv:
         }
 
     def _tally_finished(
-        self, done: torch.Tensor, cleared: torch.Tensor, longest_flight: torch.Tensor, overflow: torch.Tensor
+        self,
+        done: torch.Tensor,
+        cleared: torch.Tensor,
+        longest_flight: torch.Tensor,
+        overflow: torch.Tensor | None = None,
     ) -> None:
-        """Add the episodes ending in this step to their members' tallies."""
+        """Add the episodes ending in this step to their members' tallies.
+
+        ``overflow`` marks the envs whose episode a buffer overflow ended (``None``: none).
+        """
         t, p = self._tally, self.population
         d = done.view(p, -1).float()
         t["episodes"] += d.sum(1)
-        t["overflow"] += (d * overflow.view(p, -1)).sum(1)
+        if overflow is not None:
+            t["overflow"] += (d * overflow.view(p, -1)).sum(1)
         t["cleared"] += (d * cleared.view(p, -1)).sum(1)
         bins = torch.bucketize(self._gap_size, self._bin_edges, right=True)
         one_hot = (

@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = ["OUTCOMES", "EpisodeRecord"]
 
-OUTCOMES: tuple[str, ...] = ("success", "fell_into_gap", "fell_over", "nonfinite", "timeout")
+OUTCOMES: tuple[str, ...] = ("success", "fell_into_gap", "fell_over", "nonfinite", "overflow", "timeout")
 """How a first episode can end: by the env's ``info`` flag of that name, or at the time limit."""
 
 

@@ -61,11 +61,12 @@ class SimConfig:
     :attr:`A1Sim.overflow` and its episode ends (:class:`~agile_newton.env.MentorEnv`). Crashes
     at the gap need the most: ``python -m benchmarks.constraint_rows`` (512 envs at a 0.7 m gap,
     random constant actions and nose-down dives into the far wall, ``results/constraint_rows``)
-    measured at most ROWS_MAX rows in a world, and a run of the same crashes with 128 reserved
-    reached 156 in two of 512 worlds. 256 is 1.6x the 156. The capacity sets the size of MuJoCo
-    Warp's per-world solver arrays and so its cost: the full physics step at 1024 envs on the CPU
-    ran at RATIO_NEW the rate of 128 rows (``python -m benchmarks.throughput``). A capacity, not
-    physics: :meth:`physics`."""
+    measured at most 116 rows in a world (88 in episodes that end at the task's falls), and a
+    run of such crashes with 128 reserved reached 156 in two of 512 worlds: 256 is 2.2x the
+    116 and 1.6x the 156. The capacity sets the size of MuJoCo Warp's per-world solver arrays
+    and so its cost: with 256 rows the full physics step of 1024 envs on the CPU ran at 0.96x
+    the rate of 128 standing, 0.95x with stumbling robots (``python -m benchmarks.throughput``).
+    A capacity, not physics: :meth:`physics`."""
     nconmax: int = 128
     """Contacts per world reserved in MuJoCo Warp. The worlds share one buffer of
     ``nconmax x num_envs`` contacts, so a world may hold more than ``nconmax`` while others hold

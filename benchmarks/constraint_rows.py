@@ -12,9 +12,10 @@ near edge, then one of two kinds of actions:
 
 * ``random``: its own constant action, normal with std ``--std`` and clipped to the action
   bounds, for ``--hold`` policy steps (a uniform draw), then the zero action again;
-* ``dive`` (``--dive-fraction`` of the envs): a leap of a random length (legs extended, no
-  swing) and then a nose-down tuck (front legs folded under the trunk, rear legs extended),
-  so that the trunk, the front hips and the thighs hit the far wall or the far edge of the gap.
+* ``dive`` (``--dive-fraction`` of the envs): the gait program off, a leap of a random length
+  (legs extended, no swing) and then, until the episode ends, a nose-down tuck (front legs
+  folded under the trunk, rear legs extended), so that the trunk, the front hips and the
+  thighs hit the far wall or the far edge of the gap (:func:`dive_actions`).
 
 Every episode that ends (the task's terminations, or none with ``--terminations none``) starts
 over with new draws. After every physics step it reads, per world, MuJoCo Warp's constraint
@@ -42,8 +43,8 @@ import torch
 import tyro
 import warp as wp
 
-TRUNK_BODY, HIP_BODIES, THIGH_BODIES, CALF_BODIES = 0, (1, 4, 7, 10), (2, 5, 8, 11), (3, 6, 9, 12)
-"""Local body indices of one A1 (``A1Sim.bodies_per_env`` = 13): trunk, hips, thighs, calves."""
+TRUNK_BODY, HIP_BODIES, THIGH_BODIES = 0, (1, 4, 7, 10), (2, 5, 8, 11)
+"""Local body indices of one A1 (``A1Sim.bodies_per_env`` = 13): trunk, hips, thighs."""
 PERCENTILES = (50.0, 90.0, 99.0, 99.9, 99.99)
 """Percentiles over world-steps that the tables report."""
 
@@ -72,8 +73,8 @@ class Args:
     """Range of policy steps of a dive's leap before its tuck (uniform, both ends included)."""
     terminations: tuple[Literal["task", "none"], ...] = ("task", "none")
     """Termination modes to run, one after the other: ``task``, the stage-1 task's falls as in
-    training; ``none``, no fall ends an episode, so crashes go on to the floor, the gap's walls
-    and lying on the back until the 4 s time limit."""
+    training; ``none``, no fall ends an episode, so a crash goes on down the far wall (the gap
+    has no floor) or on the ground until the 4 s time limit."""
     njmax: int = 1024
     """Constraint rows per world reserved for the measurement (more than any world needs)."""
     nconmax: int = 256

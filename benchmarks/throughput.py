@@ -8,8 +8,9 @@ Prints one JSON object on stdout. Every figure is timed in this run:
   into ``joint_f`` (no actuator model).
 * ``buffers``: the full physics step with the default MuJoCo Warp buffer capacities
   (``SimConfig.njmax``, ``nconmax``) and with the old ones (``--old-njmax``, ``--old-nconmax``),
-  two models side by side, timed in alternating rounds; ``buffers_over_old`` is the ratio of
-  their rates.
+  two models side by side, stepped in turn, standing and stumbling (``buffer_states``);
+  ``buffers_over_old`` is the default's rate over the old's standing (the median of the pairs
+  of policy steps, wall time; :func:`measure_buffers`).
 * ``policy_steps_per_s``: env-steps per second of :meth:`agile_newton.env.MentorEnv.step`
   with random actions (PMTG, 10 physics steps, reward, resets, observations with LiDAR).
 * ``lidar_rays_per_s`` and ``lidar_fraction``: LiDAR rays cast per second, and the LiDAR's
@@ -67,7 +68,10 @@ class Args:
     old_nconmax: int = 128
     """Contacts per world of the old buffers."""
     buffer_rounds: int = 4
-    """Alternating timed rounds (of ``--policy-steps`` each) of the old and the default buffers."""
+    """Timed policy steps of each buffer capacity and state, in units of ``--policy-steps``."""
+    buffer_noise: tuple[float, ...] = (0.0, 0.3)
+    """States of the buffer comparison: std of the PD targets' offset from the standing pose
+    [rad], 0 for standing (see :func:`measure_buffers`)."""
     skip_buffers: bool = False
     """Skip the comparison of the buffer capacities."""
 
@@ -117,32 +121,64 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
 
 
 def measure_buffers(args: Args, *, use_mujoco_contacts: bool) -> dict:
-    """Time the full physics step with the default and with the old buffer capacities [env-steps/s].
+    """Time the full physics step with the default and with the old buffer capacities.
 
-    Both models are built first and stepped in alternating rounds (the order swapped every
-    round), so that a change in the machine's load falls on both.
+    Both models are built first and stepped in turn, one policy step each (the order swapped
+    every pair), so that both see the same load of the machine. Each policy step is timed on
+    the wall clock and in this thread's CPU time (Warp's CPU kernels run in the calling thread,
+    so the CPU time leaves out the time other processes hold the core). Each state of
+    ``--buffer-noise`` is timed: 0 holds the standing pose (as the other figures do); a
+    positive std adds to every world's standing PD targets a normal offset of that std [rad],
+    drawn anew every policy step and the same in both models, so the robots stumble and fall.
+    With nothing overflowing, both models move the same to the bit.
+
+    Returns:
+        ``buffers``: ``njmax`` and ``nconmax`` of the ``old`` and the ``new`` capacities;
+        ``buffer_states``: per noise std, the rates [env-steps/s] of wall time and of CPU time of
+        both, ``over_old``, the median over the pairs of the new capacities' rate over the
+        old's (wall time), its quartiles and ``over_old_cpu``, the ratio of the CPU-time rates;
+        ``buffers_over_old``: the first state's ``over_old``.
     """
     from agile_newton.sim import A1Sim, SimConfig
 
     new = SimConfig(use_mujoco_contacts=use_mujoco_contacts)
     old = dataclasses.replace(new, njmax=args.old_njmax, nconmax=args.old_nconmax)
-    sims = {"old": A1Sim(args.num_envs, device=args.device, config=old)}
-    sims["new"] = A1Sim(args.num_envs, device=args.device, config=new)
-    spent = dict.fromkeys(sims, 0.0)
-    for sim in sims.values():
-        _time(sim.step, steps=0, warmup=args.warmup_steps)
-    for round_ in range(args.buffer_rounds):
-        for key in ("old", "new") if round_ % 2 == 0 else ("new", "old"):
-            spent[key] += _time(sims[key].step, steps=args.policy_steps, warmup=0)
-    env_steps = args.num_envs * new.action_repeat * args.policy_steps * args.buffer_rounds
-    rates = {key: env_steps / seconds for key, seconds in spent.items()}
     config = {"old": old, "new": new}
+    env_steps = args.num_envs * new.action_repeat
+    states = {}
+    for noise in args.buffer_noise:
+        sims = {key: A1Sim(args.num_envs, device=args.device, config=c) for key, c in config.items()}
+        rng = np.random.default_rng(0)
+        standing = np.asarray(robot.STANDING_POSE, np.float32)
+        wall = {key: [] for key in sims}
+        cpu = {key: [] for key in sims}
+        for pair in range(-args.warmup_steps, args.buffer_rounds * args.policy_steps):
+            if noise > 0.0:
+                offset = rng.normal(0.0, noise, (args.num_envs, robot.MOTOR_COUNT)).astype(np.float32)
+                for sim in sims.values():
+                    sim.drive.target_q.assign(standing + offset)
+            for key in ("old", "new") if pair % 2 == 0 else ("new", "old"):
+                wall0, cpu0 = time.perf_counter(), time.thread_time()
+                sims[key].step()
+                wp.synchronize()
+                if pair >= 0:
+                    wall[key].append(time.perf_counter() - wall0)
+                    cpu[key].append(time.thread_time() - cpu0)
+        ratios = np.asarray(wall["old"]) / np.asarray(wall["new"])
+        rates = {key: env_steps * len(wall[key]) / sum(wall[key]) for key in sims}
+        cpu_rates = {key: env_steps * len(cpu[key]) / sum(cpu[key]) for key in sims}
+        states[f"{noise:g}"] = {
+            **{f"{key}_physics_steps_per_s": rates[key] for key in sims},
+            **{f"{key}_physics_steps_per_cpu_s": cpu_rates[key] for key in sims},
+            "over_old": float(np.median(ratios)),
+            "over_old_quartiles": [float(q) for q in np.percentile(ratios, [25, 75])],
+            "over_old_cpu": cpu_rates["new"] / cpu_rates["old"],
+        }
+        del sims
     return {
-        "buffers": {
-            key: {"njmax": config[key].njmax, "nconmax": config[key].nconmax, "physics_steps_per_s": rate}
-            for key, rate in rates.items()
-        },
-        "buffers_over_old": rates["new"] / rates["old"],
+        "buffers": {key: {"njmax": c.njmax, "nconmax": c.nconmax} for key, c in config.items()},
+        "buffer_states": states,
+        "buffers_over_old": next(iter(states.values()))["over_old"],
     }
 
 

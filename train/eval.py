@@ -70,7 +70,8 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
     summary["mean_length"] = float(np.mean(results.length))
     summary["reached_gap_rate"] = float(np.mean(results.max_x >= results.gap_start))
     summary["crossed_gap_rate"] = float(np.mean(results.max_x >= results.gap_start + results.gap_size))
-    fell = np.isin(results.outcome, [OUTCOMES.index(o) for o in ("fell_into_gap", "fell_over", "nonfinite")])
+    ended_badly = ("fell_into_gap", "fell_over", "nonfinite", "overflow")
+    fell = np.isin(results.outcome, [OUTCOMES.index(o) for o in ended_badly])
     cleared = (results.max_x >= results.gap_start + results.gap_size + CLEAR_MARGIN) & ~fell
     summary["cleared_gap_rate"] = float(np.mean(cleared))
     summary["mean_max_x"] = float(np.mean(results.max_x))

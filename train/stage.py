@@ -77,8 +77,10 @@ from train.tensorboard_log import EVENT_DIR, Logger, TensorBoardLog, check_logge
 from train.worker import LEARNING_METRICS, WorkerGroup, WorkerSpec, check_ray_address
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
-RESUME_MAY_CHANGE = ("resume", "workers", "ray_address", "run_dir", "logger")
-"""Options a resumed run may give differently (they do not change its results)."""
+RESUME_MAY_CHANGE = ("resume", "workers", "ray_address", "run_dir", "logger", "sim.njmax", "sim.nconmax")
+"""Options a resumed run may give differently: they do not change its results (the buffer
+capacities of :data:`agile_newton.sim.CAPACITY_FIELDS` where nothing overflows them; an episode
+that does ends as a physics fault)."""
 METRIC_FIELDS = (
     "iteration",
     "env_steps",
@@ -98,13 +100,15 @@ METRIC_FIELDS = (
     "longest_flight",
     "gap_size_mean",
     "cleared_size_max",
+    "overflow_rate",
     *LEARNING_METRICS,
 )
-"""Columns of ``metrics.csv``. From ``cleared_gap`` to ``cleared_size_max`` they describe the
+"""Columns of ``metrics.csv``. From ``cleared_gap`` to ``overflow_rate`` they describe the
 training episodes that ended in the iteration (:meth:`agile_newton.env.MentorEnv.episode_statistics`):
 the rate of clearing the gap, by gap size (``cleared_<lower edge of the bin>``), of reaching the
 mentor target and of reaching the gap's near edge, the mean trunk speed there [m/s], the
-longest flight [s], the mean gap size [m] and the largest gap cleared [m]; the last ones are
+longest flight [s], the mean gap size [m], the largest gap cleared [m] and the rate of episodes
+ended by a full solver buffer (:attr:`agile_newton.sim.A1Sim.overflow`); the last ones are
 the learner's (:data:`~train.worker.LEARNING_METRICS`)."""
 
 
@@ -619,6 +623,7 @@ def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarra
         "longest_flight": group.per_member(results, "longest_flight"),
         "gap_size_mean": group.per_member(results, "gap_size_mean"),
         "cleared_size_max": group.per_member(results, "cleared_size_max"),
+        "overflow_rate": group.per_member(results, "overflow_rate"),
     }
 
 
