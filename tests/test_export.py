@@ -138,8 +138,8 @@ def test_usd_cli(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["--gap-start", "0.1"], "gap_start must be at least"),
-    (["--gap-start", "5.5"], "must not exceed the course length"),
+    (["--gap-start", "0.1"], "--gap-start 0.1, --gap-size 0.9: gap start 0.1 m: must be at least 0.5 m"),
+    (["--gap-start", "5.5"], "a gap from 5.5 m to 6.4 m does not end on the 6 m course"),
     (["--out", "episode.obj"], "--out must end in"),
 ])
 def test_usd_cli_rejects_bad_options(tmp_path, capsys, argv, match):
