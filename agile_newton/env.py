@@ -528,7 +528,9 @@ class MentorEnv:
 
         One past the top level stands for "a random level", drawn at the reset.
         """
-        short = fell_into_gap | ~(self._max_x >= self._gap_start)
+        short = fell_into_gap
+        if self.task.gap_levels.demote == "short":
+            short = short | ~(self._max_x >= self._gap_start)
         step = torch.where(cleared, 1, torch.where(short, -1, 0))
         self.gap_level = torch.where(done, (self.gap_level + step).clamp(min=0), self.gap_level)
 

@@ -65,9 +65,9 @@ class GapLevels:
 
     Level ``k`` is a gap of ``low + k * step`` metres, up to ``high``. After every episode the
     env moves up a level when it cleared the gap, and down (not below 0) when it fell into the
-    gap or never reached its near edge; otherwise (a fall after the gap, or the time ran out
-    past it) it stays. An env that clears the top level is sent to a random level, so no level
-    is forgotten. Every env starts at level 0.
+    gap or, with ``demote = "short"``, never reached its near edge; otherwise (a fall after the
+    gap, or the time ran out past it) it stays. An env that clears the top level is sent to a
+    random level, so no level is forgotten. Every env starts at level 0.
     """
 
     low: float = 0.1
@@ -77,6 +77,10 @@ class GapLevels:
     curriculum), which is what a task built by :func:`make_task` holds."""
     step: float = 0.05
     """Gap size between neighbouring levels [m]."""
+    demote: Literal["short", "fell_in"] = dataclasses.field(default="short", metadata={"added": True})
+    """What moves an env down: ``short``, a fall into the gap or an episode that never reached its
+    near edge (legged_gym's rule), or ``fell_in``, a fall into the gap only, so that the levels
+    keep climbing while a policy that still falls over on the run-up learns."""
 
     def __post_init__(self):
         high = self.low if self.high is None else self.high

@@ -48,6 +48,18 @@ def test_an_env_moves_up_when_it_clears_down_when_it_falls_short_and_past_the_to
     assert float(env._gap_size[5]) == pytest.approx(levels.low)  # not done: its course stays as it was
 
 
+def test_levels_that_demote_only_on_a_fall_into_the_gap_keep_an_env_that_stopped_short():
+    levels = GapLevels(demote="fell_in")
+    task = dataclasses.replace(make_task("1"), gap_curriculum="levels", gap_levels=levels)
+    env = MentorEnv(3, task=task, seed=0)
+    env.reset(seed=0)
+    env.gap_level = torch.tensor([3, 3, 3])
+    env._max_x = torch.tensor([1.0, 2.1, 9.0])  # env 0 never reached the gap
+    done = torch.tensor([True, True, True])
+    env._move_gap_levels(done, torch.tensor([False, False, True]), torch.tensor([False, True, False]))
+    assert env.gap_level.tolist() == [3, 2, 4]
+
+
 def test_episode_statistics_report_the_mean_gap_and_the_largest_cleared():
     env = MentorEnv(2, task=make_task("1"), seed=0)
     env.reset(seed=0)
