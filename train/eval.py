@@ -51,7 +51,7 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
 
     Returns:
         ``episodes``, ``success_rate``, ``fell_into_gap_rate``, ``fell_over_rate``,
-        ``nonfinite_rate``, ``timeout_rate`` (fractions that sum to 1), ``mean_return``,
+        ``nonfinite_rate``, ``overflow_rate``, ``timeout_rate`` (fractions that sum to 1), ``mean_return``,
         ``std_return``, ``mean_forward_speed`` [m/s], ``mean_length`` [policy steps],
         ``reached_gap_rate`` and ``crossed_gap_rate`` (episodes whose trunk got to the gap's
         near edge, and past its far edge, whatever the outcome), ``cleared_gap_rate`` (the trunk
@@ -176,6 +176,7 @@ def format_table(result: dict) -> str:
         ("fell into gap", f"{100 * result['fell_into_gap_rate']:5.1f} %"),
         ("fell over", f"{100 * result['fell_over_rate']:5.1f} %"),
         ("non-finite", f"{100 * result['nonfinite_rate']:5.1f} %"),
+        ("overflow", f"{100 * result['overflow_rate']:5.1f} % (a full solver buffer)"),
         ("timeout", f"{100 * result['timeout_rate']:5.1f} %"),
         ("mean return", f"{result['mean_return']:.3f} (std {result['std_return']:.3f})"),
         ("mean fwd speed", f"{result['mean_forward_speed']:.3f} m/s"),
