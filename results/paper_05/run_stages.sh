@@ -1,5 +1,5 @@
 #!/bin/bash
-# Stages 1-3 of the mentor pipeline at a 0.5 m final gap, each resumable; then nothing else.
+# Stages 1-3 of the mentor pipeline at a 0.5 m final gap, then the baseline; each resumable.
 cd /work/main
 RUN=results/paper_05
 GAIT=$(python -c "import json; print(*json.load(open('results/leap/levels/stage_1/config.json'))['args']['pmtg']['gait'])")
@@ -17,3 +17,5 @@ run() {  # stage, extra options
 run 1 --iterations 60 --init-from results/leap/levels/stage_1/best.pt
 run 2 --iterations 60
 run 3 --iterations 60
+# the baseline: no mentor, the final task from the start, the same source policy and the stages' total env steps
+run baseline --iterations 180 --init-from results/leap/levels/stage_1/best.pt
