@@ -2,8 +2,9 @@
 
 One policy step is ``action_repeat`` physics steps of ``physics_dt``; each physics step runs
 the PD kernel, the actuator kernel (its internal substeps included) and one Newton step. The
-whole policy step is a fixed sequence of kernel launches with no host round trip, so on CUDA
-it is captured once into a CUDA graph and replayed; on the CPU it runs the launches directly.
+whole policy step is a fixed sequence of kernel launches with no host round trip, so it is
+captured once into a graph and replayed: a CUDA graph on a GPU, Warp's CPU graph on the CPU
+(:attr:`SimConfig.graph`).
 
 MuJoCo Warp works in buffers of fixed size: ``njmax`` constraint rows per world and
 ``nconmax`` contacts per world (one contact buffer of ``nconmax x num_envs`` shared by all
@@ -15,10 +16,11 @@ holds, per world, whether one happened in the last policy step.
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 import newton
 import warp as wp
-from mujoco_warp import OverflowType
+from mujoco_warp import DisableBit, OverflowType
 
 from .actuator import AK80_6Config, MotorDrive, PDGains
 from .contact import ContactMaterial, set_shape_material
@@ -66,12 +68,44 @@ class SimConfig:
     116 and 1.6x the 156. The capacity sets the size of MuJoCo Warp's per-world solver arrays
     and so its cost: with 256 rows the full physics step of 1024 envs on the CPU ran at 0.96x
     the rate of 128 standing, 0.95x with stumbling robots (``python -m benchmarks.throughput``).
-    A capacity, not physics: :meth:`physics`."""
+    Not physics: :meth:`physics`."""
     nconmax: int = 128
     """Contacts per world reserved in MuJoCo Warp. The worlds share one buffer of
     ``nconmax x num_envs`` contacts, so a world may hold more than ``nconmax`` while others hold
     fewer; when the whole buffer is full, every world is flagged (:attr:`A1Sim.overflow`). A
     capacity, not physics: :meth:`physics`."""
+    integrator: Literal["euler", "implicitfast"] = "euler"
+    """MuJoCo's integrator. ``implicitfast`` (Newton's default) integrates the velocity
+    derivatives of damping and actuator forces implicitly. The A1 has no joint damping and its
+    motor torques come through ``joint_f``, so there are none: ``euler`` steps the same motion,
+    to the bit (``tests/test_sim.py``), without computing them and without a second
+    factorisation of the mass matrix; 1.05-1.07x the physics rate at 1024 envs on the CPU
+    (``python -m benchmarks.physics_options``, ``docs/benchmarks.md``)."""
+    passive_forces: bool = False
+    """Compute MuJoCo's passive forces (joint springs and dampers, gravity compensation). The A1
+    has none (no stiffness, damping or gravity compensation: :class:`A1Sim` refuses ``False``
+    for a model with any), so they are off by default: the same motion, to the bit, without
+    their kernels and, with ``euler``, without its implicit damping step."""
+    graph: bool = True
+    """Capture the policy step's launches into a graph on the first :meth:`A1Sim.step` and
+    replay it after: a CUDA graph on a GPU, Warp's CPU graph on the CPU. The same kernels on
+    the same arrays, to the bit, without Python's launch overhead (1.16-1.24x the CPU physics
+    rate at 1024 envs). ``False`` launches every kernel from Python, for tools that hook into a
+    physics step (``benchmarks.physics_profile``, ``benchmarks.constraint_rows``)."""
+    solver: Literal["newton", "cg"] = "newton"
+    """MuJoCo's constraint solver: Newton's method (MuJoCo's default) or conjugate gradients."""
+    iterations: int = 100
+    """Most solver iterations per physics step (MuJoCo's default); a world stops at
+    ``tolerance``, and a batch stops when its last world does."""
+    ls_iterations: int = 50
+    """Most line-search iterations per solver iteration (MuJoCo's default)."""
+    tolerance: float = 1e-8
+    """Solver tolerance on the relative improvement of the cost (MuJoCo's default)."""
+    cone: Literal["pyramidal", "elliptic"] = "pyramidal"
+    """Friction cone: pyramidal (MuJoCo's default; 4 rows per contact) or elliptic (3 rows)."""
+    jacobian: Literal["dense", "sparse"] = "dense"
+    """Layout of MuJoCo Warp's constraint Jacobian and mass matrix; MuJoCo picks dense for the
+    A1's 18 DOFs. Sparse ran at 0.81x standing and 0.83x stumbling on the CPU."""
     pd: PDGains = PDGains()
     """Joint PD gains."""
     actuator: AK80_6Config = AK80_6Config()
@@ -91,25 +125,38 @@ class SimConfig:
     is 16.9 % with PyBullet's inertias and 26.2 % with the URDF's; the standing height is 2.5 mm
     from PyBullet's with either."""
 
+    def solver_options(self) -> dict:
+        """The keyword options of ``newton.solvers.SolverMuJoCo`` that these settings set."""
+        return {
+            "integrator": self.integrator,
+            "solver": self.solver,
+            "iterations": self.iterations,
+            "ls_iterations": self.ls_iterations,
+            "tolerance": self.tolerance,
+            "cone": self.cone,
+            "jacobian": self.jacobian,
+        }
+
     def physics(self) -> SimConfig:
-        """These settings with the buffer capacities (:data:`CAPACITY_FIELDS`) at their defaults.
+        """These settings with the fields of :data:`EXECUTION_FIELDS` at their defaults.
 
         ``njmax`` and ``nconmax`` size MuJoCo Warp's buffers; while no world overflows them
         (:attr:`A1Sim.overflow`), a world's rows and contacts are the same with any capacity
-        and so is its motion (the same trajectory to the bit, ``tests/test_sim.py``). A result
-        trained with other capacities was trained on the same physics: compare with
-        :meth:`same_physics`, and build its envs with the current capacities.
+        and so is its motion (the same trajectory to the bit, ``tests/test_sim.py``); ``graph``
+        replays the same launches. A result trained with other such settings was trained on the
+        same physics: compare with :meth:`same_physics`, and build its envs with the current ones.
         """
         defaults = SimConfig()
-        return dataclasses.replace(self, **{name: getattr(defaults, name) for name in CAPACITY_FIELDS})
+        return dataclasses.replace(self, **{name: getattr(defaults, name) for name in EXECUTION_FIELDS})
 
     def same_physics(self, other: SimConfig) -> bool:
-        """Whether ``other`` simulates the same physics: equal but for the buffer capacities."""
+        """Whether ``other`` simulates the same physics: equal but for :data:`EXECUTION_FIELDS`."""
         return self.physics() == other.physics()
 
 
-CAPACITY_FIELDS: tuple[str, ...] = ("njmax", "nconmax")
-"""The :class:`SimConfig` fields that size buffers and do not change the physics."""
+EXECUTION_FIELDS: tuple[str, ...] = ("njmax", "nconmax", "graph")
+"""The :class:`SimConfig` fields that set how the physics runs, not what it computes: the buffer
+capacities and the graph replay."""
 
 OVERFLOW_BITS = int(
     OverflowType.NEFC
@@ -161,6 +208,42 @@ def _reset_envs_kernel(
         target_q[env, m] = initial_q[env, motor_q_offset + m]
 
 
+PASSIVE_OFF_BITS = int(DisableBit.SPRING | DisableBit.DAMPER)
+"""MuJoCo disable flags that turn the passive forces off (:attr:`SimConfig.passive_forces`)."""
+
+
+def configure_solver(solver: newton.solvers.SolverMuJoCo, config: SimConfig) -> None:
+    """Set the MuJoCo options of ``config`` that SolverMuJoCo's constructor does not take.
+
+    With ``passive_forces`` off, the spring and damper flags are disabled in the MuJoCo Warp
+    model and in its MuJoCo C model (``solver.mj_model``), after checking that the model has no
+    passive force to lose.
+
+    Raises:
+        ValueError: ``passive_forces`` is off and the model has joint stiffness, damping or
+            gravity compensation.
+    """
+    if config.passive_forces:
+        return
+    mj = solver.mj_model
+    present = [
+        name
+        for name, values in (
+            ("joint stiffness", mj.jnt_stiffness),
+            ("joint damping", mj.dof_damping),
+            ("gravity compensation", mj.body_gravcomp),
+        )
+        if values.size and float(abs(values).max()) > 0.0
+    ]
+    if present:
+        raise ValueError(
+            f"config.passive_forces=False would drop the model's {', '.join(present)}; set it True"
+        )
+    mj.opt.disableflags |= PASSIVE_OFF_BITS
+    if getattr(solver, "mjw_model", None) is not None:
+        solver.mjw_model.opt.disableflags |= PASSIVE_OFF_BITS
+
+
 def _check_device(device: wp.context.Devicelike) -> wp.context.Device:
     try:
         return wp.get_device(device)
@@ -205,6 +288,13 @@ class A1Sim:
             raise ValueError(f"config.action_repeat must be >= 1, got {config.action_repeat}")
         if not config.contact_gap >= 0.0:
             raise ValueError(f"config.contact_gap must be >= 0, got {config.contact_gap}")
+        if config.iterations < 1 or config.ls_iterations < 1:
+            raise ValueError(
+                f"config.iterations and config.ls_iterations must be >= 1, got {config.iterations}"
+                f" and {config.ls_iterations}"
+            )
+        if not config.tolerance >= 0.0:
+            raise ValueError(f"config.tolerance must be >= 0, got {config.tolerance}")
         self.device = _check_device(device)
         self.num_envs = num_envs
         self.config = config
@@ -244,7 +334,9 @@ class A1Sim:
             njmax=config.njmax,
             nconmax=config.nconmax,
             kinematic_switchable_roots=False,
+            **config.solver_options(),
         )
+        configure_solver(self.solver, config)
         self._observables = self.solver.observables({newton.solvers.SolverMuJoCo.ObservableKind.OVERFLOW})
         self.overflow = wp.zeros(num_envs, dtype=bool, device=self.device)
         """Per world, whether a MuJoCo Warp buffer overflowed (:data:`OVERFLOW_BITS`) in a physics
@@ -315,9 +407,11 @@ class A1Sim:
     def step(self) -> None:
         """Advance every env by one policy step (``action_repeat`` physics steps).
 
-        On CUDA the launches are captured into a graph on the first call and replayed after.
+        With :attr:`SimConfig.graph` the launches are captured into a graph on the first call
+        (CUDA or CPU) and the graph is replayed after; the graph holds the arrays it was
+        captured with, which every other method updates in place.
         """
-        if not self.device.is_cuda:
+        if not self.config.graph:
             self._policy_step_launches()
             return
         if self._graph is None:

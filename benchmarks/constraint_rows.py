@@ -272,7 +272,7 @@ def run_mode(args: Args, termination: str) -> dict:
         task=task,
         device=args.device,
         seed=args.seed,
-        sim_config=SimConfig(njmax=args.njmax, nconmax=args.nconmax),
+        sim_config=SimConfig(njmax=args.njmax, nconmax=args.nconmax, graph=False),
         pmtg_config=pmtg,
     )
     probe = _Probe(env.sim)

@@ -41,6 +41,8 @@ import warp as wp
 
 from agile_newton import robot
 
+from agile_newton.sim import SimConfig
+
 
 @dataclasses.dataclass(kw_only=True)
 class Args:
@@ -52,8 +54,11 @@ class Args:
     """Warp device, e.g. ``cpu`` or ``cuda:0``."""
     policy_steps: int = 10
     """Timed policy steps (of 10 physics steps each) per measurement."""
-    warmup_steps: int = 2
-    """Untimed policy steps before each measurement (kernel loading, graph capture)."""
+    warmup_steps: int = 30
+    """Untimed policy steps before each measurement: kernel loading, graph capture, and the
+    robots' 3 cm drop onto the ground (0.3 s), so that every figure times a standing robot, as
+    the MuJoCo C and PyBullet references do (with 2, the old default, the full step was timed
+    mostly in free fall, with no contacts)."""
     reference_steps: int = 20000
     """Timed 1 ms steps of the single-robot PyBullet and MuJoCo C references (20 s of robot
     time; with 2,000 the PyBullet figure varied from 18k to 22k steps/s between runs)."""
@@ -74,6 +79,9 @@ class Args:
     [rad], 0 for standing (see :func:`measure_buffers`)."""
     skip_buffers: bool = False
     """Skip the comparison of the buffer capacities."""
+    sim: SimConfig = SimConfig()
+    """Simulation settings of every figure (``use_mujoco_contacts`` is set by ``--contacts``);
+    the MuJoCo C reference takes its solver options and flags."""
 
 
 @wp.kernel
@@ -97,7 +105,7 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
     """Time the full and the bare physics step of :class:`A1Sim` [env-steps/s]."""
     from agile_newton.sim import A1Sim, SimConfig
 
-    sim = A1Sim(args.num_envs, device=args.device, config=SimConfig(use_mujoco_contacts=use_mujoco_contacts))
+    sim = A1Sim(args.num_envs, device=args.device, config=dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts))
     repeat = sim.config.action_repeat
     full_s = _time(sim.step, steps=args.policy_steps, warmup=args.warmup_steps)
 
@@ -115,7 +123,13 @@ def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]
             sim.newton_step()
 
     sim.reset_envs(wp.full(sim.num_envs, True, dtype=bool, device=sim.device))
-    bare_s = _time(bare_policy_step, steps=args.policy_steps, warmup=args.warmup_steps)
+    if sim.config.graph:  # replayed as the full step is
+        with wp.ScopedCapture(device=sim.device) as capture:
+            bare_policy_step()
+        graph = capture.graph
+        bare_s = _time(lambda: wp.capture_launch(graph), steps=args.policy_steps, warmup=args.warmup_steps)
+    else:
+        bare_s = _time(bare_policy_step, steps=args.policy_steps, warmup=args.warmup_steps)
     env_steps = args.num_envs * repeat * args.policy_steps
     return {"physics_steps_per_s": env_steps / full_s, "bare_physics_steps_per_s": env_steps / bare_s}
 
@@ -141,7 +155,7 @@ def measure_buffers(args: Args, *, use_mujoco_contacts: bool) -> dict:
     """
     from agile_newton.sim import A1Sim, SimConfig
 
-    new = SimConfig(use_mujoco_contacts=use_mujoco_contacts)
+    new = dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts)
     old = dataclasses.replace(new, njmax=args.old_njmax, nconmax=args.old_nconmax)
     config = {"old": old, "new": new}
     env_steps = args.num_envs * new.action_repeat
@@ -190,7 +204,7 @@ def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
     from agile_newton.sim import SimConfig
 
     env = MentorEnv(
-        args.num_envs, device=args.device, sim_config=SimConfig(use_mujoco_contacts=use_mujoco_contacts)
+        args.num_envs, device=args.device, sim_config=dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts)
     )
     env.reset(seed=0)
     generator = torch.Generator(device=env.device).manual_seed(0)
@@ -229,12 +243,17 @@ def measure_pybullet(steps: int) -> float:
         return steps / _time(step, steps=steps, warmup=100)
 
 
-def measure_mujoco_c(steps: int) -> float:
-    """One A1 in MuJoCo C (the model Newton hands to MuJoCo), PD torques from Python [steps/s]."""
+def measure_mujoco_c(steps: int, *, config: SimConfig | None = None) -> float:
+    """One A1 in MuJoCo C (the model Newton hands to MuJoCo), PD torques from Python [steps/s].
+
+    ``config``'s solver options (:meth:`SimConfig.solver_options`) and flags
+    (:func:`agile_newton.sim.configure_solver`) set MuJoCo's; the defaults' when ``None``.
+    """
     import mujoco
     import newton
 
     from agile_newton.actuator import PDGains
+    from agile_newton.sim import configure_solver
 
     kp, kd = PDGains().per_motor()
     builder = newton.ModelBuilder()
@@ -243,7 +262,9 @@ def measure_mujoco_c(steps: int) -> float:
         body=-1, xform=wp.transform(wp.vec3(0.0, 0.0, -0.5), wp.quat_identity()), hx=10.0, hy=2.0, hz=0.5
     )
     model = builder.finalize(device="cpu")
-    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True)
+    config = config or SimConfig()
+    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True, **config.solver_options())
+    configure_solver(solver, config)
     mj_model = solver.mj_model
     mj_model.opt.timestep = 1e-3
     data = mujoco.MjData(mj_model)
@@ -287,7 +308,7 @@ def run(args: Args) -> dict:
     result["actuator_over_bare"] = result["physics_steps_per_s"] / result["bare_physics_steps_per_s"]
     if not args.skip_references:
         result["pybullet_steps_per_s"] = measure_pybullet(args.reference_steps)
-        result["mujoco_c_steps_per_s"] = measure_mujoco_c(args.reference_steps)
+        result["mujoco_c_steps_per_s"] = measure_mujoco_c(args.reference_steps, config=args.sim)
         result["over_pybullet"] = result["physics_steps_per_s"] / result["pybullet_steps_per_s"]
         result["over_mujoco_c"] = result["physics_steps_per_s"] / result["mujoco_c_steps_per_s"]
     return result

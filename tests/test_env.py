@@ -301,3 +301,24 @@ def test_zero_action_is_a_forward_trot():
         _, _, terminated, _, info = env.step(torch.zeros(2, env.action_dim))
         assert not terminated.any()
     assert torch.all(info["trunk_x"] > 0.3)
+
+
+def test_the_sims_graph_gives_the_same_episodes_through_resets_and_new_gaps():
+    """Graph replay on and off: the same observations and rewards over episodes that end and
+    restart on new gap positions (the course's shapes move between replays)."""
+    task = dataclasses.replace(make_task("2"), episode_seconds=0.05)
+
+    def run(graph: bool):
+        env = MentorEnv(3, task=task, seed=5, sim_config=SimConfig(graph=graph))
+        obs = env.reset(seed=5)
+        generator = torch.Generator().manual_seed(0)
+        out = [obs.clone()]
+        for _ in range(14):  # three episodes of 5 steps
+            obs, reward, *_ = env.step(torch.rand(3, env.action_dim, generator=generator) * 2.0 - 1.0)
+            out += [obs.clone(), reward.clone()]
+        return out, env.course.gap_start.numpy()
+
+    (with_graph, gaps), (without, gaps_plain) = run(True), run(False)
+    np.testing.assert_array_equal(gaps, gaps_plain)
+    for a, b in zip(with_graph, without):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)

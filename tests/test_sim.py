@@ -1,5 +1,8 @@
 """The A1 model, the batched simulation, standing, world isolation and input checks."""
 
+import dataclasses
+from types import SimpleNamespace
+
 import newton
 import numpy as np
 import pytest
@@ -7,7 +10,8 @@ import warp as wp
 
 from agile_newton import robot
 from agile_newton.actuator import MotorDrive
-from agile_newton.sim import A1Sim, SimConfig
+from agile_newton.robot import STANDING_POSE
+from agile_newton.sim import PASSIVE_OFF_BITS, A1Sim, SimConfig, configure_solver
 
 
 def test_a1_model_matches_urdf():
@@ -181,3 +185,84 @@ def test_capacities_do_not_change_a_trajectory():
     np.testing.assert_array_equal(
         trajectory(SimConfig(njmax=128, nconmax=128)), trajectory(SimConfig(njmax=320, nconmax=64))
     )
+
+
+def test_execution_settings_are_no_physics():
+    assert SimConfig(graph=False).same_physics(SimConfig())
+    assert not SimConfig(integrator="implicitfast").same_physics(SimConfig())
+
+
+def _stumbling_trajectory(config: SimConfig, steps: int = 20) -> np.ndarray:
+    """Joint coordinates per policy step of two worlds: world 0 stumbles, world 1 stands."""
+    sim = A1Sim(2, config=config)
+    target = sim.drive.target_q.numpy()
+    target[0] += np.array([0.3, -0.4, 0.5] * 4, np.float32)
+    sim.drive.target_q.assign(target)
+    frames = []
+    for _ in range(steps):
+        sim.step()
+        frames.append(sim.joint_q.numpy())
+    return np.stack(frames)
+
+
+SLOW_REFERENCE = SimConfig(integrator="implicitfast", passive_forces=True, graph=False)
+"""Newton's integrator, MuJoCo's passive forces and every kernel launched from Python."""
+
+
+@pytest.mark.parametrize(
+    "change", [{"integrator": "euler"}, {"passive_forces": False}, {"graph": True}], ids=lambda c: next(iter(c))
+)
+def test_each_fast_default_alone_steps_the_same_motion_to_the_bit(change):
+    fast = dataclasses.replace(SLOW_REFERENCE, **change)
+    np.testing.assert_array_equal(_stumbling_trajectory(fast), _stumbling_trajectory(SLOW_REFERENCE))
+
+
+def test_the_fast_defaults_together_differ_by_float_rounding_only():
+    """Euler without damping skips its second solve of M: the accelerations round differently."""
+    diff = np.abs(_stumbling_trajectory(SimConfig(), 40) - _stumbling_trajectory(SLOW_REFERENCE, 40))
+    per_step = diff.reshape(40, -1).max(axis=1)
+    assert per_step.max() < 1e-6
+    assert per_step[-10:].max() <= per_step[:10].max()  # it does not grow
+
+
+def test_the_graph_replays_after_resets_and_target_changes():
+    graph, plain = A1Sim(2), A1Sim(2, config=SimConfig(graph=False))
+    rng = np.random.default_rng(0)
+    for step in range(12):
+        offset = rng.normal(0.0, 0.3, (2, 12)).astype(np.float32)
+        for sim in (graph, plain):
+            sim.drive.target_q.assign(np.asarray(STANDING_POSE, np.float32) + offset)
+            if step == 6:
+                sim.reset_envs(wp.array([True, False], dtype=bool))
+            sim.step()
+        np.testing.assert_array_equal(graph.joint_q.numpy(), plain.joint_q.numpy())
+    assert graph._graph is not None and plain._graph is None
+
+
+def test_passive_forces_are_only_skipped_where_there_are_none():
+    def solver(damping):
+        opt = SimpleNamespace(disableflags=0)
+        mj = SimpleNamespace(
+            jnt_stiffness=np.zeros(13), dof_damping=np.asarray(damping), body_gravcomp=np.zeros(13), opt=opt
+        )
+        return SimpleNamespace(mj_model=mj, mjw_model=SimpleNamespace(opt=SimpleNamespace(disableflags=0)))
+
+    with pytest.raises(ValueError, match="joint damping"):
+        configure_solver(solver([0.0, 0.5]), SimConfig())
+    kept = solver([0.0, 0.5])
+    configure_solver(kept, SimConfig(passive_forces=True))
+    assert kept.mj_model.opt.disableflags == 0
+    none = solver([0.0, 0.0])
+    configure_solver(none, SimConfig())
+    assert none.mj_model.opt.disableflags == PASSIVE_OFF_BITS == none.mjw_model.opt.disableflags
+    # the A1 has none: its models run with them off
+    sim = A1Sim(1)
+    assert sim.solver.mjw_model.opt.disableflags & PASSIVE_OFF_BITS == PASSIVE_OFF_BITS
+
+
+@pytest.mark.parametrize(
+    "field, value, match", [("iterations", 0, "iterations"), ("ls_iterations", 0, "iterations"), ("tolerance", -1.0, "tolerance")]
+)
+def test_bad_solver_settings_raise(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        A1Sim(1, config=SimConfig(**{field: value}))

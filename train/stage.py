@@ -56,7 +56,7 @@ from tqdm import tqdm
 from agile_newton.errors import OptionError
 from agile_newton.learn import Algorithm, ARSConfig, PPOConfig, TrainerConfig
 from agile_newton.pmtg import ACTION_DIM, PMTGConfig
-from agile_newton.sim import SimConfig
+from agile_newton.sim import EXECUTION_FIELDS, SimConfig
 from agile_newton.task import (
     GAP_SIZE_BINS,
     CourseName,
@@ -77,10 +77,12 @@ from train.tensorboard_log import EVENT_DIR, Logger, TensorBoardLog, check_logge
 from train.worker import LEARNING_METRICS, WorkerGroup, WorkerSpec, check_ray_address
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
-RESUME_MAY_CHANGE = ("resume", "workers", "ray_address", "run_dir", "logger", "sim.njmax", "sim.nconmax")
-"""Options a resumed run may give differently: they do not change its results (the buffer
-capacities of :data:`agile_newton.sim.CAPACITY_FIELDS` where nothing overflows them; an episode
-that does ends as a physics fault)."""
+RESUME_MAY_CHANGE = ("resume", "workers", "ray_address", "run_dir", "logger") + tuple(
+    f"sim.{name}" for name in EXECUTION_FIELDS
+)
+"""Options a resumed run may give differently: they do not change its results (the settings of
+:data:`agile_newton.sim.EXECUTION_FIELDS`: the graph, and the buffer capacities where nothing
+overflows them; an episode that does ends as a physics fault)."""
 METRIC_FIELDS = (
     "iteration",
     "env_steps",
