@@ -28,6 +28,12 @@ from .course import CourseSpec, add_course
 from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, InertiaSource, add_a1
 
 
+_ADDED = {"added": True}
+"""Field metadata of the MuJoCo options: a saved config without them was simulated as their
+defaults simulate it (MuJoCo's options, and for the A1 the same motion up to float rounding with
+Euler and no passive forces, ``tests/test_sim.py``), so it loads at the defaults."""
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class SimConfig:
     """Simulation settings shared by every env."""
@@ -74,36 +80,36 @@ class SimConfig:
     ``nconmax x num_envs`` contacts, so a world may hold more than ``nconmax`` while others hold
     fewer; when the whole buffer is full, every world is flagged (:attr:`A1Sim.overflow`). A
     capacity, not physics: :meth:`physics`."""
-    integrator: Literal["euler", "implicitfast"] = "euler"
+    integrator: Literal["euler", "implicitfast"] = dataclasses.field(default="euler", metadata=_ADDED)
     """MuJoCo's integrator. ``implicitfast`` (Newton's default) integrates the velocity
     derivatives of damping and actuator forces implicitly. The A1 has no joint damping and its
     motor torques come through ``joint_f``, so there are none: ``euler`` steps the same motion,
     to the bit (``tests/test_sim.py``), without computing them and without a second
     factorisation of the mass matrix; 1.05-1.07x the physics rate at 1024 envs on the CPU
     (``python -m benchmarks.physics_options``, ``docs/benchmarks.md``)."""
-    passive_forces: bool = False
+    passive_forces: bool = dataclasses.field(default=False, metadata=_ADDED)
     """Compute MuJoCo's passive forces (joint springs and dampers, gravity compensation). The A1
     has none (no stiffness, damping or gravity compensation: :class:`A1Sim` refuses ``False``
     for a model with any), so they are off by default: the same motion, to the bit, without
     their kernels and, with ``euler``, without its implicit damping step."""
-    graph: bool = True
+    graph: bool = dataclasses.field(default=True, metadata=_ADDED)
     """Capture the policy step's launches into a graph on the first :meth:`A1Sim.step` and
     replay it after: a CUDA graph on a GPU, Warp's CPU graph on the CPU. The same kernels on
     the same arrays, to the bit, without Python's launch overhead (1.16-1.24x the CPU physics
     rate at 1024 envs). ``False`` launches every kernel from Python, for tools that hook into a
     physics step (``benchmarks.physics_profile``, ``benchmarks.constraint_rows``)."""
-    solver: Literal["newton", "cg"] = "newton"
+    solver: Literal["newton", "cg"] = dataclasses.field(default="newton", metadata=_ADDED)
     """MuJoCo's constraint solver: Newton's method (MuJoCo's default) or conjugate gradients."""
-    iterations: int = 100
+    iterations: int = dataclasses.field(default=100, metadata=_ADDED)
     """Most solver iterations per physics step (MuJoCo's default); a world stops at
     ``tolerance``, and a batch stops when its last world does."""
-    ls_iterations: int = 50
+    ls_iterations: int = dataclasses.field(default=50, metadata=_ADDED)
     """Most line-search iterations per solver iteration (MuJoCo's default)."""
-    tolerance: float = 1e-8
+    tolerance: float = dataclasses.field(default=1e-8, metadata=_ADDED)
     """Solver tolerance on the relative improvement of the cost (MuJoCo's default)."""
-    cone: Literal["pyramidal", "elliptic"] = "pyramidal"
+    cone: Literal["pyramidal", "elliptic"] = dataclasses.field(default="pyramidal", metadata=_ADDED)
     """Friction cone: pyramidal (MuJoCo's default; 4 rows per contact) or elliptic (3 rows)."""
-    jacobian: Literal["dense", "sparse"] = "dense"
+    jacobian: Literal["dense", "sparse"] = dataclasses.field(default="dense", metadata=_ADDED)
     """Layout of MuJoCo Warp's constraint Jacobian and mass matrix; MuJoCo picks dense for the
     A1's 18 DOFs. Sparse ran at 0.81x standing and 0.83x stumbling on the CPU."""
     pd: PDGains = PDGains()

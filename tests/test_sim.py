@@ -1,6 +1,7 @@
 """The A1 model, the batched simulation, standing, world isolation and input checks."""
 
 import dataclasses
+import json
 from types import SimpleNamespace
 
 import newton
@@ -266,3 +267,16 @@ def test_passive_forces_are_only_skipped_where_there_are_none():
 def test_bad_solver_settings_raise(field, value, match):
     with pytest.raises(ValueError, match=match):
         A1Sim(1, config=SimConfig(**{field: value}))
+
+
+def test_a_saved_sim_config_without_the_mujoco_options_loads_at_their_defaults():
+    from train.stage_result import config_from_dict
+
+    saved = json.loads(json.dumps(dataclasses.asdict(SimConfig())))
+    for name in ("integrator", "passive_forces", "graph", "solver", "iterations", "ls_iterations",
+                 "tolerance", "cone", "jacobian"):
+        del saved[name]
+    assert config_from_dict(SimConfig, saved, where="best.pt: sim") == SimConfig()
+    del saved["njmax"]  # a field the code has always had is still required
+    with pytest.raises(Exception, match="missing fields \\['njmax'\\]"):
+        config_from_dict(SimConfig, saved, where="best.pt: sim")

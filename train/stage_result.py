@@ -212,7 +212,8 @@ def config_from_dict(cls, values: Any, *, where: str) -> Any:
     Every field must be present and no other: a saved config that lacks a field was written by
     code that did not have the option, so what it did instead is not known. The exception is a
     field marked ``metadata={"added": True}``: one whose default is what the code before it did,
-    so a saved config without it takes the default.
+    or moves the robot as it did (``SimConfig``'s MuJoCo options), so a saved config without it
+    takes the default.
 
     Args:
         cls: The dataclass.
