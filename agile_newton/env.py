@@ -42,7 +42,7 @@ from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .rotation import quat_rotate_inverse, quat_to_rpy, transform_points
 from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
-from .task import CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, WALKING_HEIGHT, TaskConfig
+from .task import CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, LEVEL_QUANTILES, WALKING_HEIGHT, TaskConfig
 
 OBS_LAYOUT: dict[str, tuple[int, int]] = {}
 _start = 0
@@ -344,10 +344,14 @@ class MentorEnv:
             ground, of any of them [s]), ``gap_size_mean`` (their mean gap size [m]) and
             ``cleared_size_max`` (the largest gap one of them cleared [m], NaN if none did),
             ``overflow_rate`` (ended by a solver buffer overflow, the step info's ``overflow``);
+            ``level_gap_p<q>`` for ``q`` in :data:`LEVEL_QUANTILES`, the percentiles over the
+            member's envs of the gap size of their level now [m] (NaN without the levels
+            curriculum; an env sent to a random level counts at the top);
             and ``cleared_gap_rate_by_size``, ``(P, bins)`` over :data:`GAP_SIZE_BINS`.
         """
         t = {key: value.cpu().numpy().astype(np.float64) for key, value in self._tally.items()}
         self._reset_episode_statistics()
+        levels = self._level_gap_percentiles()
         with np.errstate(invalid="ignore", divide="ignore"):
             episodes = np.where(t["episodes"] > 0, t["episodes"], np.nan)
             return {
@@ -367,7 +371,19 @@ class MentorEnv:
                 "gap_size_mean": t["gap_size_sum"] / episodes,
                 "cleared_size_max": np.where(t["cleared_size_max"] > 0, t["cleared_size_max"], np.nan),
                 "overflow_rate": t["overflow"] / episodes,
+                **levels,
             }
+
+    def _level_gap_percentiles(self) -> dict[str, np.ndarray]:
+        """``level_gap_p<q>``: per member, percentiles of its envs' level gap sizes [m]."""
+        p = self.population
+        if self.task.gap_curriculum != "levels":
+            return {f"level_gap_p{q}": np.full(p, np.nan) for q in LEVEL_QUANTILES}
+        levels = self.task.gap_levels
+        sizes = levels.size(self.gap_level.clamp(max=levels.count - 1).float()).view(p, -1)
+        fractions = torch.tensor([q / 100.0 for q in LEVEL_QUANTILES], device=sizes.device)
+        values = torch.quantile(sizes, fractions, dim=1).cpu().numpy().astype(np.float64)
+        return {f"level_gap_p{q}": values[i] for i, q in enumerate(LEVEL_QUANTILES)}
 
     # ------------------------------------------------------------------ episode control
     def reset(self, *, seed: int | None = None) -> torch.Tensor:

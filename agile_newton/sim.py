@@ -83,19 +83,20 @@ class SimConfig:
     integrator: Literal["euler", "implicitfast"] = dataclasses.field(default="euler", metadata=_ADDED)
     """MuJoCo's integrator. ``implicitfast`` (Newton's default) integrates the velocity
     derivatives of damping and actuator forces implicitly. The A1 has no joint damping and its
-    motor torques come through ``joint_f``, so there are none: ``euler`` steps the same motion,
-    to the bit (``tests/test_sim.py``), without computing them and without a second
-    factorisation of the mass matrix; 1.05-1.07x the physics rate at 1024 envs on the CPU
-    (``python -m benchmarks.physics_options``, ``docs/benchmarks.md``)."""
+    motor torques come through ``joint_f``, so there are none: ``euler`` steps the same motion
+    (to the bit alone, up to float rounding with ``passive_forces`` off too: ``tests/test_sim.py``)
+    without computing them; 1.05x the physics rate at 1024 envs on the CPU (``python -m
+    benchmarks.physics_options``, ``docs/benchmarks.md``)."""
     passive_forces: bool = dataclasses.field(default=False, metadata=_ADDED)
     """Compute MuJoCo's passive forces (joint springs and dampers, gravity compensation). The A1
     has none (no stiffness, damping or gravity compensation: :class:`A1Sim` refuses ``False``
-    for a model with any), so they are off by default: the same motion, to the bit, without
-    their kernels and, with ``euler``, without its implicit damping step."""
+    for a model with any), so they are off by default: the same motion without their kernels
+    and, with ``euler``, without its implicit damping step, a second factorisation of the mass
+    matrix (1.07-1.10x the physics rate)."""
     graph: bool = dataclasses.field(default=True, metadata=_ADDED)
     """Capture the policy step's launches into a graph on the first :meth:`A1Sim.step` and
     replay it after: a CUDA graph on a GPU, Warp's CPU graph on the CPU. The same kernels on
-    the same arrays, to the bit, without Python's launch overhead (1.16-1.24x the CPU physics
+    the same arrays, to the bit, without Python's launch overhead (1.22-1.24x the CPU physics
     rate at 1024 envs). ``False`` launches every kernel from Python, for tools that hook into a
     physics step (``benchmarks.physics_profile``, ``benchmarks.constraint_rows``)."""
     solver: Literal["newton", "cg"] = dataclasses.field(default="newton", metadata=_ADDED)

@@ -154,6 +154,9 @@ not end in a fall."""
 GAP_SIZE_BINS: tuple[float, ...] = (0.3, 0.45, 0.6, 0.75)
 """Lower edges of the gap-size bins of :meth:`agile_newton.env.MentorEnv.episode_statistics` [m]; the last bin
 is open above, smaller gaps count in the first."""
+LEVEL_QUANTILES: tuple[int, ...] = (10, 50, 90)
+"""Percentiles [%] of the envs' gap levels that :meth:`agile_newton.env.MentorEnv.episode_statistics`
+reports (``level_gap_p10`` ...): the distribution of the levels curriculum (:class:`GapLevels`)."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 
@@ -69,6 +70,21 @@ def test_episode_statistics_report_the_mean_gap_and_the_largest_cleared():
     assert stats["gap_size_mean"][0] == pytest.approx(0.55) and stats["cleared_size_max"][0] == pytest.approx(
         0.4
     )
+
+
+def test_episode_statistics_report_the_distribution_of_the_levels():
+    levels = GapLevels(low=0.1, step=0.1)  # up to the task's final 0.9 m: levels 0..8
+    task = dataclasses.replace(make_task("1"), gap_curriculum="levels", gap_levels=levels)
+    env = MentorEnv(10, population=2, task=task, seed=0)
+    env.reset(seed=0)
+    env.gap_level = torch.tensor([0, 0, 0, 0, 8, 2, 2, 2, 2, 9])  # the last one goes to a random level
+    stats = env.episode_statistics()
+    assert stats["level_gap_p50"] == pytest.approx([0.1, 0.3])
+    # linear between the sorted sizes: 0.6 of the way from the 4th to the 5th of five
+    assert stats["level_gap_p90"] == pytest.approx([0.1 + 0.6 * 0.8, 0.3 + 0.6 * 0.6])
+    plain = MentorEnv(2, task=make_task("1"), seed=0)
+    plain.reset(seed=0)
+    assert np.isnan(plain.episode_statistics()["level_gap_p10"]).all()
 
 
 @pytest.mark.slow

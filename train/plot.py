@@ -55,6 +55,7 @@ DIAGNOSTICS = (
     ("longest_flight", "longest flight [s]", None),
     ("gap_size_mean", "mean gap of the episodes [m]", None),
     ("cleared_size_max", "largest gap cleared [m]", None),
+    ("level_gap_p50", "median gap level of the envs [m]", None),
 )
 """Episode diagnostics columns (read where present), their axis labels and limits."""
 LEARNING = (

@@ -59,6 +59,7 @@ from agile_newton.pmtg import ACTION_DIM, PMTGConfig
 from agile_newton.sim import EXECUTION_FIELDS, SimConfig
 from agile_newton.task import (
     GAP_SIZE_BINS,
+    LEVEL_QUANTILES,
     CourseName,
     GapCurriculum,
     GapLevels,
@@ -103,6 +104,7 @@ METRIC_FIELDS = (
     "gap_size_mean",
     "cleared_size_max",
     "overflow_rate",
+    *(f"level_gap_p{q}" for q in LEVEL_QUANTILES),
     *LEARNING_METRICS,
 )
 """Columns of ``metrics.csv``. From ``cleared_gap`` to ``overflow_rate`` they describe the
@@ -626,6 +628,7 @@ def _diagnostics(group: WorkerGroup, results: list[dict]) -> dict[str, np.ndarra
         "gap_size_mean": group.per_member(results, "gap_size_mean"),
         "cleared_size_max": group.per_member(results, "cleared_size_max"),
         "overflow_rate": group.per_member(results, "overflow_rate"),
+        **{f"level_gap_p{q}": group.per_member(results, f"level_gap_p{q}") for q in LEVEL_QUANTILES},
     }
 
 
