@@ -27,7 +27,6 @@ from .contact import ContactMaterial, set_shape_material
 from .course import CourseSpec, add_course
 from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, InertiaSource, add_a1
 
-
 _ADDED = {"added": True}
 """Field metadata of the MuJoCo options: a saved config without them was simulated as their
 defaults simulate it (MuJoCo's options, and for the A1 the same motion up to float rounding with

@@ -26,17 +26,15 @@ Usage::
 from __future__ import annotations
 
 import dataclasses
-import json
-import sys
 import time
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import tyro
 import warp as wp
 
 from agile_newton.sim import SimConfig
+from benchmarks.cli import run_json_benchmark
 
 VARIANTS: dict[str, dict] = {
     "default": {},
@@ -206,23 +204,14 @@ def run(args: Args) -> dict:
             for name in names:
                 rate = result[state][name]["physics_steps_per_s"]
                 result[state][name]["over_mujoco_c_default"] = rate / reference["default"]
-                result[state][name]["over_mujoco_c_same_options"] = rate / reference.get(name, reference["default"])
+                result[state][name]["over_mujoco_c_same_options"] = rate / reference.get(
+                    name, reference["default"]
+                )
     return result
 
 
 def main(argv: list[str] | None = None) -> None:
-    wp.config.log_level = wp.LOG_WARNING
-    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
-    try:
-        result = run(args)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from exc
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    run_json_benchmark(Args, run, doc=__doc__, argv=argv)
 
 
 if __name__ == "__main__":

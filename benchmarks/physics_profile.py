@@ -30,17 +30,15 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
-import json
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Literal
 
-import tyro
 import warp as wp
 
 from agile_newton.sim import SimConfig
+from benchmarks.cli import run_json_benchmark
 
 State = Literal["gait", "explore"]
 
@@ -198,7 +196,9 @@ def profile_state(args: Args, state: State) -> dict:
     physics_steps = args.policy_steps * env.sim.config.action_repeat
     env_steps = physics_steps * args.num_envs
     # every solver iteration starts with one line search: its most-launched kernel counts them
-    solver_loops = max((c for n, (_, c) in physics.items() if stage_of(n) == "solver: line search"), default=0)
+    solver_loops = max(
+        (c for n, (_, c) in physics.items() if stage_of(n) == "solver: line search"), default=0
+    )
     kernel_s = sum(t for t, _ in physics.values())
     stages: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0])
     for name, (t, count) in physics.items():
@@ -235,18 +235,7 @@ def run(args: Args) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    wp.config.log_level = wp.LOG_WARNING
-    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
-    try:
-        result = run(args)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from exc
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    run_json_benchmark(Args, run, doc=__doc__, argv=argv)
 
 
 if __name__ == "__main__":

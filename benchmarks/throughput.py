@@ -30,18 +30,15 @@ Usage::
 from __future__ import annotations
 
 import dataclasses
-import json
-import sys
 import time
 from typing import Literal
 
 import numpy as np
-import tyro
 import warp as wp
 
 from agile_newton import robot
-
 from agile_newton.sim import SimConfig
+from benchmarks.cli import run_json_benchmark
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -103,9 +100,10 @@ def _time(fn, *, steps: int, warmup: int) -> float:
 
 def measure_newton(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
     """Time the full and the bare physics step of :class:`A1Sim` [env-steps/s]."""
-    from agile_newton.sim import A1Sim, SimConfig
+    from agile_newton.sim import A1Sim
 
-    sim = A1Sim(args.num_envs, device=args.device, config=dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts))
+    config = dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts)
+    sim = A1Sim(args.num_envs, device=args.device, config=config)
     repeat = sim.config.action_repeat
     full_s = _time(sim.step, steps=args.policy_steps, warmup=args.warmup_steps)
 
@@ -153,7 +151,7 @@ def measure_buffers(args: Args, *, use_mujoco_contacts: bool) -> dict:
         old's (wall time), its quartiles and ``over_old_cpu``, the ratio of the CPU-time rates;
         ``buffers_over_old``: the first state's ``over_old``.
     """
-    from agile_newton.sim import A1Sim, SimConfig
+    from agile_newton.sim import A1Sim
 
     new = dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts)
     old = dataclasses.replace(new, njmax=args.old_njmax, nconmax=args.old_nconmax)
@@ -201,11 +199,9 @@ def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
     import torch
 
     from agile_newton.env import MentorEnv
-    from agile_newton.sim import SimConfig
 
-    env = MentorEnv(
-        args.num_envs, device=args.device, sim_config=dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts)
-    )
+    config = dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts)
+    env = MentorEnv(args.num_envs, device=args.device, sim_config=config)
     env.reset(seed=0)
     generator = torch.Generator(device=env.device).manual_seed(0)
 
@@ -315,14 +311,7 @@ def run(args: Args) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    wp.config.log_level = wp.LOG_WARNING
-    args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
-    try:
-        result = run(args)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        raise SystemExit(2) from exc
-    print(json.dumps(result, indent=2))
+    run_json_benchmark(Args, run, doc=__doc__, argv=argv)
 
 
 if __name__ == "__main__":

@@ -320,5 +320,5 @@ def test_the_sims_graph_gives_the_same_episodes_through_resets_and_new_gaps():
 
     (with_graph, gaps), (without, gaps_plain) = run(True), run(False)
     np.testing.assert_array_equal(gaps, gaps_plain)
-    for a, b in zip(with_graph, without):
+    for a, b in zip(with_graph, without, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)

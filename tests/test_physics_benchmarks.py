@@ -7,8 +7,14 @@ from benchmarks import physics_options, physics_profile
 
 
 def test_kernels_are_sorted_into_the_stages_of_a_step():
-    assert physics_profile.stage_of("mujoco_warp._src.solver.linesearch._linesearch_kernel") == "solver: line search"
-    assert physics_profile.stage_of("mujoco_warp._src.solver._update_gradient") == "solver: iterations and set-up"
+    assert (
+        physics_profile.stage_of("mujoco_warp._src.solver.linesearch._linesearch_kernel")
+        == "solver: line search"
+    )
+    assert (
+        physics_profile.stage_of("mujoco_warp._src.solver._update_gradient")
+        == "solver: iterations and set-up"
+    )
     assert physics_profile.stage_of("newton._src.geometry.narrow_phase.kernel") == "collision (Newton)"
     assert physics_profile.stage_of("kernels.actuator.ak80_6_actuator_kernel") == "PD and actuator (ours)"
     assert physics_profile.stage_of("somewhere.else") == "other"
@@ -26,7 +32,9 @@ def test_the_profile_accounts_for_the_whole_physics_step():
 
 
 def test_variants_combine_and_unknown_ones_are_refused():
-    assert physics_options.variant_config("implicitfast+no_graph") == SimConfig(integrator="implicitfast", graph=False)
+    assert physics_options.variant_config("implicitfast+no_graph") == SimConfig(
+        integrator="implicitfast", graph=False
+    )
     with pytest.raises(ValueError, match="unknown variant 'warp9'"):
         physics_options.variant_config("cg+warp9")
 

@@ -62,8 +62,9 @@ def test_a1_stands_for_two_seconds(device):
     assert np.all(np.isfinite(torque)) and np.abs(torque).max() < 12.5
 
 
-def _trajectory(device, perturb_env0: bool, steps: int = 20) -> np.ndarray:
-    sim = A1Sim(2, device=device)
+def _trajectory(device, perturb_env0: bool, steps: int = 20, config: SimConfig = SimConfig()) -> np.ndarray:
+    """Joint coordinates per policy step of two worlds; world 0 stumbles if ``perturb_env0``."""
+    sim = A1Sim(2, device=device, config=config)
     if perturb_env0:
         target = sim.drive.target_q.numpy()
         target[0] += np.array([0.3, -0.4, 0.5] * 4, np.float32)
@@ -194,16 +195,7 @@ def test_execution_settings_are_no_physics():
 
 
 def _stumbling_trajectory(config: SimConfig, steps: int = 20) -> np.ndarray:
-    """Joint coordinates per policy step of two worlds: world 0 stumbles, world 1 stands."""
-    sim = A1Sim(2, config=config)
-    target = sim.drive.target_q.numpy()
-    target[0] += np.array([0.3, -0.4, 0.5] * 4, np.float32)
-    sim.drive.target_q.assign(target)
-    frames = []
-    for _ in range(steps):
-        sim.step()
-        frames.append(sim.joint_q.numpy())
-    return np.stack(frames)
+    return _trajectory("cpu", perturb_env0=True, steps=steps, config=config)
 
 
 SLOW_REFERENCE = SimConfig(integrator="implicitfast", passive_forces=True, graph=False)
@@ -211,7 +203,9 @@ SLOW_REFERENCE = SimConfig(integrator="implicitfast", passive_forces=True, graph
 
 
 @pytest.mark.parametrize(
-    "change", [{"integrator": "euler"}, {"passive_forces": False}, {"graph": True}], ids=lambda c: next(iter(c))
+    "change",
+    [{"integrator": "euler"}, {"passive_forces": False}, {"graph": True}],
+    ids=lambda c: next(iter(c)),
 )
 def test_each_fast_default_alone_steps_the_same_motion_to_the_bit(change):
     fast = dataclasses.replace(SLOW_REFERENCE, **change)
@@ -262,7 +256,8 @@ def test_passive_forces_are_only_skipped_where_there_are_none():
 
 
 @pytest.mark.parametrize(
-    "field, value, match", [("iterations", 0, "iterations"), ("ls_iterations", 0, "iterations"), ("tolerance", -1.0, "tolerance")]
+    "field, value, match",
+    [("iterations", 0, "iterations"), ("ls_iterations", 0, "iterations"), ("tolerance", -1.0, "tolerance")],
 )
 def test_bad_solver_settings_raise(field, value, match):
     with pytest.raises(ValueError, match=match):
