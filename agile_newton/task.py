@@ -330,6 +330,11 @@ def check_task(task: TaskConfig) -> None:
         raise ValueError(f"episode_seconds must be positive, got {task.episode_seconds}")
 
 
+def final_gap_size(task: TaskConfig) -> float:
+    """The gap [m] a task's curriculum ends at: the end of the linear one, or the top level."""
+    return task.gap_levels.high if task.gap_curriculum == "levels" else task.gap_size.high.end
+
+
 def final_task(task: TaskConfig) -> TaskConfig:
     """The end state of a task's curriculum, held fixed: the paper's per-stage evaluation task.
 
@@ -338,7 +343,7 @@ def final_task(task: TaskConfig) -> TaskConfig:
     starts at rest at x = 0 (no running start) and lasts ``episode_seconds``. The gap is the
     curriculum's last: the end of the linear one, or the top of the levels.
     """
-    size = task.gap_levels.high if task.gap_curriculum == "levels" else task.gap_size.high.end
+    size = final_gap_size(task)
     return dataclasses.replace(
         task,
         running_start=0.0,

@@ -66,14 +66,14 @@ from agile_newton.task import (
     MentorRanges,
     Stage,
     TaskConfig,
-    final_task,
+    final_gap_size,
     make_task,
 )
 from train import checkpoint, run_lock
 from train.errors import OutputError, RunStopped, TrainingError, WorkerLostError, exit_on_error
 from train.provenance import CODE_KEY, code_revision
 from train.search import SearchConfig, plan_exploits, rank_members
-from train.stage_result import PolicyCheckpoint, load_checkpoint, stage_result
+from train.stage_result import PolicyCheckpoint, config_from_dict, load_checkpoint, stage_result
 from train.tensorboard_log import EVENT_DIR, Logger, TensorBoardLog, check_logger
 from train.worker import LEARNING_METRICS, WorkerGroup, WorkerSpec, check_ray_address
 
@@ -407,7 +407,7 @@ def _previous_result(args: StageArgs) -> PolicyCheckpoint | None:
             f"--stage {args.stage} needs the stage-{previous} result {path}; run --stage {previous} first"
         )
     trained_for = _trained_gap_size(path.parent / "config.json")
-    final = final_task(stage_task(args)).gap_size.low
+    final = final_gap_size(stage_task(args))
     if trained_for is not None and not math.isclose(trained_for, final):
         raise checkpoint.CheckpointError(
             f"{path} was trained for a final gap of {trained_for:g} m, not --gap-size {final:g}: "
@@ -419,11 +419,9 @@ def _previous_result(args: StageArgs) -> PolicyCheckpoint | None:
 def _trained_gap_size(config_path: Path) -> float | None:
     """The final gap [m] of the task a stage's ``config.json`` records (``None`` if it records none)."""
     try:
-        task = json.loads(config_path.read_text())["task"]
-        if task.get("gap_curriculum") == "levels":
-            return float(task["gap_levels"]["high"])
-        return float(task["gap_size"]["high"]["end"])
-    except (OSError, ValueError, KeyError, TypeError):
+        saved = json.loads(config_path.read_text())["task"]
+        return final_gap_size(config_from_dict(TaskConfig, saved, where=f"{config_path}: task"))
+    except (OSError, ValueError, KeyError, TypeError, checkpoint.CheckpointError):
         return None
 
 
@@ -834,7 +832,7 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
         "workers": args.workers,
         "iterations": args.iterations,
         "env_steps": run.env_steps,
-        "gap_size": final_task(run.task).gap_size.low,
+        "gap_size": final_gap_size(run.task),
         "best_member": best,
         "best_mentor": [float(v) for v in mentors[best]],
         "eval_return": [_float(v) for v in eval_return],
