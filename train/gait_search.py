@@ -62,6 +62,60 @@ class StartPerturbation:
     """Range of the friction coefficient of every shape of the start's world [-]."""
 
 
+class PerturbedStarts:
+    """Draws a :class:`StartPerturbation` start into every env of a ``MentorEnv``.
+
+    A start sets the joint angles and velocities the env's resets restore, and the friction of
+    every shape of its world.
+
+    Args:
+        env: The env whose resets take the starts.
+        perturbation: How a start differs from the standing start at rest.
+    """
+
+    def __init__(self, env, perturbation: StartPerturbation):
+        sim = env.sim
+        self.env = env
+        self.perturbation = perturbation
+        self._initial_q = wp.to_torch(sim.initial_q)
+        self._initial_qd = wp.to_torch(sim.initial_qd)
+        self._standing_q = self._initial_q.clone()
+        self._mu = wp.to_torch(sim.model.shape_material_mu)
+        world = wp.to_torch(sim.model.shape_world).long()
+        self._shape_world = world.clamp(min=0)
+        self._world_shapes = world >= 0
+
+    def draw(self, rng: np.random.Generator) -> None:
+        """Draw a new perturbed start for every env (takes effect at the next reset)."""
+        p, n, dev = self.perturbation, self.env.num_envs, self.env.device
+
+        def uniform(low, high, *shape):
+            return torch.as_tensor(rng.uniform(low, high, size=shape), dtype=torch.float32, device=dev)
+
+        self._initial_q.copy_(self._standing_q)
+        self._initial_q[:, 7:] += uniform(-p.joint_noise, p.joint_noise, n, self._standing_q.shape[1] - 7)
+        self._initial_qd.zero_()
+        self._initial_qd[:, 0:2] = uniform(-p.push_speed, p.push_speed, n, 2)
+        self._initial_qd[:, 5] = uniform(-p.yaw_rate, p.yaw_rate, n)
+        friction = uniform(*p.friction, n)
+        self._mu.copy_(torch.where(self._world_shapes, friction[self._shape_world], self._mu))
+
+
+def distinct_best(seen: list[tuple[float, np.ndarray]], count: int) -> np.ndarray:
+    """The ``count`` best programs of ``seen`` (fitness, program pairs), each once.
+
+    Where there are fewer distinct programs than ``count``, the best fills the rest.
+    """
+    out: list[np.ndarray] = []
+    for _, program in sorted(seen, key=lambda s: -s[0]):
+        if not any(np.array_equal(program, o) for o in out):
+            out.append(program)
+        if len(out) == count:
+            break
+    out += [out[0]] * (count - len(out))
+    return np.stack(out)
+
+
 @dataclasses.dataclass(kw_only=True)
 class Args:
     """Options of the gait search."""
@@ -147,31 +201,8 @@ class ProgramRunner:
         )
         self.args = args
         self.env_steps = 0
-        sim = self.env.sim
-        self._initial_q = wp.to_torch(sim.initial_q)
-        self._initial_qd = wp.to_torch(sim.initial_qd)
-        self._standing_q = self._initial_q.clone()
-        self._mu = wp.to_torch(sim.model.shape_material_mu)
-        world = wp.to_torch(sim.model.shape_world).long()
-        self._shape_world = world.clamp(min=0)
-        self._world_shapes = world >= 0
+        self.starts = PerturbedStarts(self.env, args.perturbation)
         self._zero = torch.zeros(num_envs, self.env.action_dim, device=self.env.device)
-
-    def perturb(self, rng: np.random.Generator) -> None:
-        """Draw a new perturbed start for every env (takes effect at the next reset)."""
-        p, n, dev = self.args.perturbation, self.env.num_envs, self.env.device
-
-        def uniform(low, high, *shape):
-            return torch.as_tensor(rng.uniform(low, high, size=shape), dtype=torch.float32, device=dev)
-
-        joints = self._standing_q.shape[1] - 7
-        self._initial_q.copy_(self._standing_q)
-        self._initial_q[:, 7:] += uniform(-p.joint_noise, p.joint_noise, n, joints)
-        self._initial_qd.zero_()
-        self._initial_qd[:, 0:2] = uniform(-p.push_speed, p.push_speed, n, 2)
-        self._initial_qd[:, 5] = uniform(-p.yaw_rate, p.yaw_rate, n)
-        friction = uniform(*p.friction, n)
-        self._mu.copy_(torch.where(self._world_shapes, friction[self._shape_world], self._mu))
 
     def run(self, programs: np.ndarray, rng: np.random.Generator, *, seed: int) -> dict[str, np.ndarray]:
         """Run ``programs`` ``(K, GAIT_DIM)``, each from ``num_envs / K`` new perturbed starts.
@@ -184,7 +215,7 @@ class ProgramRunner:
         starts = env.num_envs // k
         gait = torch.as_tensor(np.repeat(programs, starts, axis=0), dtype=torch.float32, device=env.device)
         env.pmtg.set_gait(gait)
-        self.perturb(rng)
+        self.starts.draw(rng)
         before = env.total_env_steps
         s = speeds(lambda obs: self._zero, env, seed=seed)
         self.env_steps += env.total_env_steps - before
@@ -261,7 +292,7 @@ def search(args: Args) -> dict:
             f"mean {row['mean_fitness']:5.2f}  std {row['std']:.3f}  {row['wall_s'] / 60:.1f} min",
             flush=True,
         )
-    candidates = _distinct_best(seen, args.final_candidates)
+    candidates = distinct_best(seen, args.final_candidates)
     final = runner.run(candidates, rng, seed=args.seed + args.generations)
     print(_program_table(candidates, final, pmtg), flush=True)
     best = int(np.argmax(final["score"].mean(1)))
@@ -285,18 +316,6 @@ def search(args: Args) -> dict:
     ckpt.save_json(result, args.out / "best.json")
     print(f"best program: {args.out / 'best.json'}", flush=True)
     return result
-
-
-def _distinct_best(seen: list[tuple[float, np.ndarray]], count: int) -> np.ndarray:
-    """The ``count`` best programs of ``seen`` by fitness, each once (repeats if fewer)."""
-    out: list[np.ndarray] = []
-    for _, program in sorted(seen, key=lambda s: -s[0]):
-        if not any(np.array_equal(program, o) for o in out):
-            out.append(program)
-        if len(out) == count:
-            break
-    out += [out[0]] * (count - len(out))  # fewer distinct programs than asked: the best again
-    return np.stack(out)
 
 
 def load_program(path: Path) -> PMTGConfig:

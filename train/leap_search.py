@@ -56,7 +56,7 @@ from agile_newton.task import CLEAR_MARGIN, UniformCurriculum, fixed, make_task
 from train import checkpoint as ckpt
 from train import gait_search
 from train.errors import INPUT_ERRORS, OutputError, exit_on_error
-from train.gait_search import StartPerturbation
+from train.gait_search import PerturbedStarts, StartPerturbation, distinct_best
 
 EPISODE_SECONDS = 4.0
 """Length of an evaluation episode, the task's time limit [s]."""
@@ -212,32 +212,11 @@ class LeapRunner:
         self.family = family
         self.env_steps = 0
         sim = self.env.sim
-        self._initial_q = wp.to_torch(sim.initial_q)
-        self._initial_qd = wp.to_torch(sim.initial_qd)
-        self._standing_q = self._initial_q.clone()
-        self._mu = wp.to_torch(sim.model.shape_material_mu)
-        world = wp.to_torch(sim.model.shape_world).long()
-        self._shape_world = world.clamp(min=0)
-        self._world_shapes = world >= 0
+        self.starts = PerturbedStarts(self.env, args.perturbation)
         self._torque = wp.to_torch(sim.drive.torque)
         self._demand = wp.to_torch(sim.drive.tau_demand)
         self._speed = wp.to_torch(sim.drive.speed)
         self._zero = torch.zeros(num_envs, self.env.action_dim, device=self.env.device)
-
-    def perturb(self, rng: np.random.Generator) -> None:
-        """Draw a new perturbed start for every env (takes effect at the next reset)."""
-        p, n, dev = self.args.perturbation, self.env.num_envs, self.env.device
-
-        def uniform(low, high, *shape):
-            return torch.as_tensor(rng.uniform(low, high, size=shape), dtype=torch.float32, device=dev)
-
-        self._initial_q.copy_(self._standing_q)
-        self._initial_q[:, 7:] += uniform(-p.joint_noise, p.joint_noise, n, self._standing_q.shape[1] - 7)
-        self._initial_qd.zero_()
-        self._initial_qd[:, 0:2] = uniform(-p.push_speed, p.push_speed, n, 2)
-        self._initial_qd[:, 5] = uniform(-p.yaw_rate, p.yaw_rate, n)
-        friction = uniform(*p.friction, n)
-        self._mu.copy_(torch.where(self._world_shapes, friction[self._shape_world], self._mu))
 
     def _lay_out(self, gap_start: torch.Tensor, gap_size: torch.Tensor) -> None:
         course = self.env.course
@@ -284,7 +263,7 @@ class LeapRunner:
         control = LeapController(
             self.family, self.gait.gait, np.repeat(programs, starts, axis=0), dt=env.dt, device=dev
         )
-        self.perturb(rng)
+        self.starts.draw(rng)
         env.reset(seed=seed)
         self._lay_out(gap_start, gap_size)
         before = env.total_env_steps
@@ -559,7 +538,7 @@ def search(args: Args) -> dict:
             file=sys.stdout,
         )
     bar.close()
-    candidates = gait_search._distinct_best(seen, args.final_candidates)
+    candidates = distinct_best(seen, args.final_candidates)
     final_layout = layouts(args.gap_starts, args.gap_sizes, args.population * args.starts // len(candidates))
     final = runner.run(candidates, final_layout, rng, seed=args.seed + args.generations)
     summaries = [_summary(final, i) for i in range(len(candidates))]
