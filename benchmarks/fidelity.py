@@ -54,6 +54,7 @@ import tyro
 import warp as wp
 
 from agile_newton import robot
+from agile_newton.sim import SimConfig
 
 POLICY_DT = 0.01
 """Target update period [s] (100 Hz)."""
@@ -107,6 +108,8 @@ class Args:
     default recomputation) or ``"urdf"``; default: SimConfig's."""
     mu: float | None = None
     """Override the sliding friction of every Newton shape (robot and course); default: SimConfig's."""
+    sim: SimConfig = SimConfig()
+    """Simulation settings of the Newton side (``--newton-inertia`` and ``--mu`` apply on top)."""
     json: Path | None = None
     """Also write the results to this JSON file."""
     device: str = "cpu"
@@ -190,15 +193,16 @@ def run_newton(
     mu: float | None,
     device: str,
     inertia: robot.InertiaSource | None = None,
+    config: SimConfig | None = None,
 ) -> np.ndarray:
     """Trunk positions, shape ``(envs, steps + 1, 3)``, of one batched ``A1Sim`` run.
 
     Row 0 is the position when the sequence starts (after settling); row ``t`` after ``t``
     policy steps.
     """
-    from agile_newton.sim import A1Sim, SimConfig
+    from agile_newton.sim import A1Sim
 
-    config = SimConfig()
+    config = config or SimConfig()
     if mu is not None:
         config = dataclasses.replace(
             config,
@@ -307,6 +311,7 @@ def run(args: Args) -> dict:
         mu=args.mu,
         device=args.device,
         inertia=args.newton_inertia,
+        config=args.sim,
     ).reshape(len(yaws), len(sequences), -1, 3)
     rows = []
     for i, sequence in enumerate(sequences):
@@ -333,9 +338,7 @@ def run(args: Args) -> dict:
         rows.append(row)
     tg = [r["relative_difference_2s"] for r in rows if r["kind"] == "tg"]
     standing = [r for r in rows if r["kind"] == "standing"]
-    from agile_newton.sim import SimConfig
-
-    config = SimConfig()
+    config = args.sim
     mu = args.mu if args.mu is not None else max(config.robot_contact.mu, config.course_contact.mu)
     return {
         "newton_foot_ground_mu": mu,
