@@ -112,6 +112,7 @@ def test_layouts_cycle_over_gap_starts_and_sizes():
         (["--gap-sizes", "3.8"], "leaves no room"),
         (["--gap-starts", "1.2"], "trigger distance"),
         (["--evaluate", "/nonexistent/best.json"], "cannot read"),
+        (["--course", "hurdle", "--gap-sizes", "0.08"], "wider than its 0.1 m hurdle"),
     ],
 )
 def test_a_bad_option_is_one_error_line(argv, message, capsys, tmp_path):
@@ -173,6 +174,26 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     knee = result["motors"]["episode"]["knee"]
     assert 0.0 <= knee["saturated_share"] <= 1.0
     assert 0.0 < knee["max_torque"] <= result["actuator"]["peak_torque"] + 1e-4
+    # the same program over the hurdle course
+    leap_search.main(
+        [
+            *common,
+            "--evaluate",
+            str(out / "best.json"),
+            "--course",
+            "hurdle",
+            "--gap-size",
+            "0.45",
+            "--evaluation-starts",
+            "2",
+            "--evaluation-seconds",
+            "0.3",
+            "--json",
+            str(report),
+        ]
+    )
+    result = json.loads(report.read_text())
+    assert result["course"] == "hurdle" and result["gap_size"] == 0.45 and result["starts"] == 2
 
 
 def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():

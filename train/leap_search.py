@@ -1,4 +1,4 @@
-"""Open-loop leap search: a batched cross-entropy search over leap programs for the stage-1 gap task.
+"""Open-loop leap search: a batched cross-entropy search over leap programs for the stage-1 task.
 
 A leap program (:mod:`agile_newton.leap_program`) modulates a gait program (``--gait``, by
 default the bound of ``results/gait/best.json``) over the gap: approach offsets of the TG
@@ -24,6 +24,7 @@ options, env steps, wall time) beside ``OUT/generations.csv``::
 
     python -m train.leap_search --gap-sizes 0.7 --out results/leap_search
     python -m train.leap_search --evaluate results/leap_search/best.json --gap-size 0.9 --json eval.json
+    python -m train.leap_search --course hurdle --gap-sizes 0.45 --gap-size 0.45 --out runs/hurdle
 
 ``--evaluate`` runs a program file from rest over ``--evaluation-starts`` perturbed starts at
 ``--gap-start`` / ``--gap-size`` for a whole evaluation episode (4 s, or to the track end), and
@@ -49,10 +50,10 @@ import tyro
 import warp as wp
 from tqdm import tqdm
 
-from agile_newton.course import COURSE_LENGTH, check_gap
+from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
 from agile_newton.leap_program import LeapController, LeapFamily, describe
 from agile_newton.pmtg import PMTGConfig
-from agile_newton.task import CLEAR_MARGIN, UniformCurriculum, fixed, make_task
+from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
 from train import checkpoint as ckpt
 from train import gait_search
 from train.errors import INPUT_ERRORS, OutputError, exit_on_error
@@ -88,6 +89,9 @@ class Args:
     height: tuple[float, float] | None = None
     """PMTG walking-height range [rad of knee] instead of the gait file's ((-0.4, 0.2)); the gait's
     height number is moved so that its height stays the same."""
+    course: CourseName = "gap"
+    """Course of the search and of ``--evaluate``: ``gap``, or ``hurdle`` (the hurdle at the
+    centre of each gap, e.g. ``--gap-sizes 0.45 --gap-size 0.45``, the paper's)."""
     gap_starts: tuple[float, ...] = (2.0, 2.2, 2.5)
     """Gap starts of the search's layouts [m]."""
     gap_sizes: tuple[float, ...] = (0.9,)
@@ -157,6 +161,11 @@ class Args:
         for g_x in (*self.gap_starts, self.gap_start):
             for g_s in (*self.gap_sizes, self.gap_size):
                 _check_layout(g_x, g_s, self.family)
+                if self.course == "hurdle" and g_s <= HURDLE_THICKNESS:
+                    raise ValueError(
+                        f"gap size {g_s:g} m: the hurdle course needs a gap wider than its "
+                        f"{HURDLE_THICKNESS:g} m hurdle"
+                    )
         lo, hi = self.perturbation.friction
         if not 0.0 < lo <= hi:
             raise ValueError(f"--perturbation.friction must be 0 < low <= high, got {lo} {hi}")
@@ -185,8 +194,8 @@ def layouts(gap_starts, gap_sizes, count: int) -> np.ndarray:
 class LeapRunner:
     """Runs leap programs open loop from perturbed starts on gap layouts, in one batched world.
 
-    The world is a :class:`~agile_newton.env.MentorEnv` of the stage-1 gap task; each env's gap is
-    laid out after every reset, and each start is perturbed as
+    The world is a :class:`~agile_newton.env.MentorEnv` of the stage-1 task on ``args.course``;
+    each env's gap is laid out after every reset, and each start is perturbed as
     :class:`~train.gait_search.StartPerturbation` describes.
 
     Args:
@@ -199,7 +208,7 @@ class LeapRunner:
     def __init__(self, num_envs: int, args: Args, gait: PMTGConfig, family: LeapFamily):
         from agile_newton.env import MentorEnv
 
-        task = dataclasses.replace(make_task("1"), episode_seconds=EPISODE_SECONDS)
+        task = dataclasses.replace(make_task("1", args.course), episode_seconds=EPISODE_SECONDS)
         self.env = MentorEnv(
             num_envs,
             task=dataclasses.replace(task, gap_size=UniformCurriculum(low=0.9, high=fixed(0.9))),
@@ -592,6 +601,7 @@ def evaluate(args: Args) -> dict:
     by_start = ("cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight")
     return {
         "program": str(args.evaluate),
+        "course": args.course,
         "gap_start": args.gap_start,
         "gap_size": args.gap_size,
         "starts": args.evaluation_starts,
@@ -627,7 +637,8 @@ def main(argv: list[str] | None = None) -> None:
         else:
             result = evaluate(args)
             print(
-                f"{args.evaluate}: gap {result['gap_size']:g} m at {result['gap_start']:g} m: cleared "
+                f"{args.evaluate}: {args.course} course, gap {result['gap_size']:g} m at "
+                f"{result['gap_start']:g} m: cleared "
                 f"{result['cleared_rate']:.0%}, crossed {result['crossed_rate']:.0%} of {result['starts']} "
                 f"starts; edge speed {result['edge_speed']:.2f} m/s, longest flight "
                 f"{result['longest_flight']:.2f} s",
