@@ -31,7 +31,11 @@ def test_shipped_policy_is_a_ppo_stage_result(stage):
     assert policy.sim != SimConfig() and policy.pmtg != PMTGConfig()
     assert "no longer reproduces" in policy.note
     config = json.loads((RESULTS / f"stage_{stage}" / "config.json").read_text())["args"]
-    assert config["sim"] == json.loads(json.dumps(dataclasses.asdict(policy.sim)))
+    loaded = json.loads(json.dumps(dataclasses.asdict(policy.sim)))
+    assert {k: v for k, v in loaded.items() if k in config["sim"]} == config["sim"]
+    # what the run did not record is an option added since, at its default
+    defaults = json.loads(json.dumps(dataclasses.asdict(SimConfig())))
+    assert all(loaded[k] == defaults[k] for k in loaded.keys() - config["sim"].keys())
 
 
 def test_shipped_run_dir_evaluates_and_exports(tmp_path):

@@ -104,9 +104,11 @@ def test_locks_this_process_holds_nest_and_other_stages_share_the_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_resuming_a_running_stage_is_refused_and_the_first_run_ends_as_if_alone(tmp_path):
+def test_resuming_a_running_stage_is_refused_and_the_first_run_goes_on_as_if_alone(tmp_path):
     run_dir = tmp_path / "run"
-    argv = [*TINY, "--iterations", "12", "--run-dir", str(run_dir)]
+    # far more iterations than the test waits for: the first run is still going when the second
+    # starts however fast the machine is, and is stopped with Ctrl-C after the refusal
+    argv = [*TINY, "--iterations", "100000", "--run-dir", str(run_dir)]
     log = (tmp_path / "first.log").open("w")
     first = subprocess.Popen([sys.executable, "-m", "train.stage", *argv], cwd=ROOT, stdout=log, stderr=log)
     try:
@@ -120,14 +122,18 @@ def test_resuming_a_running_stage_is_refused_and_the_first_run_ends_as_if_alone(
         errors = _error_lines(second.stderr)
         assert second.returncode == 2 and len(errors) == 1, second.stderr
         assert f"process {first.pid}" in errors[0]
-        first.wait(timeout=600)
+        assert first.poll() is None, "the first run ended before the refusal was tested"
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=300)
     finally:
         first.kill()
         log.close()
-    assert first.returncode == 0, (tmp_path / "first.log").read_text()
-    assert first.poll() is not None and _iterations_once(run_dir / "stage_1", 12)
-    assert checkpoint.recorded_code(run_dir / "stage_1" / "best.pt") is not None
-    assert (run_dir / "stage_1" / "summary.json").is_file()
+    text = (tmp_path / "first.log").read_text()
+    assert first.returncode == 130 and "interrupted; resume with:" in text, text
+    iterations = read_metrics(run_dir / "stage_1" / "metrics.csv").columns["iteration"].tolist()
+    last = int(max(iterations))  # every iteration the first run logged, once, by it alone
+    assert last >= 1 and sorted(iterations) == sorted(list(range(last + 1)) * 2)
+    assert checkpoint.recorded_code(run_dir / "stage_1" / "last.pt") is not None
 
 
 class FullDisk:
