@@ -19,16 +19,28 @@ The delta over time is a piecewise-linear spline, timed on the distance to the g
   (``k = 0 .. K - 1``, ``T`` the knot spacing), zero (the base gait again) at ``(K + 1) T``,
   linear in between, zero after.
 
+**Phase sync** (:attr:`LeapFamily.phase_sync`, off by default). Timed on the distance alone, a
+program meets the legs in whatever phase of the stride they are in when the trunk reaches the
+trigger distance, and over perturbed starts that phase is spread over the whole cycle. With the
+sync on, the program has one more number, the *trigger phase* ``phi*``: before the trigger, each
+policy step predicts the time ``tau = D / v`` the trunk needs for the distance ``D`` left to the
+trigger point at its smoothed forward speed ``v``, and offsets the gait frequency by the least
+``df`` (at most :attr:`LeapFamily.sync_max_offset`, within the PMTG's frequency range) for which
+the phase, advancing at ``f + df``, reaches ``phi*`` (modulo a cycle) after ``tau``. Recomputed
+every step, this is a feedback law on the stride: the trunk reaches the trigger point near the
+trigger phase.
+
 A program is a vector ``theta`` in [-1, 1]^D (:attr:`LeapFamily.dim`), decoded by
 :meth:`LeapFamily.decode`: the trigger distance and the knot spacing (affine maps of their
-ranges), the approach offsets (``approach_scale * theta``) and the knots (``knot_scale *
-theta``). ``theta = 0`` triggers at the middle of the trigger range and changes nothing: the
-base gait.
+ranges), the approach offsets (``approach_scale * theta``), the knots (``knot_scale *
+theta``) and, with the sync, the trigger phase (``pi (theta + 1)``, the last number).
+``theta = 0`` triggers at the middle of the trigger range and changes nothing: the base gait.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import torch
@@ -55,6 +67,13 @@ HEADER_LAYOUT: tuple[str, ...] = (
     "approach_height",
 )
 """Names of a program's first numbers, before its knots."""
+SYNC_LAYOUT: tuple[str, ...] = ("trigger_phase",)
+"""Names of the numbers after the knots of a program with :attr:`LeapFamily.phase_sync`."""
+SPEED_SMOOTHING = 0.2
+"""Weight of each step's forward velocity in the phase sync's smoothed speed (a time constant of
+about five policy steps)."""
+MIN_SYNC_SPEED = 0.3
+"""Speed below which the phase sync takes this speed for the time to the trigger point [m/s]."""
 _CONST_INDEX = [
     GAIT_LAYOUT.index(f"{pair}_{joint}_c") for pair in ("front", "rear") for joint in ("hip", "knee")
 ]
@@ -85,6 +104,11 @@ class LeapFamily:
     """Largest approach offset of the TG actions [action units]."""
     knot_scale: float = 1.0
     """Largest knot offset [action units]."""
+    phase_sync: bool = dataclasses.field(default=False, metadata={"added": True})
+    """Correct the gait frequency before the trigger so that the trunk reaches the trigger distance
+    at the program's trigger phase (see the module docstring); adds the number ``trigger_phase``."""
+    sync_max_offset: float = dataclasses.field(default=1.5, metadata={"added": True})
+    """Largest frequency offset of the phase sync [Hz]."""
 
     def __post_init__(self):
         if self.knot_count < 1:
@@ -97,35 +121,66 @@ class LeapFamily:
             raise ValueError(f"knot_spacing must be positive, got {self.knot_spacing}")
         if self.approach_scale < 0.0 or self.knot_scale < 0.0:
             raise ValueError("approach_scale and knot_scale must be non-negative")
+        if not self.sync_max_offset >= 0.0:
+            raise ValueError(f"sync_max_offset must be non-negative, got {self.sync_max_offset}")
 
     @property
     def dim(self) -> int:
-        """Numbers of a program: :data:`HEADER_LAYOUT`, then ``knot_count`` knots of :data:`KNOT_DIM`."""
-        return len(HEADER_LAYOUT) + self.knot_count * KNOT_DIM
+        """Numbers of a program: :data:`HEADER_LAYOUT`, ``knot_count`` knots of :data:`KNOT_DIM`, then
+        :data:`SYNC_LAYOUT` with :attr:`phase_sync`."""
+        return len(HEADER_LAYOUT) + self.knot_count * KNOT_DIM + (len(SYNC_LAYOUT) if self.phase_sync else 0)
 
     def decode(self, theta) -> dict[str, np.ndarray]:
         """Physical values of programs ``theta`` ``(..., dim)`` (clipped to [-1, 1]).
 
         Returns:
             ``trigger_distance`` [m] and ``knot_spacing`` [s], ``(...)``; ``approach`` ``(..., 3)``
-            and ``knots`` ``(..., K, KNOT_DIM)`` [action units].
+            and ``knots`` ``(..., K, KNOT_DIM)`` [action units]; with :attr:`phase_sync` also
+            ``trigger_phase`` [rad], ``(...)``.
         """
         theta = np.clip(np.asarray(theta, dtype=np.float64), -1.0, 1.0)
         if theta.shape[-1] != self.dim:
             raise ValueError(f"a leap program takes {self.dim} numbers, got {theta.shape[-1]}")
         head = len(HEADER_LAYOUT)
-        return {
+        tail = head + self.knot_count * KNOT_DIM
+        decoded = {
             "trigger_distance": _affine(theta[..., 0], self.trigger_distance),
             "knot_spacing": _affine(theta[..., 1], self.knot_spacing),
             "approach": self.approach_scale * theta[..., 2:head],
             "knots": self.knot_scale
-            * theta[..., head:].reshape(*theta.shape[:-1], self.knot_count, KNOT_DIM),
+            * theta[..., head:tail].reshape(*theta.shape[:-1], self.knot_count, KNOT_DIM),
         }
+        if self.phase_sync:
+            decoded["trigger_phase"] = math.pi * (theta[..., tail] + 1.0)
+        return decoded
 
     def layout(self) -> list[str]:
         """Names of a program's numbers, in order."""
         knots = [f"knot{k}_{name}" for k in range(self.knot_count) for name in KNOT_LAYOUT]
-        return [*HEADER_LAYOUT, *knots]
+        return [*HEADER_LAYOUT, *knots, *(SYNC_LAYOUT if self.phase_sync else ())]
+
+
+def with_phase_sync(family: LeapFamily, theta, trigger_phase: float) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` with the phase sync on, and program ``theta`` with its trigger phase set.
+
+    A program of a family without the sync keeps its other numbers and gains the trigger phase.
+
+    Args:
+        family: The program's family.
+        theta: The program, ``(family.dim,)``.
+        trigger_phase: Trigger phase [rad], in [0, 2 pi].
+    """
+    if not 0.0 <= trigger_phase <= 2.0 * math.pi:
+        raise ValueError(f"the trigger phase must be in [0, 2 pi] rad, got {trigger_phase}")
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.shape != (family.dim,):
+        raise ValueError(f"a program of this family takes {family.dim} numbers, got {theta.shape}")
+    number = trigger_phase / math.pi - 1.0
+    if family.phase_sync:
+        theta = theta.copy()
+        theta[-1] = number
+        return family, theta
+    return dataclasses.replace(family, phase_sync=True), np.append(theta, number)
 
 
 class LeapController:
@@ -137,9 +192,20 @@ class LeapController:
         programs: One program per env, ``(num_envs, family.dim)`` in [-1, 1].
         dt: Policy step [s].
         device: Torch device.
+        frequency_range: The PMTG's frequency range [Hz] (the phase sync's unit of the frequency
+            action).
     """
 
-    def __init__(self, family: LeapFamily, base_gait, programs, *, dt: float, device: torch.device):
+    def __init__(
+        self,
+        family: LeapFamily,
+        base_gait,
+        programs,
+        *,
+        dt: float,
+        device: torch.device,
+        frequency_range: tuple[float, float] = (1.5, 4.5),
+    ):
         base = torch.as_tensor(np.asarray(base_gait, dtype=np.float32), device=device)
         if base.shape != (GAIT_DIM,):
             raise ValueError(f"base_gait takes {GAIT_DIM} numbers, got {tuple(base.shape)}")
@@ -164,28 +230,66 @@ class LeapController:
         self._values = torch.cat((approach[:, None], knots, zero), dim=1)  # (E, K + 2, KNOT_DIM)
         self.trigger_step = torch.full((num_envs,), -1, dtype=torch.int64, device=device)
         """Policy step after which each env's program started, -1 before its trigger."""
+        self.fired_phase = torch.full((num_envs,), math.nan, device=device)
+        """Gait phase of each env at its trigger [rad] (NaN before it, or when no phase was observed)."""
+        self.trigger_phase = (
+            torch.as_tensor(decoded["trigger_phase"], dtype=torch.float32, device=device)
+            if family.phase_sync
+            else None
+        )
+        """Trigger phase of each env's program [rad], ``(E,)``; ``None`` without the phase sync."""
+        self.frequency_range = frequency_range
         self.step_count = 0
+        self._phase = torch.zeros(num_envs, device=device)
+        self._speed = torch.zeros(num_envs, device=device)
+        self._to_trigger = torch.full((num_envs,), math.inf, device=device)
 
-    def reset(self) -> None:
-        """Start every env's episode again: untriggered, at step 0."""
-        self.trigger_step.fill_(-1)
-        self.step_count = 0
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Start the episodes of the envs in ``mask`` (default: all, and the step count) again."""
+        if mask is None:
+            self.step_count = 0
+            mask = torch.ones_like(self.trigger_step, dtype=torch.bool)
+        self.trigger_step.masked_fill_(mask, -1)
+        self.fired_phase.masked_fill_(mask, math.nan)
+        self._speed.masked_fill_(mask, 0.0)
+        self._to_trigger.masked_fill_(mask, math.inf)
 
     @property
     def duration(self) -> torch.Tensor:
         """Program time after which each env's delta is zero again, ``(K + 1) T`` [s], ``(E,)``."""
         return (self.family.knot_count + 1) * self.knot_spacing
 
-    def observe(self, trunk_x: torch.Tensor, gap_start: torch.Tensor) -> None:
+    def observe(
+        self,
+        trunk_x: torch.Tensor,
+        gap_start: torch.Tensor,
+        *,
+        phase: torch.Tensor | None = None,
+        velocity: torch.Tensor | None = None,
+    ) -> None:
         """Count one policy step and fire the trigger of the envs now within their distance of the edge.
 
         Args:
             trunk_x: Trunk x after the step [m], ``(E,)``.
             gap_start: Near edge of each env's gap [m], ``(E,)``.
+            phase: Gait phase after the step [rad], ``(E,)`` (:attr:`agile_newton.pmtg.PMTG.phase`);
+                recorded at the trigger. The phase sync needs it.
+            velocity: Trunk forward velocity after the step [m/s], ``(E,)``. The phase sync needs it.
+
+        Raises:
+            ValueError: The family has the phase sync and ``phase`` or ``velocity`` is missing.
         """
+        if self.trigger_phase is not None and (phase is None or velocity is None):
+            raise ValueError("a program with the phase sync needs the phase and the velocity")
         self.step_count += 1
         fire = (self.trigger_step < 0) & (trunk_x >= gap_start - self.trigger_distance)
         self.trigger_step = torch.where(fire, self.step_count, self.trigger_step)
+        if phase is not None:
+            self.fired_phase = torch.where(fire, phase, self.fired_phase)
+            self._phase = phase.clone()
+        if velocity is not None:
+            self._speed += SPEED_SMOOTHING * (torch.nan_to_num(velocity) - self._speed)
+        self._to_trigger = gap_start - self.trigger_distance - trunk_x
 
     def program_time(self) -> torch.Tensor:
         """Program time of the next step's delta [s], ``(E,)``; negative before the trigger."""
@@ -202,7 +306,37 @@ class LeapController:
         rows = torch.arange(len(t), device=self.device)
         value = self._values[rows, index] * (1.0 - frac) + self._values[rows, index + 1] * frac
         value = torch.where((u >= last)[:, None], torch.zeros_like(value), value)
-        return torch.where((t < 0.0)[:, None], self.approach, value)
+        approach = self.approach
+        if self.trigger_phase is not None:
+            approach = approach.clone()
+            approach[:, 0] += self.sync_offset()
+        return torch.where((t < 0.0)[:, None], approach, value)
+
+    def sync_offset(self) -> torch.Tensor:
+        """The phase sync's frequency offset of the next step [action units], ``(E,)``.
+
+        The least offset ``df`` [Hz] (at most ``sync_max_offset``, and within the frequency range)
+        with which the phase reaches the trigger phase, modulo a cycle, in the time the trunk needs
+        to the trigger point at its smoothed speed; with none in reach, the offset that comes
+        nearest, clipped. Zero before the first observation.
+        """
+        lo, hi = self.frequency_range
+        action = (self.base[0] + self.approach[:, 0]).clamp(-1.0, 1.0)
+        f = lo + 0.5 * (action + 1.0) * (hi - lo)
+        tau = (self._to_trigger.clamp(min=0.0) / self._speed.clamp(min=MIN_SYNC_SPEED)).clamp(min=self.dt)
+        error = torch.remainder(self.trigger_phase - self._phase - 2.0 * math.pi * f * tau + math.pi, 2.0 * math.pi)
+        error = error - math.pi  # [-pi, pi)
+        cycles = torch.tensor([0.0, -1.0, 1.0], device=self.device)
+        offsets = (error[:, None] + 2.0 * math.pi * cycles) / (2.0 * math.pi * tau[:, None])  # [Hz]
+        m = self.family.sync_max_offset
+        low = (torch.clamp(f - m, min=lo) - f)[:, None]
+        high = (torch.clamp(f + m, max=hi) - f)[:, None]
+        clipped = torch.maximum(torch.minimum(offsets, high), low)
+        # the cycle whose offset is in reach (or, with none, the least out of reach), then the least offset
+        cost = 1e3 * (offsets - clipped).abs() + offsets.abs()
+        chosen = clipped.gather(1, cost.argmin(1, keepdim=True))[:, 0]
+        chosen = torch.where(torch.isfinite(self._to_trigger), chosen, torch.zeros_like(chosen))
+        return 2.0 * chosen / (hi - lo)
 
     def gait(self) -> torch.Tensor:
         """The next step's gait program per env, base plus delta, ``(E, GAIT_DIM)``."""
@@ -218,7 +352,9 @@ class LeapController:
 def describe(family: LeapFamily, theta) -> dict:
     """A program's decoded values as plain data (lists), for a JSON file."""
     decoded = family.decode(theta)
+    sync = {"trigger_phase": float(decoded["trigger_phase"])} if family.phase_sync else {}
     return {
+        **sync,
         "trigger_distance": float(decoded["trigger_distance"]),
         "knot_spacing": float(decoded["knot_spacing"]),
         "duration": float((family.knot_count + 1) * decoded["knot_spacing"]),

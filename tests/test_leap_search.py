@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from agile_newton.leap_program import HEADER_LAYOUT, KNOT_DIM, KNOT_LAYOUT, LeapController, LeapFamily
-from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT
+from agile_newton.leap_program import (
+    HEADER_LAYOUT,
+    KNOT_DIM,
+    KNOT_LAYOUT,
+    LeapController,
+    LeapFamily,
+    with_phase_sync,
+)
+from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
 from train import leap_search
 
 DT = 0.01
@@ -100,6 +107,90 @@ def test_knot_moves_the_named_terms_of_the_gait_program():
             assert gait[GAIT_LAYOUT.index(name)] == pytest.approx(0.0, abs=1e-4)
 
 
+SYNC_BASE = np.concatenate(([0.0], BASE[1:]))  # 3 Hz, the middle of the frequency range
+
+
+def _phases_at_trigger(family, theta, start_phases, *, speed=2.0, gap_start=3.0):
+    """Run a PMTG on ``SYNC_BASE`` with a trunk at constant ``speed``; the phase at each env's trigger."""
+    n = len(start_phases)
+    config = PMTGConfig(gait=tuple(SYNC_BASE))
+    pmtg = PMTG(n, device=torch.device("cpu"), config=config)
+    pmtg.phase.copy_(torch.as_tensor(start_phases, dtype=torch.float32))
+    control = LeapController(
+        family, SYNC_BASE, np.repeat(theta[None], n, axis=0), dt=DT, device=torch.device("cpu"),
+        frequency_range=config.frequency,
+    )
+    out = torch.zeros(n, 12)
+    x = torch.zeros(n)
+    velocity = torch.full((n,), speed)
+    frequencies = []
+    for _ in range(250):
+        pmtg.set_gait(control.gait())
+        frequencies.append(pmtg.tg_parameters(pmtg.gait[:, :3])[0].clone())
+        pmtg.step(torch.zeros(n, 15), DT, out)
+        x += speed * DT
+        control.observe(x, torch.full((n,), gap_start), phase=pmtg.phase, velocity=velocity)
+    return control.fired_phase.numpy(), torch.stack(frequencies)
+
+
+def _circular_distance(a, b):
+    return np.abs(np.angle(np.exp(1j * (np.asarray(a) - b))))
+
+
+def test_phase_sync_brings_every_start_to_the_trigger_point_at_the_trigger_phase():
+    family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5), sync_max_offset=0.6)
+    theta = np.zeros(family.dim)
+    start_phases = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    plain, _ = _phases_at_trigger(family, theta, start_phases)
+    # timed on the distance alone, the phase at the trigger is the start's phase moved on
+    assert leap_search.phase_spread(plain)["trigger_phase_spread"] > 1.5
+    synced_family, synced = with_phase_sync(family, theta, 1.0)
+    assert synced_family.dim == family.dim + 1 and synced_family.layout()[-1] == "trigger_phase"
+    assert synced_family.decode(synced)["trigger_phase"] == pytest.approx(1.0)
+    phases, frequencies = _phases_at_trigger(synced_family, synced, start_phases)
+    # within one policy step's phase advance (2 pi f dt, about 0.19 rad at 3 Hz)
+    assert _circular_distance(phases, 1.0).max() < 0.2
+    base_f = torch.tensor(3.0)
+    offsets = frequencies - base_f
+    assert offsets.abs().max() <= 0.6 + 1e-4  # sync_max_offset [Hz]
+    # the sync is off after the trigger: the base frequency again
+    assert torch.allclose(frequencies[-1], base_f.expand(len(start_phases)))
+    # a program already synchronised keeps its numbers and takes the new phase
+    again_family, again = with_phase_sync(synced_family, synced, 2.0)
+    assert again_family == synced_family and again[:-1].tolist() == synced[:-1].tolist()
+    assert again_family.decode(again)["trigger_phase"] == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="needs the phase"):
+        LeapController(synced_family, BASE, synced[None], dt=DT, device=torch.device("cpu")).observe(
+            torch.zeros(1), torch.full((1,), 2.0)
+        )
+    with pytest.raises(ValueError, match="trigger phase"):
+        with_phase_sync(family, theta, 7.0)
+
+
+def test_controller_reset_of_some_envs_starts_only_their_episodes_again():
+    family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
+    control = LeapController(family, BASE, np.zeros((2, family.dim)), dt=DT, device=torch.device("cpu"))
+    control.observe(torch.tensor([1.8, 1.8]), torch.tensor([2.0, 2.0]), phase=torch.tensor([0.5, 0.7]))
+    assert control.trigger_step.tolist() == [1, 1]
+    assert control.fired_phase.tolist() == pytest.approx([0.5, 0.7])
+    control.reset(torch.tensor([True, False]))
+    assert control.trigger_step.tolist() == [-1, 1] and np.isnan(control.fired_phase[0].item())
+    assert control.step_count == 1 and control.program_time()[1] == pytest.approx(0.0)
+
+
+def test_phase_spread_is_zero_for_one_phase_and_large_for_a_cycle():
+    one = leap_search.phase_spread(np.full(5, 6.2))
+    assert one["trigger_phase_spread"] == pytest.approx(0.0, abs=1e-6)
+    assert one["trigger_phase_mean"] == pytest.approx(6.2)
+    wrapped = leap_search.phase_spread(np.array([0.1, 2 * np.pi - 0.1]))
+    assert wrapped["trigger_phase_mean"] == pytest.approx(0.0, abs=1e-9) or wrapped[
+        "trigger_phase_mean"
+    ] == pytest.approx(2 * np.pi)
+    assert wrapped["trigger_phase_spread"] == pytest.approx(0.1, rel=0.01)
+    assert leap_search.phase_spread(np.linspace(0, 2 * np.pi, 12, endpoint=False))["trigger_phase_spread"] > 3
+    assert np.isnan(leap_search.phase_spread(np.array([]))["trigger_phase_spread"])
+
+
 def test_layouts_cycle_over_gap_starts_and_sizes():
     grid = leap_search.layouts((2.0, 2.5), (0.5, 0.9), 6)
     assert grid.tolist() == [[2.0, 0.5], [2.5, 0.5], [2.0, 0.9], [2.5, 0.9], [2.0, 0.5], [2.5, 0.5]]
@@ -113,6 +204,7 @@ def test_layouts_cycle_over_gap_starts_and_sizes():
         (["--gap-starts", "1.2"], "trigger distance"),
         (["--evaluate", "/nonexistent/best.json"], "cannot read"),
         (["--course", "hurdle", "--gap-sizes", "0.08"], "wider than its 0.1 m hurdle"),
+        (["--sync-phase", "7"], "--sync-phase must be in"),
     ],
 )
 def test_a_bad_option_is_one_error_line(argv, message, capsys, tmp_path):

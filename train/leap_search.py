@@ -51,7 +51,7 @@ import warp as wp
 from tqdm import tqdm
 
 from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
-from agile_newton.leap_program import LeapController, LeapFamily, describe
+from agile_newton.leap_program import LeapController, LeapFamily, describe, with_phase_sync
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
 from train import checkpoint as ckpt
@@ -86,6 +86,10 @@ class Args:
     """Largest PMTG residual [rad] instead of the gait file's (0.4); the gait's residual numbers
     are rescaled so that its joint targets stay the same where they were not clipped
     (:func:`with_ranges`)."""
+    sync_phase: float | None = None
+    """Turn the phase sync (:attr:`agile_newton.leap_program.LeapFamily.phase_sync`) on, at this
+    trigger phase [rad, 0-2 pi]: of the first generation's centre (the ``--start`` program, or the
+    plain gait), or of the ``--evaluate`` program."""
     height: tuple[float, float] | None = None
     """PMTG walking-height range [rad of knee] instead of the gait file's ((-0.4, 0.2)); the gait's
     height number is moved so that its height stays the same."""
@@ -166,6 +170,8 @@ class Args:
                         f"gap size {g_s:g} m: the hurdle course needs a gap wider than its "
                         f"{HURDLE_THICKNESS:g} m hurdle"
                     )
+        if self.sync_phase is not None and not 0.0 <= self.sync_phase <= 2.0 * math.pi:
+            raise ValueError(f"--sync-phase must be in [0, 2 pi] rad, got {self.sync_phase}")
         lo, hi = self.perturbation.friction
         if not 0.0 < lo <= hi:
             raise ValueError(f"--perturbation.friction must be 0 < low <= high, got {lo} {hi}")
@@ -259,7 +265,8 @@ class LeapRunner:
             ``(K, starts)`` arrays: ``score``, ``cleared``, ``crossed``, ``fell``,
             ``fell_into_gap``, ``overflow`` (ended by a solver buffer overflow), ``max_x`` [m] past
             the far edge, ``edge_speed`` and ``peak_speed`` [m/s], ``longest_flight`` [s],
-            ``triggered``; with ``episode`` also ``motors``, the motor figures of all the envs
+            ``triggered``, ``trigger_phase`` (the gait phase at the trigger [rad], NaN untriggered);
+            with ``episode`` also ``motors``, the motor figures of all the envs
             (:meth:`_MotorTally.summary`).
         """
         env, args, k, starts = self.env, self.args, len(programs), len(layout)
@@ -270,7 +277,12 @@ class LeapRunner:
         gap_size = torch.as_tensor(np.tile(layout[:, 1], k), dtype=torch.float32, device=dev)
         far = gap_start + gap_size
         control = LeapController(
-            self.family, self.gait.gait, np.repeat(programs, starts, axis=0), dt=env.dt, device=dev
+            self.family,
+            self.gait.gait,
+            np.repeat(programs, starts, axis=0),
+            dt=env.dt,
+            device=dev,
+            frequency_range=self.gait.frequency,
         )
         self.starts.draw(rng)
         env.reset(seed=seed)
@@ -293,7 +305,7 @@ class LeapRunner:
             env.pmtg.set_gait(control.gait())
             _, _, terminated, truncated, info = env.step(self._zero)
             x = info["trunk_x"]
-            control.observe(x, gap_start)
+            control.observe(x, gap_start, phase=env.pmtg.phase, velocity=info["forward_velocity"])
             if motors is not None:
                 window = (program_time >= 0.0) & (program_time <= control.duration)
                 motors.add(alive, window, self._torque, self._demand, self._speed)
@@ -335,6 +347,7 @@ class LeapRunner:
             "peak_speed": peak_speed,
             "longest_flight": flight,
             "triggered": control.trigger_step >= 0,
+            "trigger_phase": control.fired_phase,
         }
         result = {key: v.cpu().numpy().reshape(k, starts) for key, v in out.items()}
         if motors is not None:
@@ -475,6 +488,7 @@ def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict,
         "best_cleared": float(result["cleared"][best].mean()),
         "best_crossed": float(result["crossed"][best].mean()),
         "best_max_x": float(result["max_x"][best].mean()),
+        "best_trigger_phase_spread": _summary(result, best)["trigger_phase_spread"],
         "cleared": float(result["cleared"].mean()),
         "std": float(std.mean()),
     }
@@ -489,7 +503,9 @@ def _summary(result: dict, index: int) -> dict:
         return float(values.mean()) if len(values) else math.nan
 
     flights = result["longest_flight"][index][result["cleared"][index]]
+    phases = result["trigger_phase"][index]
     return {
+        **phase_spread(phases[np.isfinite(phases)]),
         "score": mean("score"),
         "cleared_rate": float(result["cleared"][index].mean()),
         "crossed_rate": float(result["crossed"][index].mean()),
@@ -505,6 +521,22 @@ def _summary(result: dict, index: int) -> dict:
     }
 
 
+def phase_spread(phases: np.ndarray) -> dict:
+    """Circular mean and spread of the gait phases at the trigger.
+
+    Returns:
+        ``trigger_phase_mean`` [rad, 0-2 pi] and ``trigger_phase_spread``, the circular standard
+        deviation ``sqrt(-2 ln R)`` [rad] (0: one phase; about 1.5 or more: spread over the cycle);
+        NaN without phases.
+    """
+    if not len(phases):
+        return {"trigger_phase_mean": math.nan, "trigger_phase_spread": math.nan}
+    z = np.exp(1j * np.asarray(phases, dtype=np.float64)).mean()
+    length = min(abs(z), 1.0)
+    spread = math.sqrt(-2.0 * math.log(length)) if length > 0.0 else math.inf
+    return {"trigger_phase_mean": float(np.angle(z) % (2.0 * math.pi)), "trigger_phase_spread": spread}
+
+
 def search(args: Args) -> dict:
     """Run the search; the result (also written to ``args.out``)."""
     args.validate()
@@ -517,6 +549,8 @@ def search(args: Args) -> dict:
         gait, family, mean, _ = load_leap(args.start)
         gait = with_ranges(gait, residual=args.residual, height=args.height)
     mean = np.zeros(family.dim) if mean is None else mean
+    if args.sync_phase is not None:
+        family, mean = with_phase_sync(family, mean, args.sync_phase)
     runner = LeapRunner(args.population * args.starts, args, gait, family)
     rng = np.random.default_rng(args.seed)
     std = np.full(family.dim, args.init_std)
@@ -589,6 +623,8 @@ def search(args: Args) -> dict:
 def evaluate(args: Args) -> dict:
     """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts."""
     gait, family, theta, _ = load_leap(args.evaluate)
+    if args.sync_phase is not None:
+        family, theta = with_phase_sync(family, theta, args.sync_phase)
     args = dataclasses.replace(args, family=family)
     args.validate()
     start = time.perf_counter()
@@ -598,9 +634,12 @@ def evaluate(args: Args) -> dict:
     r = runner.run(theta[None], layout, rng, seed=args.seed, episode=True)
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
-    by_start = ("cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight")
+    by_start = (
+        "cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight", "trigger_phase"
+    )
     return {
         "program": str(args.evaluate),
+        "phase_sync": program.get("trigger_phase"),
         "course": args.course,
         "gap_start": args.gap_start,
         "gap_size": args.gap_size,

@@ -136,7 +136,9 @@ def record(args: TeachArgs) -> dict:
     )
     dev = env.device
     programs = np.repeat(theta[None], args.num_envs, axis=0)
-    control = LeapController(family, pmtg.gait, programs, dt=env.dt, device=dev)
+    control = LeapController(
+        family, pmtg.gait, programs, dt=env.dt, device=dev, frequency_range=pmtg.frequency
+    )
     gap_start = wp.to_torch(env.course.gap_start)
     generator = torch.Generator(device=dev).manual_seed(args.seed)
     steps = max(1, round(args.seconds / env.dt))
@@ -156,8 +158,10 @@ def record(args: TeachArgs) -> dict:
         columns["reward"].append(reward.clone())
         columns["terminated"].append(terminated.clone())
         columns["truncated"].append(truncated.clone())
-        control.observe(info["trunk_x"], gap_start)
-        control.trigger_step = torch.where(done, -1, control.trigger_step)  # the env's reset episodes
+        control.observe(
+            info["trunk_x"], gap_start, phase=env.pmtg.phase, velocity=info["forward_velocity"]
+        )
+        control.reset(done)  # the env's reset episodes
     data = {key: torch.stack(values) for key, values in columns.items()}
     data["returns"] = discounted_returns(
         data["reward"], data["terminated"], data["truncated"], gamma=args.ppo.gamma
