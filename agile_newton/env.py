@@ -37,6 +37,7 @@ import warp as wp
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .feet import foot_contacts
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
+from .leap_program import LeapController
 from .pmtg import ACTION_DIM, ACTION_LAYOUT, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .rotation import quat_rotate_inverse, quat_to_rpy, transform_points
@@ -181,6 +182,17 @@ class MentorEnv:
         )
         """Per-member streams of the gap layouts and the mentor dropout."""
         self.pmtg = PMTG(num_envs, device=self.device, config=pmtg_config)
+        self.leap: LeapController | None = None
+        """The controller of ``pmtg_config.leap``, which sets the PMTG's gait program every step."""
+        if pmtg_config.leap.theta:
+            self.leap = LeapController(
+                pmtg_config.leap.family,
+                pmtg_config.gait,
+                np.tile(pmtg_config.leap.theta, (num_envs, 1)),
+                dt=self.dt,
+                device=self.device,
+                frequency_range=pmtg_config.frequency,
+            )
         self.progress = 0.0
         self.total_env_steps = 0
         """Env steps simulated since construction (``num_envs`` per :meth:`step`)."""
@@ -412,6 +424,8 @@ class MentorEnv:
         """
         action, nonfinite_action = self._clean_action(actions)
         dropped = self._draw_dropout()
+        if self.leap is not None:
+            self.pmtg.set_gait(self.leap.gait())
         self.pmtg.step(action, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()
@@ -419,6 +433,10 @@ class MentorEnv:
         self.episode_step += 1
 
         trunk = self._trunk()
+        if self.leap is not None:
+            self.leap.observe(
+                trunk.x, self._gap_start, phase=self.pmtg.phase, velocity=trunk.forward_velocity
+            )
         reward, reached = self._compute_reward(trunk)
         ending = self._check_termination(trunk)
         self.episode_return += reward
@@ -606,6 +624,8 @@ class MentorEnv:
         )
         self.sim.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
         self.pmtg.reset(mask)
+        if self.leap is not None:
+            self.leap.reset(mask)
         self.episode_step.masked_fill_(mask, 0)
         self._max_x.masked_fill_(mask, -math.inf)
         self._edge_speed.masked_fill_(mask, math.nan)

@@ -45,7 +45,7 @@ import math
 import numpy as np
 import torch
 
-from .pmtg import GAIT_DIM, GAIT_LAYOUT, TG_ACTION_DIM
+from .action_layout import GAIT_DIM, GAIT_LAYOUT, TG_ACTION_DIM
 
 KNOT_LAYOUT: tuple[str, ...] = (
     "frequency",
@@ -158,6 +158,27 @@ class LeapFamily:
         """Names of a program's numbers, in order."""
         knots = [f"knot{k}_{name}" for k in range(self.knot_count) for name in KNOT_LAYOUT]
         return [*HEADER_LAYOUT, *knots, *(SYNC_LAYOUT if self.phase_sync else ())]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class LeapPrior:
+    """One leap program run under a policy (:attr:`agile_newton.pmtg.PMTGConfig.leap`).
+
+    :class:`~agile_newton.env.MentorEnv` drives a :class:`LeapController` of this program in every
+    env over the PMTG's gait program, and the policy's action adds to it: a zero action runs the
+    program, and a policy learns residuals over the leap. ``theta = ()`` (the default): none.
+    """
+
+    family: LeapFamily = LeapFamily()
+    """The program's family."""
+    theta: tuple[float, ...] = ()
+    """The program, ``family.dim`` numbers in [-1, 1]; empty for none."""
+
+    def __post_init__(self):
+        if self.theta:
+            if not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in self.theta):
+                raise ValueError("a leap program's numbers must be finite and in [-1, 1]")
+            self.family.decode(self.theta)  # its length
 
 
 def with_phase_sync(family: LeapFamily, theta, trigger_phase: float) -> tuple[LeapFamily, np.ndarray]:

@@ -46,32 +46,16 @@ import math
 
 import torch
 
-from .robot import STANDING_POSE, joint_limits
-
-ACTION_DIM = 15
-TG_ACTION_DIM = 3
-"""Actions at the start of the action that set the trajectory generator's parameters ``(f, I, h)``;
-the other ``ACTION_DIM - TG_ACTION_DIM`` are the residual joint offsets."""
-ACTION_LAYOUT: dict[str, tuple[int, int]] = {
-    "tg": (0, TG_ACTION_DIM),
-    "residual": (TG_ACTION_DIM, ACTION_DIM),
-}
-"""The two parts of the action, ``name -> (start, stop)``: the TG parameters and the residuals."""
-TG_STATE_DIM = 2
-GAIT_DIM = 15
-"""Numbers of a gait program (see the module docstring)."""
-GAIT_LAYOUT: tuple[str, ...] = (
-    "frequency",
-    "amplitude",
-    "height",
-    *(
-        f"{pair}_{joint}_{term}"
-        for pair in ("front", "rear")
-        for joint in ("hip", "knee")
-        for term in ("c", "cos", "sin")
-    ),
+from .action_layout import (  # noqa: F401  (the action's layout, part of this module's face)
+    ACTION_DIM,
+    ACTION_LAYOUT,
+    GAIT_DIM,
+    GAIT_LAYOUT,
+    TG_ACTION_DIM,
+    TG_STATE_DIM,
 )
-"""Names of the gait program's numbers, in order."""
+from .leap_program import LeapPrior
+from .robot import STANDING_POSE, joint_limits
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -93,10 +77,15 @@ class PMTGConfig:
     gait: tuple[float, ...] = dataclasses.field(default=(), metadata={"added": True})
     """Gait program added to every action, :data:`GAIT_DIM` numbers in action units in the order
     of :data:`GAIT_LAYOUT`; empty (the paper's PMTG): the zero action is the TG's own gait."""
+    leap: LeapPrior = dataclasses.field(default=LeapPrior(), metadata={"added": True})
+    """A leap program over ``gait`` (:class:`~agile_newton.leap_program.LeapPrior`; none by
+    default): each step's gait program is the leap program's, so a zero action runs the leap."""
 
     def __post_init__(self):
         if self.gait and (len(self.gait) != GAIT_DIM or not all(math.isfinite(v) for v in self.gait)):
             raise ValueError(f"gait takes {GAIT_DIM} finite numbers (or none), got {len(self.gait)}")
+        if self.leap.theta and not self.gait:
+            raise ValueError("a leap program runs over a gait program: give gait too")
 
 
 def _affine(a: torch.Tensor, bounds: tuple[float, float]) -> torch.Tensor:

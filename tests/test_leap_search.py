@@ -1,10 +1,12 @@
 """Leap programs over the gap: their decoding, their timing on the distance to the edge, the search."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 import torch
+import warp as wp
 
 from agile_newton.leap_program import (
     HEADER_LAYOUT,
@@ -303,3 +305,61 @@ def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
     assert torch.allclose(targets[0], targets[1], atol=1e-5)
     with pytest.raises(ValueError, match="at least"):
         leap_search.with_ranges(gait, residual=0.2, height=None)
+
+
+@pytest.mark.slow
+def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
+    """``PMTGConfig.leap`` in the env gives, at zero action, the steps of the controller driven by hand."""
+    from agile_newton.env import MentorEnv
+    from agile_newton.task import make_task
+
+    family = LeapFamily(knot_count=2, trigger_distance=(1.98, 1.98), knot_spacing=(0.05, 0.05), phase_sync=True)
+    theta = np.zeros(family.dim)
+    theta[len(HEADER_LAYOUT) + KNOT_LAYOUT.index("height")] = 0.8  # knot 0 raises the walking height
+    theta[-1] = 0.3  # trigger phase
+    gait = PMTGConfig(leg_offsets=(0.0, 0.0, 0.5, 0.5), gait=tuple(0.2 * np.sin(np.arange(GAIT_DIM))))
+    prior = leap_search.LeapPrior(family=family, theta=tuple(theta))
+    task = make_task("1")
+    by_prior = MentorEnv(2, task=task, seed=3, pmtg_config=dataclasses.replace(gait, leap=prior))
+    by_hand = MentorEnv(2, task=task, seed=3, pmtg_config=gait)
+    control = LeapController(
+        family, gait.gait, np.tile(theta, (2, 1)), dt=by_hand.dt, device=by_hand.device,
+        frequency_range=gait.frequency,
+    )
+    gap_start = torch.as_tensor(wp.to_torch(by_hand.course.gap_start))
+    by_prior.reset(seed=3)
+    by_hand.reset(seed=3)
+    zero = torch.zeros(2, by_prior.action_dim)
+    moved = False
+    for _ in range(60):
+        by_hand.pmtg.set_gait(control.gait())
+        _, _, _, _, hand = by_hand.step(zero)
+        control.observe(hand["trunk_x"], gap_start, phase=by_hand.pmtg.phase, velocity=hand["forward_velocity"])
+        _, _, _, _, info = by_prior.step(zero)
+        assert torch.equal(info["trunk_x"], hand["trunk_x"])
+        moved |= not torch.allclose(by_prior.pmtg.gait, torch.tensor(gait.gait, dtype=torch.float32).expand(2, -1))
+    assert moved  # the sync and the knots changed the gait program
+    assert (by_prior.leap.trigger_step >= 0).all() and torch.equal(by_prior.leap.trigger_step, control.trigger_step)
+    assert torch.equal(by_prior.pmtg.gait, by_hand.pmtg.gait)
+
+
+def test_prior_config_takes_the_files_gait_ranges_and_program(tmp_path):
+    family = LeapFamily(knot_count=1)
+    theta = np.linspace(-0.5, 0.5, family.dim)
+    path = tmp_path / "best.json"
+    path.write_text(
+        json.dumps(
+            {
+                "pmtg": {"leg_offsets": [0, 0, 0.5, 0.5], "gait": BASE.tolist(), "residual": 0.6, "height": [-0.4, 0.5]},
+                "leap": {"family": dataclasses.asdict(family), "theta": theta.tolist()},
+            }
+        )
+    )
+    config = leap_search.prior_config(path)
+    assert config.residual == 0.6 and config.height == (-0.4, 0.5)
+    assert config.leg_offsets == (0, 0, 0.5, 0.5) and config.gait == pytest.approx(tuple(BASE))
+    assert config.leap.family == family and config.leap.theta == pytest.approx(tuple(theta))
+    with pytest.raises(ValueError, match="runs over a gait"):
+        PMTGConfig(leap=config.leap)
+    with pytest.raises(ValueError, match="in \\[-1, 1\\]"):
+        leap_search.LeapPrior(family=family, theta=(2.0,) * family.dim)

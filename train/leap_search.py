@@ -51,7 +51,7 @@ import warp as wp
 from tqdm import tqdm
 
 from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
-from agile_newton.leap_program import LeapController, LeapFamily, describe, with_phase_sync
+from agile_newton.leap_program import LeapController, LeapFamily, LeapPrior, describe, with_phase_sync
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
 from train import checkpoint as ckpt
@@ -474,6 +474,20 @@ def load_leap(path: Path) -> tuple[PMTGConfig, LeapFamily, np.ndarray, dict]:
     except (ValueError, KeyError, TypeError) as exc:
         raise ckpt.CheckpointError(f"{path} is not a leap program file ({exc})") from None
     return gait, family, theta, data
+
+
+def prior_config(path: Path) -> PMTGConfig:
+    """The PMTG settings that run the leap program of file ``path`` under a policy.
+
+    The file's gait, PMTG ranges and leg offsets, with the program as
+    :attr:`~agile_newton.pmtg.PMTGConfig.leap`: in a :class:`~agile_newton.env.MentorEnv` of these
+    settings a zero action runs the program as this search runs it.
+
+    Raises:
+        CheckpointError: The file is missing or is not a leap program file.
+    """
+    gait, family, theta, _ = load_leap(path)
+    return dataclasses.replace(gait, leap=LeapPrior(family=family, theta=tuple(float(v) for v in theta)))
 
 
 def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict, fitness, order, elite, std):
