@@ -2,7 +2,8 @@
 
 A leap program runs on top of a gait program (:attr:`agile_newton.pmtg.PMTGConfig.gait`, the
 *base*): in every policy step it sets each env's gait program (:meth:`agile_newton.pmtg.PMTG.set_gait`)
-to the base plus a delta, and the policy's action stays zero. The delta has
+to the base plus a delta; the action stays zero in a search (``train.leap_search``) and adds to the
+program under a policy (:class:`LeapPrior`). The delta has
 :data:`KNOT_DIM` numbers (:data:`KNOT_LAYOUT`): offsets of the TG actions ``(f, I, h)``, offsets
 of the constant term of the hip and the knee residual series of the front pair (FR, FL) and of
 the rear pair (RR, RL), and a scale of the base's phase-locked residual terms (the ``cos`` and
