@@ -36,8 +36,8 @@ import warp as wp
 
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .feet import foot_contacts
-from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .leap_program import LeapController
+from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .pmtg import ACTION_DIM, ACTION_LAYOUT, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .rotation import quat_rotate_inverse, quat_to_rpy, transform_points

@@ -127,8 +127,11 @@ class LeapFamily:
 
     @property
     def dim(self) -> int:
-        """Numbers of a program: :data:`HEADER_LAYOUT`, ``knot_count`` knots of :data:`KNOT_DIM`, then
-        :data:`SYNC_LAYOUT` with :attr:`phase_sync`."""
+        """Numbers of a program.
+
+        :data:`HEADER_LAYOUT`, ``knot_count`` knots of :data:`KNOT_DIM`, then :data:`SYNC_LAYOUT`
+        with :attr:`phase_sync`.
+        """
         return len(HEADER_LAYOUT) + self.knot_count * KNOT_DIM + (len(SYNC_LAYOUT) if self.phase_sync else 0)
 
     def decode(self, theta) -> dict[str, np.ndarray]:
@@ -346,7 +349,9 @@ class LeapController:
         action = (self.base[0] + self.approach[:, 0]).clamp(-1.0, 1.0)
         f = lo + 0.5 * (action + 1.0) * (hi - lo)
         tau = (self._to_trigger.clamp(min=0.0) / self._speed.clamp(min=MIN_SYNC_SPEED)).clamp(min=self.dt)
-        error = torch.remainder(self.trigger_phase - self._phase - 2.0 * math.pi * f * tau + math.pi, 2.0 * math.pi)
+        error = torch.remainder(
+            self.trigger_phase - self._phase - 2.0 * math.pi * f * tau + math.pi, 2.0 * math.pi
+        )
         error = error - math.pi  # [-pi, pi)
         cycles = torch.tensor([0.0, -1.0, 1.0], device=self.device)
         offsets = (error[:, None] + 2.0 * math.pi * cycles) / (2.0 * math.pi * tau[:, None])  # [Hz]

@@ -119,7 +119,11 @@ def _phases_at_trigger(family, theta, start_phases, *, speed=2.0, gap_start=3.0)
     pmtg = PMTG(n, device=torch.device("cpu"), config=config)
     pmtg.phase.copy_(torch.as_tensor(start_phases, dtype=torch.float32))
     control = LeapController(
-        family, SYNC_BASE, np.repeat(theta[None], n, axis=0), dt=DT, device=torch.device("cpu"),
+        family,
+        SYNC_BASE,
+        np.repeat(theta[None], n, axis=0),
+        dt=DT,
+        device=torch.device("cpu"),
         frequency_range=config.frequency,
     )
     out = torch.zeros(n, 12)
@@ -313,7 +317,9 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
     from agile_newton.env import MentorEnv
     from agile_newton.task import make_task
 
-    family = LeapFamily(knot_count=2, trigger_distance=(1.98, 1.98), knot_spacing=(0.05, 0.05), phase_sync=True)
+    family = LeapFamily(
+        knot_count=2, trigger_distance=(1.98, 1.98), knot_spacing=(0.05, 0.05), phase_sync=True
+    )
     theta = np.zeros(family.dim)
     theta[len(HEADER_LAYOUT) + KNOT_LAYOUT.index("height")] = 0.8  # knot 0 raises the walking height
     theta[-1] = 0.3  # trigger phase
@@ -323,7 +329,11 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
     by_prior = MentorEnv(2, task=task, seed=3, pmtg_config=dataclasses.replace(gait, leap=prior))
     by_hand = MentorEnv(2, task=task, seed=3, pmtg_config=gait)
     control = LeapController(
-        family, gait.gait, np.tile(theta, (2, 1)), dt=by_hand.dt, device=by_hand.device,
+        family,
+        gait.gait,
+        np.tile(theta, (2, 1)),
+        dt=by_hand.dt,
+        device=by_hand.device,
         frequency_range=gait.frequency,
     )
     gap_start = torch.as_tensor(wp.to_torch(by_hand.course.gap_start))
@@ -334,12 +344,18 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
     for _ in range(60):
         by_hand.pmtg.set_gait(control.gait())
         _, _, _, _, hand = by_hand.step(zero)
-        control.observe(hand["trunk_x"], gap_start, phase=by_hand.pmtg.phase, velocity=hand["forward_velocity"])
+        control.observe(
+            hand["trunk_x"], gap_start, phase=by_hand.pmtg.phase, velocity=hand["forward_velocity"]
+        )
         _, _, _, _, info = by_prior.step(zero)
         assert torch.equal(info["trunk_x"], hand["trunk_x"])
-        moved |= not torch.allclose(by_prior.pmtg.gait, torch.tensor(gait.gait, dtype=torch.float32).expand(2, -1))
+        moved |= not torch.allclose(
+            by_prior.pmtg.gait, torch.tensor(gait.gait, dtype=torch.float32).expand(2, -1)
+        )
     assert moved  # the sync and the knots changed the gait program
-    assert (by_prior.leap.trigger_step >= 0).all() and torch.equal(by_prior.leap.trigger_step, control.trigger_step)
+    assert (by_prior.leap.trigger_step >= 0).all() and torch.equal(
+        by_prior.leap.trigger_step, control.trigger_step
+    )
     assert torch.equal(by_prior.pmtg.gait, by_hand.pmtg.gait)
 
 
@@ -350,7 +366,12 @@ def test_prior_config_takes_the_files_gait_ranges_and_program(tmp_path):
     path.write_text(
         json.dumps(
             {
-                "pmtg": {"leg_offsets": [0, 0, 0.5, 0.5], "gait": BASE.tolist(), "residual": 0.6, "height": [-0.4, 0.5]},
+                "pmtg": {
+                    "leg_offsets": [0, 0, 0.5, 0.5],
+                    "gait": BASE.tolist(),
+                    "residual": 0.6,
+                    "height": [-0.4, 0.5],
+                },
                 "leap": {"family": dataclasses.asdict(family), "theta": theta.tolist()},
             }
         )

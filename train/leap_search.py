@@ -648,12 +648,11 @@ def evaluate(args: Args) -> dict:
     r = runner.run(theta[None], layout, rng, seed=args.seed, episode=True)
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
-    by_start = (
-        "cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight", "trigger_phase"
-    )
+    by_start = ("cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight")
+    by_start += ("trigger_phase",)
     return {
         "program": str(args.evaluate),
-        "phase_sync": program.get("trigger_phase"),
+        "sync_trigger_phase": program.get("trigger_phase"),
         "course": args.course,
         "gap_start": args.gap_start,
         "gap_size": args.gap_size,

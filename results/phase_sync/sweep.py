@@ -24,6 +24,7 @@ from train import leap_search
 
 
 def main() -> None:
+    """Command line: the program file, the gap size, the phases; writes the rows to ``--json``."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("program", type=Path)
     parser.add_argument("--gap-size", type=float, default=0.9)
