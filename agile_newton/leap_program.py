@@ -346,8 +346,7 @@ class LeapController:
         nearest, clipped. Zero before the first observation.
         """
         lo, hi = self.frequency_range
-        action = (self.base[0] + self.approach[:, 0]).clamp(-1.0, 1.0)
-        f = lo + 0.5 * (action + 1.0) * (hi - lo)
+        f = _affine((self.base[0] + self.approach[:, 0]).clamp(-1.0, 1.0), self.frequency_range)
         tau = (self._to_trigger.clamp(min=0.0) / self._speed.clamp(min=MIN_SYNC_SPEED)).clamp(min=self.dt)
         error = torch.remainder(
             self.trigger_phase - self._phase - 2.0 * math.pi * f * tau + math.pi, 2.0 * math.pi

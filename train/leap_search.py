@@ -502,7 +502,7 @@ def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict,
         "best_cleared": float(result["cleared"][best].mean()),
         "best_crossed": float(result["crossed"][best].mean()),
         "best_max_x": float(result["max_x"][best].mean()),
-        "best_trigger_phase_spread": _summary(result, best)["trigger_phase_spread"],
+        "best_trigger_phase_spread": phase_spread(result["trigger_phase"][best])["trigger_phase_spread"],
         "cleared": float(result["cleared"].mean()),
         "std": float(std.mean()),
     }
@@ -517,9 +517,8 @@ def _summary(result: dict, index: int) -> dict:
         return float(values.mean()) if len(values) else math.nan
 
     flights = result["longest_flight"][index][result["cleared"][index]]
-    phases = result["trigger_phase"][index]
     return {
-        **phase_spread(phases[np.isfinite(phases)]),
+        **phase_spread(result["trigger_phase"][index]),
         "score": mean("score"),
         "cleared_rate": float(result["cleared"][index].mean()),
         "crossed_rate": float(result["crossed"][index].mean()),
@@ -536,16 +535,18 @@ def _summary(result: dict, index: int) -> dict:
 
 
 def phase_spread(phases: np.ndarray) -> dict:
-    """Circular mean and spread of the gait phases at the trigger.
+    """Circular mean and spread of the gait phases at the trigger (NaNs, untriggered starts, left out).
 
     Returns:
         ``trigger_phase_mean`` [rad, 0-2 pi] and ``trigger_phase_spread``, the circular standard
         deviation ``sqrt(-2 ln R)`` [rad] (0: one phase; about 1.5 or more: spread over the cycle);
         NaN without phases.
     """
+    phases = np.asarray(phases, dtype=np.float64)
+    phases = phases[np.isfinite(phases)]
     if not len(phases):
         return {"trigger_phase_mean": math.nan, "trigger_phase_spread": math.nan}
-    z = np.exp(1j * np.asarray(phases, dtype=np.float64)).mean()
+    z = np.exp(1j * phases).mean()
     length = min(abs(z), 1.0)
     spread = math.sqrt(-2.0 * math.log(length)) if length > 0.0 else math.inf
     return {"trigger_phase_mean": float(np.angle(z) % (2.0 * math.pi)), "trigger_phase_spread": spread}
