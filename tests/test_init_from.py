@@ -49,10 +49,14 @@ def test_every_member_starts_from_the_source_policy(source, tmp_path, monkeypatc
         return original(trainer, env, obs)
 
     monkeypatch.setattr(runner, "ppo_rollout", rollout)
-    stage.main([*TINY, "--stage", stage_name, "--init-from", str(source), "--run-dir", str(tmp_path)])
+    stage.main([*TINY, "--stage", stage_name, "--init-from", str(source), "--run-dir", str(tmp_path),
+                "--ppo.init-noise-std", "0.03"])
     policy = checkpoint.load(source)["policy"]
+    assert not torch.allclose(policy["actor_critic"]["log_std"].exp(), torch.tensor(0.03))
     for part in ("actor_critic", "normalizer"):
         for name, value in policy[part].items():
+            if name == "log_std":  # the run's own exploration noise
+                value = torch.full_like(value, 0.03).log()
             for p in range(2):
                 torch.testing.assert_close(first[0][part][name][p], value, rtol=0, atol=0, msg=name)
     config = json.loads((tmp_path / f"stage_{stage_name}" / "config.json").read_text())

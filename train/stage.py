@@ -190,7 +190,8 @@ class StageArgs(RunOptions):
     init_from: Path | None = None
     """Stage 1 or baseline: start every member from the policy of this stage result (a best.pt
     trained with the same --algo, --sim.* and --pmtg.*, e.g. on the flat track) instead of from
-    scratch; stage 1 still draws its mentors."""
+    scratch; stage 1 still draws its mentors. PPO's action std starts at --ppo.init-noise-std, not
+    at the source's."""
 
     @property
     def stage_dir(self) -> Path:
@@ -369,6 +370,9 @@ def _check_finite(state, path: Path) -> None:
 def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
     """The stage result at ``path`` that every member starts from, checked against these options.
 
+    A PPO policy's action std is set to this run's ``init_noise_std``: the source gives the mean
+    and the critic, the run its own exploration noise.
+
     Raises:
         CheckpointError: It is no usable stage result, or one for another observation layout or
             action width (:func:`~train.stage_result.load_checkpoint`); it was trained with another
@@ -376,6 +380,8 @@ def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
             network of these options (its input width checked first: files of older versions
             record no observation layout).
     """
+    import torch
+
     from agile_newton.env import MentorEnv
 
     source = load_checkpoint(path)
@@ -394,6 +400,12 @@ def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
             f"{path}: its policy reads {width} observations, this env gives {MentorEnv.obs_dim}"
         )
     source.trainer("cpu", config=args.trainer_config)  # raises if the networks differ
+    if args.algo == "ppo":  # the source's mean and critic, this run's exploration noise
+        actor_critic = dict(source.policy["actor_critic"])
+        log_std = actor_critic["log_std"]
+        std = torch.as_tensor(args.ppo.init_noise_std, dtype=log_std.dtype)
+        actor_critic["log_std"] = std.log().expand_as(log_std).clone()
+        source = dataclasses.replace(source, policy={**source.policy, "actor_critic": actor_critic})
     return source
 
 
