@@ -15,7 +15,7 @@ import torch
 from short_task import short_task
 
 from agile_newton.learn import runner
-from agile_newton.learn.ppo import PPO
+from agile_newton.learn.ppo import PPO, PPOConfig
 from train import checkpoint, pipeline, stage
 from train.plot import read_metrics
 
@@ -132,10 +132,14 @@ def test_baseline_gets_the_stages_env_steps_per_member(run):
 def test_every_member_starts_from_the_previous_best(run):
     run_dir = run["dir"]
     first = run["interrupted"].first_states  # trainers of stages 1, 2, 3 in creation order
+    own_std = torch.tensor(PPOConfig().init_noise_std).log()
     for previous, state in (("1", first[1]), ("2", first[2])):
         best = torch.load(run_dir / f"stage_{previous}" / "best.pt", weights_only=False)
+        expected = dict(best["policy"]["actor_critic"])
+        assert not torch.allclose(expected["log_std"], own_std)  # trained away from its start
+        expected["log_std"] = own_std.expand_as(expected["log_std"])  # each stage's own noise
         for p in range(2):
-            _assert_equal_states(_member(state["actor_critic"], p), best["policy"]["actor_critic"])
+            _assert_equal_states(_member(state["actor_critic"], p), expected)
             _assert_equal_states(_member(state["normalizer"], p), best["policy"]["normalizer"])
     # stage 1 starts from scratch: its members are initialised independently
     stage1 = first[0]["actor_critic"]

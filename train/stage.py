@@ -11,8 +11,10 @@ and 3 start every member from the previous stage's best policy with the best men
 The baseline trains without a mentor on the final task. ``--init-from PATH`` starts every member
 of stage 1 or the baseline from the policy of another stage result (a ``best.pt`` of the same
 ``--algo``, ``--sim.*`` and ``--pmtg.*``, e.g. one trained on the flat track by
-``benchmarks.top_speed``) instead of from scratch. After training, every member is
-evaluated on the end state of the stage's curriculum; the best one becomes the stage result.
+``benchmarks.top_speed``) instead of from scratch. A stage that starts from another policy takes
+its mean, critic and normaliser; PPO's action std starts at the stage's own ``--ppo.init-noise-std``.
+After training, every member is evaluated on the end state of the stage's curriculum; the best one
+becomes the stage result.
 
 Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``metrics.csv``
 (per member and iteration, with the iteration's wall time and, for PPO, the update's share
@@ -190,8 +192,7 @@ class StageArgs(RunOptions):
     init_from: Path | None = None
     """Stage 1 or baseline: start every member from the policy of this stage result (a best.pt
     trained with the same --algo, --sim.* and --pmtg.*, e.g. on the flat track) instead of from
-    scratch; stage 1 still draws its mentors. PPO's action std starts at --ppo.init-noise-std, not
-    at the source's."""
+    scratch; stage 1 still draws its mentors."""
 
     @property
     def stage_dir(self) -> Path:
@@ -370,9 +371,6 @@ def _check_finite(state, path: Path) -> None:
 def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
     """The stage result at ``path`` that every member starts from, checked against these options.
 
-    A PPO policy's action std is set to this run's ``init_noise_std``: the source gives the mean
-    and the critic, the run its own exploration noise.
-
     Raises:
         CheckpointError: It is no usable stage result, or one for another observation layout or
             action width (:func:`~train.stage_result.load_checkpoint`); it was trained with another
@@ -380,8 +378,6 @@ def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
             network of these options (its input width checked first: files of older versions
             record no observation layout).
     """
-    import torch
-
     from agile_newton.env import MentorEnv
 
     source = load_checkpoint(path)
@@ -400,13 +396,24 @@ def _warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
             f"{path}: its policy reads {width} observations, this env gives {MentorEnv.obs_dim}"
         )
     source.trainer("cpu", config=args.trainer_config)  # raises if the networks differ
-    if args.algo == "ppo":  # the source's mean and critic, this run's exploration noise
-        actor_critic = dict(source.policy["actor_critic"])
-        log_std = actor_critic["log_std"]
-        std = torch.as_tensor(args.ppo.init_noise_std, dtype=log_std.dtype)
-        actor_critic["log_std"] = std.log().expand_as(log_std).clone()
-        source = dataclasses.replace(source, policy={**source.policy, "actor_critic": actor_critic})
     return source
+
+
+def _with_own_noise(source: PolicyCheckpoint, args: StageArgs) -> PolicyCheckpoint:
+    """``source`` with a PPO policy's action std set to this run's ``--ppo.init-noise-std``.
+
+    A stage that starts from another policy (a warm start, or the previous stage's result) takes
+    its mean and critic; its exploration noise is the stage's own option.
+    """
+    import torch
+
+    if source.algo != "ppo":
+        return source
+    actor_critic = dict(source.policy["actor_critic"])
+    log_std = actor_critic["log_std"]
+    std = torch.as_tensor(args.ppo.init_noise_std, dtype=log_std.dtype)
+    actor_critic["log_std"] = std.log().expand_as(log_std).clone()
+    return dataclasses.replace(source, policy={**source.policy, "actor_critic": actor_critic})
 
 
 def _previous_result(args: StageArgs) -> PolicyCheckpoint | None:
@@ -597,7 +604,7 @@ def _setup(args: StageArgs, hold: Callable[[], None]) -> _StageRun:
                 except ValueError as exc:
                     raise checkpoint.CheckpointError(f"{last_path}: {exc}") from None
         elif start is not None:
-            group.call("load_member_state_dict", start.policy)
+            group.call("load_member_state_dict", _with_own_noise(start, args).policy)
         _truncate_log(out / "metrics.csv", run.start_iteration, METRIC_FIELDS)
         _truncate_log(out / "pbt.csv", run.start_iteration)
         out.mkdir(parents=True, exist_ok=True)
