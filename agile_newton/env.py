@@ -35,6 +35,7 @@ import torch
 import warp as wp
 
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
+from .edge_sensing import LidarEdge
 from .feet import foot_contacts
 from .leap_program import LeapController
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
@@ -183,7 +184,11 @@ class MentorEnv:
         """Per-member streams of the gap layouts and the mentor dropout."""
         self.pmtg = PMTG(num_envs, device=self.device, config=pmtg_config)
         self.leap: LeapController | None = None
-        """The controller of ``pmtg_config.leap``, which sets the PMTG's gait program every step."""
+        """The controller of ``pmtg_config.leap``, which sets the PMTG's gait program every step.
+        It reads the gap's near edge from the course where the step's mentor observation is given
+        (the mentor's checkpoint holds the same), and from :attr:`leap_edge` where it is dropped."""
+        self.leap_edge: LidarEdge | None = None
+        """The near edge located with the LiDAR, for :attr:`leap` (with a leap program only)."""
         if pmtg_config.leap.theta:
             self.leap = LeapController(
                 pmtg_config.leap.family,
@@ -193,6 +198,7 @@ class MentorEnv:
                 device=self.device,
                 frequency_range=pmtg_config.frequency,
             )
+            self.leap_edge = LidarEdge(self.lidar, num_envs, device=self.device)
         self.progress = 0.0
         self.total_env_steps = 0
         """Env steps simulated since construction (``num_envs`` per :meth:`step`)."""
@@ -434,9 +440,8 @@ class MentorEnv:
 
         trunk = self._trunk()
         if self.leap is not None:
-            self.leap.observe(
-                trunk.x, self._gap_start, phase=self.pmtg.phase, velocity=trunk.forward_velocity
-            )
+            edge = torch.where(dropped, self.leap_edge.edge, self._gap_start)
+            self.leap.observe(trunk.x, edge, phase=self.pmtg.phase, velocity=trunk.forward_velocity)
         reward, reached = self._compute_reward(trunk)
         ending = self._check_termination(trunk)
         self.episode_return += reward
@@ -626,6 +631,7 @@ class MentorEnv:
         self.pmtg.reset(mask)
         if self.leap is not None:
             self.leap.reset(mask)
+            self.leap_edge.reset(mask)
         self.episode_step.masked_fill_(mask, 0)
         self._max_x.masked_fill_(mask, -math.inf)
         self._edge_speed.masked_fill_(mask, math.nan)
@@ -664,6 +670,8 @@ class MentorEnv:
         """
         self.lidar.compute(self.sim.state.body_q, env_mask=self._mask_wp if reset_only else None)
         q, qd = self._q, self._qd
+        if self.leap_edge is not None:
+            self.leap_edge.update(q[:, :7], self._depth, self._mask if reset_only else None)
         pos, quat = q[:, :3], q[:, 3:7]
         roll, pitch, yaw = quat_to_rpy(quat)
         omega_body = quat_rotate_inverse(quat, qd[:, 3:6])
