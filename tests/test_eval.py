@@ -158,9 +158,20 @@ def test_evaluate_overrides_stage_and_course(tmp_path, device):
     assert smaller["gap_size"] == 0.5 and smaller["stage"] == "3"
 
 
+def test_action_noise_perturbs_the_policy_repeatably(tmp_path, device):
+    path = write_checkpoint(tmp_path / "best.pt")
+    options = dict(checkpoint=path, episodes=2, num_envs=2, episode_seconds=0.3, device=device)
+    clean = evaluate(EvalArgs(**options))
+    noisy, again = (evaluate(EvalArgs(**options, action_noise=0.5)) for _ in range(2))
+    assert clean["action_noise"] == 0.0 and noisy["action_noise"] == 0.5
+    assert noisy["per_episode"] == again["per_episode"]  # drawn from the seed
+    assert [e["max_x"] for e in noisy["per_episode"]] != [e["max_x"] for e in clean["per_episode"]]
+
+
 @pytest.mark.parametrize("argv, match", [
     (["--checkpoint", "/nonexistent/best.pt"], "checkpoint not found"),
     (["--episodes", "0"], "--episodes must be positive"),
+    (["--action-noise", "-0.1"], "--action-noise must be a finite std >= 0"),
 ])
 def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys, argv, match):
     if "--checkpoint" not in argv:

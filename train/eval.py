@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import torch
 import tyro
 
 from agile_newton.episode_record import OUTCOMES
@@ -44,6 +45,10 @@ class EvalArgs(EpisodeOptions):
     """Most envs simulated at once; more episodes run in several batches."""
     json: Path | None = None
     """Also write the results as JSON to this file."""
+    action_noise: float = 0.0
+    """Std of Gaussian noise added to the policy's mean action (action units, before the env's clip
+    to [-1, 1]), drawn from --seed: how the policy holds up under noise like training's. 0
+    evaluates the deterministic policy."""
 
 
 def summarize(results: EpisodeResults) -> dict[str, float | int]:
@@ -86,9 +91,9 @@ def evaluate(args: EvalArgs) -> dict:
     Returns:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
         ``trained_stage``, ``stage`` (protocol), ``course``, ``gap_start_range``, ``gap_size``,
-        ``mentor_target_observed``, ``episode_seconds``, ``seed`` and ``code`` (the revision of the
-        code that trained it, :func:`~train.checkpoint.recorded_code`; ``None`` for results of
-        versions that did not record it); and ``per_episode``, a list of
+        ``mentor_target_observed``, ``episode_seconds``, ``action_noise``, ``seed`` and ``code``
+        (the revision of the code that trained it, :func:`~train.checkpoint.recorded_code`;
+        ``None`` for results of versions that did not record it); and ``per_episode``, a list of
         ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps] and ``max_x`` [m]
         per episode.
 
@@ -100,6 +105,8 @@ def evaluate(args: EvalArgs) -> dict:
         raise ValueError(f"--episodes must be positive, got {args.episodes}")
     if args.num_envs <= 0:
         raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
+    if not (math.isfinite(args.action_noise) and args.action_noise >= 0.0):
+        raise ValueError(f"--action-noise must be a finite std >= 0, got {args.action_noise}")
     policy = load_checkpoint(args.checkpoint, stage=args.stage, member=args.member)
     code = ckpt.recorded_code(policy.path)
     if args.json is not None:
@@ -111,10 +118,20 @@ def evaluate(args: EvalArgs) -> dict:
     batches = math.ceil(args.episodes / batch)
     env = policy.env(batch, task=task, device=args.device, seed=args.seed)
     trainer = policy.trainer(env.device)
+    act = trainer.act_deterministic
+    if args.action_noise > 0.0:
+        noise = torch.Generator(device=env.device).manual_seed(args.seed)
+
+        def act(obs: torch.Tensor) -> torch.Tensor:
+            mean = trainer.act_deterministic(obs)
+            return mean + args.action_noise * torch.randn(
+                mean.shape, generator=noise, device=mean.device
+            )
+
     parts = [
         run_episodes(
             env,
-            trainer.act_deterministic,
+            act,
             seed=args.seed + b,
             desc=f"eval batch {b + 1}/{batches} ({batch} envs)",
         )
@@ -132,6 +149,7 @@ def evaluate(args: EvalArgs) -> dict:
         "gap_size": task.gap_size.low,
         "mentor_target_observed": task.dropout.end < 0.5 and task.use_mentor,
         "episode_seconds": task.episode_seconds,
+        "action_noise": args.action_noise,
         "seed": args.seed,
         CODE_KEY: code,
         **summarize(results),
