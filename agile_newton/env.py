@@ -44,6 +44,7 @@ from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
 from .rotation import quat_rotate_inverse, quat_to_rpy, transform_points
 from .seeding import MemberStreams
 from .sim import A1Sim, SimConfig
+from .state_bank import StateBank
 from .task import CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, LEVEL_QUANTILES, WALKING_HEIGHT, TaskConfig
 
 OBS_LAYOUT: dict[str, tuple[int, int]] = {}
@@ -64,6 +65,29 @@ GOAL_DUMMY = (0.0, 0.0, 0.0)
 """Values that replace the goal vector when the mentor observation is dropped out."""
 TRACK_END_HEIGHT = WALKING_HEIGHT
 """Height of the end-of-track target [m]."""
+
+
+def _column_slices(columns: tuple[tuple[str, int], ...]) -> dict[str, slice]:
+    """The slice of each named column in a row of columns of these widths, in order."""
+    ends = np.cumsum([width for _, width in columns])
+    return {name: slice(int(end) - width, int(end)) for (name, width), end in zip(columns, ends, strict=True)}
+
+
+_REPLAY = _column_slices((
+    ("q", BASE_COORD_COUNT + MOTOR_COUNT),
+    ("qd", BASE_COORD_COUNT - 1 + MOTOR_COUNT),
+    ("current", MOTOR_COUNT),
+    ("phase", 1),
+    ("prev_action", ACTION_DIM),
+    ("episode_step", 1),
+    ("edge", 1),
+    ("run_up", LeapController.RUN_UP_WIDTH),
+))
+"""Columns of a stored state (``TaskConfig.replay_starts``): joint coordinates (the trunk's x
+relative to the near edge), joint velocities, motor currents, PMTG phase, previous action, episode
+step, and with a leap program the LiDAR edge (relative to the near edge) and the program's run-up."""
+REPLAY_WIDTH = _REPLAY["run_up"].stop
+"""Floats per stored state."""
 
 
 class _Trunk(NamedTuple):
@@ -208,6 +232,7 @@ class MentorEnv:
         self._initial_q = wp.to_torch(self.sim.initial_q)
         self._initial_qd = wp.to_torch(self.sim.initial_qd)
         self._standing_start_x = self._initial_q[:, 0].clone()
+        self._current = wp.to_torch(self.sim.drive.current)
         self._qd = wp.to_torch(self.sim.joint_qd)
         self._overflow = wp.to_torch(self.sim.overflow)
         self._target_q = wp.to_torch(self.sim.drive.target_q)
@@ -249,6 +274,12 @@ class MentorEnv:
         self._landed = torch.zeros(e, dtype=torch.bool, device=dev)
         self.gap_level = torch.zeros(e, dtype=torch.int64, device=dev)
         """Level of each env in the ``levels`` gap curriculum (:class:`~agile_newton.task.GapLevels`)."""
+        self.replay_bank: StateBank | None = None
+        """Each member's stored states for ``task.replay_starts`` (none when it is 0)."""
+        if task.replay_starts > 0.0:
+            self.replay_bank = StateBank(population, REPLAY_WIDTH, device=dev)
+        self._passed_replay_point = torch.zeros(e, dtype=torch.bool, device=dev)
+        self._member = torch.arange(e, device=dev) // (e // population)
         self._bin_edges = torch.tensor(GAP_SIZE_BINS[1:], device=dev)
         self._reset_episode_statistics()
         self._goal_dummy = torch.tensor(GOAL_DUMMY, device=dev)
@@ -448,6 +479,8 @@ class MentorEnv:
         cleared, longest_flight = self._update_episode_statistics(trunk, ending)
         self._write_observations(dropped)
         done = ending.terminated | ending.truncated
+        if self.replay_bank is not None:
+            self._store_replay_states(trunk, done)
         self._tally_finished(done, cleared, longest_flight, ending.overflow)
         if self.task.gap_curriculum == "levels":
             self._move_gap_levels(done, cleared, ending.fell_into_gap)
@@ -603,7 +636,8 @@ class MentorEnv:
         mask = self._mask
         cur = self.curriculum
         task = self.task
-        draws = 5 if task.running_start > 0.0 else 2
+        replay_draw = 5 if task.running_start > 0.0 else 2
+        draws = replay_draw + (2 if self.replay_bank is not None else 0)
         u = self.streams.rand(draws, self.num_envs // self.population).transpose(0, 1).reshape(draws, -1)
         self._new_gap_start.copy_(
             cur["gap_start_low"] + u[0] * (cur["gap_start_high"] - cur["gap_start_low"])
@@ -623,7 +657,21 @@ class MentorEnv:
             start_x = self._new_gap_start - (d_lo + u[3] * (d_hi - d_lo))
             self._initial_q[:, 0] = torch.where(running, start_x, self._standing_start_x)
             self._initial_qd[:, 0] = torch.where(running, v_lo + u[4] * (v_hi - v_lo), 0.0)
+        replayed = None
+        if self.replay_bank is not None:
+            rows, stored = self.replay_bank.sample(self._member, u[replay_draw + 1])
+            replayed = mask & stored & (u[replay_draw] < task.replay_starts)
+        kept = None  # the sim's initial state, kept for the other resets: a stored start is this one's
+        if replayed is not None and replayed.any():
+            kept = self._initial_q.clone(), self._initial_qd.clone()
+            q = rows[:, _REPLAY["q"]].clone()
+            q[:, 0] += self._new_gap_start  # stored relative to the near edge
+            self._initial_q.copy_(torch.where(replayed[:, None], q, kept[0]))
+            self._initial_qd.copy_(torch.where(replayed[:, None], rows[:, _REPLAY["qd"]], kept[1]))
         self.sim.reset_envs(self._mask_wp)
+        if kept is not None:
+            self._initial_q.copy_(kept[0])
+            self._initial_qd.copy_(kept[1])
         self.course.apply(
             self._new_gap_start_wp, self._new_gap_size_wp, env_mask=self._mask_wp, validate=False
         )
@@ -648,6 +696,55 @@ class MentorEnv:
         self.prev_distance = torch.where(
             mask, torch.linalg.vector_norm(self.target - pos, dim=1), self.prev_distance
         )
+        self._passed_replay_point.masked_fill_(mask, False)
+        if replayed is not None:
+            self._continue_replayed(replayed, rows)
+
+    def _store_replay_states(self, trunk: _Trunk, done: torch.Tensor) -> None:
+        """Store the state of each episode that has just come near its gap in its member's bank.
+
+        An episode still running, within ``task.replay_start_distance`` of its near edge for the
+        first time, and with its leap program (if any) not fired: its row has the trunk's x
+        relative to the edge.
+        """
+        passed = trunk.x >= self._gap_start - self.task.replay_start_distance
+        store = passed & ~self._passed_replay_point & ~done & trunk.sound
+        self._passed_replay_point |= passed
+        if self.leap is not None:
+            store &= self.leap.trigger_step < 0
+        if not store.any():
+            return
+        q = self._q.clone()
+        q[:, 0] -= self._gap_start
+        columns = {
+            "q": q,
+            "qd": self._qd,
+            "current": self._current,
+            "phase": self.pmtg.phase[:, None],
+            "prev_action": self.prev_action,
+            "episode_step": self.episode_step[:, None].float(),
+        }
+        if self.leap is not None:
+            columns["edge"] = (self.leap_edge.edge - self._gap_start)[:, None]
+            columns["run_up"] = self.leap.run_up_state()
+        row = torch.zeros(self.num_envs, REPLAY_WIDTH, device=self.device)
+        for name, value in columns.items():
+            row[:, _REPLAY[name]] = value
+        self.replay_bank.add(self._member[store], row[store])
+
+    def _continue_replayed(self, replayed: torch.Tensor, rows: torch.Tensor) -> None:
+        """Give the envs in ``replayed``, just reset to their stored robot state, the rest of it."""
+        where = replayed[:, None]
+        self._current.copy_(torch.where(where, rows[:, _REPLAY["current"]], self._current))
+        self.pmtg.phase.copy_(torch.where(replayed, rows[:, _REPLAY["phase"]][:, 0], self.pmtg.phase))
+        self.prev_action.copy_(torch.where(where, rows[:, _REPLAY["prev_action"]], self.prev_action))
+        step = rows[:, _REPLAY["episode_step"]][:, 0].round().long()
+        self.episode_step.copy_(torch.where(replayed, step, self.episode_step))
+        self._passed_replay_point |= replayed
+        if self.leap is not None:
+            self.leap.start_run_up(replayed, rows[:, _REPLAY["run_up"]])
+            edge = self._new_gap_start + rows[:, _REPLAY["edge"]][:, 0]
+            self.leap_edge.edge.copy_(torch.where(replayed, edge, self.leap_edge.edge))
 
     def _draw_dropout(self) -> torch.Tensor:
         """Draw the envs whose goal vector reads :data:`GOAL_DUMMY` in this step's observations.

@@ -279,6 +279,24 @@ class LeapController:
         self._speed.masked_fill_(mask, 0.0)
         self._to_trigger.masked_fill_(mask, math.inf)
 
+    RUN_UP_WIDTH = 3
+    """Floats of :meth:`run_up_state` per env."""
+
+    def run_up_state(self) -> torch.Tensor:
+        """What the run-up carries from step to step before the trigger, ``(E, RUN_UP_WIDTH)``.
+
+        The smoothed speed [m/s], the last observed phase [rad] and the distance to the trigger
+        point [m], per env.
+        """
+        return torch.stack((self._speed, self._phase, self._to_trigger), dim=1)
+
+    def start_run_up(self, mask: torch.Tensor, state: torch.Tensor) -> None:
+        """Start the envs in ``mask`` in a run-up of :meth:`run_up_state` ``state``, their trigger unfired."""
+        self.trigger_step.masked_fill_(mask, -1)
+        self.fired_phase.masked_fill_(mask, math.nan)
+        for value, column in zip((self._speed, self._phase, self._to_trigger), state.unbind(1), strict=True):
+            value.copy_(torch.where(mask, column, value))
+
     @property
     def duration(self) -> torch.Tensor:
         """Program time after which each env's delta is zero again, ``(K + 1) T`` [s], ``(E,)``."""

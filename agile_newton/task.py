@@ -203,6 +203,15 @@ class TaskConfig:
     """Range of the running start's distance to the near edge [m] (uniform)."""
     running_start_speed: tuple[float, float] = (0.8, 1.5)
     """Range of the running start's forward trunk speed [m/s] (uniform)."""
+    replay_starts: float = dataclasses.field(default=0.0, metadata={"added": True})
+    """Fraction of episodes that start from a state an earlier episode of the same member passed
+    through ``replay_start_distance`` before its near edge: the robot with its motor currents, the
+    PMTG phase, the previous action, the episode's clock and a leap program's run-up, moved onto
+    this episode's gap. Such episodes skip the run-up, so the leap and the landing come more often,
+    from the policy's own states. A member's episodes start at rest until it has stored a state.
+    0, the paper's rule, starts every episode at rest."""
+    replay_start_distance: float = dataclasses.field(default=1.0, metadata={"added": True})
+    """Distance to the near edge [m] at which episodes store their state for ``replay_starts``."""
     training_episode_seconds: float | None = None
     """Time limit of training episodes [s]; ``None``, the paper's rule, takes ``episode_seconds``.
     Longer training episodes let a policy that still explores with much action noise reach the
@@ -328,6 +337,10 @@ def check_task(task: TaskConfig) -> None:
         raise ValueError(f"dropout probabilities must be in [0, 1], got {task.dropout}")
     if not task.episode_seconds > 0.0:
         raise ValueError(f"episode_seconds must be positive, got {task.episode_seconds}")
+    if not 0.0 <= task.replay_starts <= 1.0:
+        raise ValueError(f"replay_starts must be in [0, 1], got {task.replay_starts}")
+    if not (np.isfinite(task.replay_start_distance) and task.replay_start_distance > 0.0):
+        raise ValueError(f"replay_start_distance must be positive, got {task.replay_start_distance}")
 
 
 def final_gap_size(task: TaskConfig) -> float:
@@ -340,13 +353,14 @@ def final_task(task: TaskConfig) -> TaskConfig:
 
     Dropout is 0 or 1 only: a stage evaluated with mentor-target observations keeps them all
     (stages 1, 2), one evaluated without them drops them all (stage 3, baseline). Every episode
-    starts at rest at x = 0 (no running start) and lasts ``episode_seconds``. The gap is the
+    starts at rest at x = 0 (no running or replayed start) and lasts ``episode_seconds``. The gap is the
     curriculum's last: the end of the linear one, or the top of the levels.
     """
     size = final_gap_size(task)
     return dataclasses.replace(
         task,
         running_start=0.0,
+        replay_starts=0.0,
         training_episode_seconds=None,
         gap_curriculum="linear",
         gap_start=UniformCurriculum(low=task.gap_start.low, high=fixed(task.gap_start.high.end)),

@@ -199,8 +199,11 @@ def _checkpoints(run_dir: Path) -> dict[Path, bytes]:
         (["--num-envs", "5", "--population", "2"], False),
         (["--stage", "2"], False),
         (["--resume"], True),
+        (["--replay-starts", "1.5"], False),
+        (["--replay-start-distance", "-1"], False),
     ],
-    ids=["zero-envs", "population-does-not-divide", "stage-2-without-stage-1", "corrupt-checkpoint"],
+    ids=["zero-envs", "population-does-not-divide", "stage-2-without-stage-1", "corrupt-checkpoint",
+         "replay-fraction", "replay-distance"],
 )
 def test_stage_bad_input_is_one_error_line(tmp_path, capsys, argv, garbage_checkpoint):
     if garbage_checkpoint:

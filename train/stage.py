@@ -151,6 +151,12 @@ class RunOptions:
     running_start: float = 0.0
     """Fraction of training episodes that start 0.3-0.8 m before the gap at 0.8-1.5 m/s (a
     start-state curriculum; 0 is the paper's rule). Evaluations always start at rest at x = 0."""
+    replay_starts: float = 0.0
+    """Fraction of training episodes that start from a state an earlier episode of the same member
+    passed through --replay-start-distance before its gap, moved onto the episode's gap (the run-up
+    skipped; 0 is the paper's rule). Evaluations always start at rest at x = 0."""
+    replay_start_distance: float = 1.0
+    """Distance to the near edge [m] at which training episodes store their state for --replay-starts."""
     training_episode_seconds: float | None = None
     """Time limit of training episodes [s]; None keeps the stage task's 4 s (the paper's rule).
     Evaluations always last 4 s."""
@@ -239,6 +245,10 @@ def validate(args: StageArgs) -> None:
         )
     if args.gap_levels.high is not None:
         raise OptionError("--gap-levels.high: the top level is the final gap; set it with --gap-size")
+    if not 0.0 <= args.replay_starts <= 1.0:
+        raise OptionError(f"--replay-starts must be in [0, 1], got {args.replay_starts}")
+    if not (math.isfinite(args.replay_start_distance) and args.replay_start_distance > 0.0):
+        raise OptionError(f"--replay-start-distance must be positive, got {args.replay_start_distance}")
     try:
         stage_task(args)
     except ValueError as exc:
@@ -272,6 +282,8 @@ def stage_task(args: StageArgs) -> TaskConfig:
     return dataclasses.replace(
         make_task(args.stage, args.course, gap_size=args.gap_size),
         running_start=args.running_start,
+        replay_starts=args.replay_starts,
+        replay_start_distance=args.replay_start_distance,
         training_episode_seconds=args.training_episode_seconds,
         gap_curriculum=args.gap_curriculum,
         gap_levels=args.gap_levels,
