@@ -183,6 +183,20 @@ def test_warm_start_all_members_from_one(device):
     assert torch.equal(target.learning_rate.cpu(), torch.full((3,), target.config.learning_rate))
 
 
+def test_a_zero_output_gain_starts_the_mean_at_zero_and_then_learns(device):
+    env = PointMassEnv(8, population=2, seed=0, device=device)
+    ppo = make_ppo(env, seed=0, policy_output_gain=0.0)
+    obs = env.reset(seed=0)
+    assert torch.equal(ppo.act_deterministic(obs), torch.zeros(8, env.action_dim, device=device))
+    default = make_ppo(env, seed=0)
+    assert default.act_deterministic(obs).abs().max() > 0.0
+    for _ in range(2):
+        obs, _ = ppo.train_iteration(env, obs)
+    assert ppo.act_deterministic(obs).abs().max() > 0.0  # the gradient reaches the zero layer
+    with pytest.raises(ValueError, match="--ppo.policy-output-gain must be"):
+        PPOConfig(policy_output_gain=-1.0).validate()
+
+
 def test_seeds_repeat_and_differ():
     def train(seed):
         env = PointMassEnv(8, population=2, seed=0)

@@ -214,6 +214,7 @@ class PopulationActorCritic(nn.Module):
         policy_hidden_dims: Sequence[int] = (256, 128),
         value_hidden_dims: Sequence[int] = (512, 256),
         init_noise_std: float | Sequence[float],
+        policy_output_gain: float = 0.01,
         streams: MemberStreams,
         device: torch.device | str,
     ) -> None:
@@ -230,6 +231,8 @@ class PopulationActorCritic(nn.Module):
             value_hidden_dims: Hidden widths of the value head.
             init_noise_std: Initial action standard deviation (in normalised action units), one
                 value for every action or one per action.
+            policy_output_gain: Orthogonal gain of the policy head's last layer (0: every action
+                mean starts at exactly 0).
             streams: CPU random streams of the members, used for initialisation.
             device: Device of the parameters.
         """
@@ -272,7 +275,7 @@ class PopulationActorCritic(nn.Module):
             population,
             (features, *policy_hidden_dims, action_dim),
             activate_output=False,
-            output_gain=0.01,
+            output_gain=policy_output_gain,
             streams=streams,
             device=device,
         )

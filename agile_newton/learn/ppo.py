@@ -84,6 +84,9 @@ class PPOConfig:
         proprio_hidden_dims: Proprioceptive encoder widths (not given in the paper; chosen).
         policy_hidden_dims: Policy head widths (paper: (256, 128)).
         value_hidden_dims: Value head widths (paper: (512, 256)).
+        policy_output_gain: Orthogonal gain of the policy head's last layer at initialisation
+            (0.01, rsl_rl's). 0 starts every action mean at exactly 0, so that a fresh policy runs
+            the PMTG's gait program, or its leap program, unchanged: a residual that starts at zero.
     """
 
     num_steps_per_env: int = 24
@@ -109,6 +112,7 @@ class PPOConfig:
     proprio_hidden_dims: tuple[int, ...] = (128, 64)
     policy_hidden_dims: tuple[int, ...] = (256, 128)
     value_hidden_dims: tuple[int, ...] = (512, 256)
+    policy_output_gain: float = dataclasses.field(default=0.01, metadata={"added": True})
 
     def validate(self, prefix: str = "--ppo.") -> None:
         """Raise :class:`~agile_newton.errors.OptionError` for a value that cannot work.
@@ -164,6 +168,7 @@ _PPO_RULES = {
     "proprio_hidden_dims": WIDTHS,
     "policy_hidden_dims": WIDTHS,
     "value_hidden_dims": WIDTHS,
+    "policy_output_gain": NON_NEGATIVE,
 }
 
 
@@ -226,6 +231,7 @@ class PPO:
             policy_hidden_dims=config.policy_hidden_dims,
             value_hidden_dims=config.value_hidden_dims,
             init_noise_std=config.init_noise_std,
+            policy_output_gain=config.policy_output_gain,
             streams=MemberStreams(seed, members, purpose="ppo init", device="cpu"),
             device=self.device,
         )
