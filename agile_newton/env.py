@@ -212,7 +212,8 @@ class MentorEnv:
         It reads the gap's near edge from the course where the step's mentor observation is given
         (the mentor's checkpoint holds the same), and from :attr:`leap_edge` where it is dropped."""
         self.leap_edge: LidarEdge | None = None
-        """The near edge located with the LiDAR, for :attr:`leap` (with a leap program only)."""
+        """The near edge located with the LiDAR, for :attr:`leap` (with a leap program, in a task
+        that drops the mentor out)."""
         if pmtg_config.leap.theta:
             self.leap = LeapController(
                 pmtg_config.leap.family,
@@ -222,7 +223,8 @@ class MentorEnv:
                 device=self.device,
                 frequency_range=pmtg_config.frequency,
             )
-            self.leap_edge = LidarEdge(self.lidar, num_envs, device=self.device)
+            if task.dropout.start > 0.0 or task.dropout.end > 0.0:  # the mentor is ever dropped
+                self.leap_edge = LidarEdge(self.lidar, num_envs, device=self.device)
         self.progress = 0.0
         self.total_env_steps = 0
         """Env steps simulated since construction (``num_envs`` per :meth:`step`)."""
@@ -471,7 +473,9 @@ class MentorEnv:
 
         trunk = self._trunk()
         if self.leap is not None:
-            edge = torch.where(dropped, self.leap_edge.edge, self._gap_start)
+            edge = self._gap_start
+            if self.leap_edge is not None:
+                edge = torch.where(dropped, self.leap_edge.edge, edge)
             self.leap.observe(trunk.x, edge, phase=self.pmtg.phase, velocity=trunk.forward_velocity)
         reward, reached = self._compute_reward(trunk)
         ending = self._check_termination(trunk)
@@ -679,6 +683,7 @@ class MentorEnv:
         self.pmtg.reset(mask)
         if self.leap is not None:
             self.leap.reset(mask)
+        if self.leap_edge is not None:
             self.leap_edge.reset(mask)
         self.episode_step.masked_fill_(mask, 0)
         self._max_x.masked_fill_(mask, -math.inf)
@@ -725,8 +730,9 @@ class MentorEnv:
             "episode_step": self.episode_step[:, None].float(),
         }
         if self.leap is not None:
-            columns["edge"] = (self.leap_edge.edge - self._gap_start)[:, None]
             columns["run_up"] = self.leap.run_up_state()
+        if self.leap_edge is not None:
+            columns["edge"] = (self.leap_edge.edge - self._gap_start)[:, None]
         row = torch.zeros(self.num_envs, REPLAY_WIDTH, device=self.device)
         for name, value in columns.items():
             row[:, _REPLAY[name]] = value
@@ -743,6 +749,7 @@ class MentorEnv:
         self._passed_replay_point |= replayed
         if self.leap is not None:
             self.leap.start_run_up(replayed, rows[:, _REPLAY["run_up"]])
+        if self.leap_edge is not None:
             edge = self._new_gap_start + rows[:, _REPLAY["edge"]][:, 0]
             self.leap_edge.edge.copy_(torch.where(replayed, edge, self.leap_edge.edge))
 
