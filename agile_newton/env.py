@@ -396,8 +396,8 @@ class MentorEnv:
             ``cleared_size_max`` (the largest gap one of them cleared [m], NaN if none did),
             ``overflow_rate`` (ended by a solver buffer overflow, the step info's ``overflow``);
             ``level_gap_p<q>`` for ``q`` in :data:`LEVEL_QUANTILES`, the percentiles over the
-            member's envs of the gap size of their level now [m] (NaN without the levels
-            curriculum; an env sent to a random level counts at the top);
+            member's envs of the value of their level now, a gap size or start [m] (NaN without the
+            levels curriculum; an env sent to a random level counts at the top);
             and ``cleared_gap_rate_by_size``, ``(P, bins)`` over :data:`GAP_SIZE_BINS`.
         """
         t = {key: value.cpu().numpy().astype(np.float64) for key, value in self._tally.items()}
@@ -426,14 +426,14 @@ class MentorEnv:
             }
 
     def _level_gap_percentiles(self) -> dict[str, np.ndarray]:
-        """``level_gap_p<q>``: per member, percentiles of its envs' level gap sizes [m]."""
+        """``level_gap_p<q>``: per member, percentiles of its envs' level values (gap sizes or starts) [m]."""
         p = self.population
         if self.task.gap_curriculum != "levels":
             return {f"level_gap_p{q}": np.full(p, np.nan) for q in LEVEL_QUANTILES}
         levels = self.task.gap_levels
-        sizes = levels.size(self.gap_level.clamp(max=levels.count - 1).float()).view(p, -1)
-        fractions = torch.tensor([q / 100.0 for q in LEVEL_QUANTILES], device=sizes.device)
-        values = torch.quantile(sizes, fractions, dim=1).cpu().numpy().astype(np.float64)
+        leveled = levels.value(self.gap_level.clamp(max=levels.count - 1).float()).view(p, -1)
+        fractions = torch.tensor([q / 100.0 for q in LEVEL_QUANTILES], device=leveled.device)
+        values = torch.quantile(leveled, fractions, dim=1).cpu().numpy().astype(np.float64)
         return {f"level_gap_p{q}": values[i] for i, q in enumerate(LEVEL_QUANTILES)}
 
     # ------------------------------------------------------------------ episode control
@@ -646,15 +646,13 @@ class MentorEnv:
         self._new_gap_start.copy_(
             cur["gap_start_low"] + u[0] * (cur["gap_start_high"] - cur["gap_start_low"])
         )
+        self._new_gap_size.copy_(cur["gap_size_low"] + u[1] * (cur["gap_size_high"] - cur["gap_size_low"]))
         if task.gap_curriculum == "levels":
             levels = task.gap_levels
             beyond_top = self.gap_level >= levels.count
             self.gap_level = torch.where(beyond_top, (u[1] * levels.count).long(), self.gap_level)
-            self._new_gap_size.copy_(levels.size(self.gap_level.float()))
-        else:
-            self._new_gap_size.copy_(
-                cur["gap_size_low"] + u[1] * (cur["gap_size_high"] - cur["gap_size_low"])
-            )
+            leveled = self._new_gap_size if levels.quantity == "size" else self._new_gap_start
+            leveled.copy_(levels.value(self.gap_level.float()))
         if task.running_start > 0.0:
             (d_lo, d_hi), (v_lo, v_hi) = task.running_start_distance, task.running_start_speed
             running = mask & (u[2] < task.running_start)

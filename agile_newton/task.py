@@ -61,9 +61,11 @@ class UniformCurriculum:
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class GapLevels:
-    """A gap size per env that follows the env's own success (legged_gym's terrain curriculum).
+    """A gap size, or a gap start, per env that follows the env's own success (legged_gym's terrain curriculum).
 
-    Level ``k`` is a gap of ``low + k * step`` metres, up to ``high``. After every episode the
+    Level ``k`` is a value of ``low + k * step`` metres, up to ``high``: the env's gap size, or
+    with ``quantity = "start"`` its gap start g_x (the gap size then follows the task's
+    ``gap_size`` curriculum). After every episode the
     env moves up a level when it cleared the gap, and down (not below 0) when it fell into the
     gap or, with ``demote = "short"``, never reached its near edge; otherwise (a fall after the
     gap, or the time ran out past it) it stays. An env that clears the top level is sent to a
@@ -71,16 +73,19 @@ class GapLevels:
     """
 
     low: float = 0.1
-    """Gap size of level 0 [m]."""
+    """Value of level 0 [m]."""
     high: float | None = None
-    """Gap size of the top level [m]; ``None``: the task's final gap (the end of its ``gap_size``
-    curriculum), which is what a task built by :func:`make_task` holds."""
+    """Value of the top level [m]; ``None``: the end of the task's curriculum of the quantity (the
+    final gap, or the largest final gap start), which is what a :class:`TaskConfig` sets."""
     step: float = 0.05
-    """Gap size between neighbouring levels [m]."""
+    """Value between neighbouring levels [m]."""
     demote: Literal["short", "fell_in"] = dataclasses.field(default="short", metadata={"added": True})
     """What moves an env down: ``short``, a fall into the gap or an episode that never reached its
     near edge (legged_gym's rule), or ``fell_in``, a fall into the gap only, so that the levels
     keep climbing while a policy that still falls over on the run-up learns."""
+    quantity: Literal["size", "start"] = dataclasses.field(default="size", metadata={"added": True})
+    """What the levels set: ``size``, the gap size (a stage-1 curriculum), or ``start``, the gap
+    start g_x (a stage-2 curriculum: the gap moves away from the start as the env succeeds)."""
 
     def __post_init__(self):
         high = self.low if self.high is None else self.high
@@ -95,13 +100,13 @@ class GapLevels:
     @property
     def _top(self) -> float:
         if self.high is None:
-            raise ValueError("these gap levels have no top yet: a TaskConfig sets it to its final gap")
+            raise ValueError("these gap levels have no top yet: a TaskConfig sets it to its curriculum's end")
         return self.high
 
-    def size(self, level):
-        """Gap size [m] of ``level`` (an int, an array or a tensor of them), capped at ``high``."""
-        size = self.low + level * self.step
-        return min(size, self._top) if isinstance(size, float) else size.clamp(max=self._top)
+    def value(self, level):
+        """Gap size or start [m] of ``level`` (an int, an array or a tensor of them), capped at ``high``."""
+        value = self.low + level * self.step
+        return min(value, self._top) if isinstance(value, float) else value.clamp(max=self._top)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -176,8 +181,9 @@ class TaskConfig:
     gap_curriculum: Literal["linear", "levels"] = dataclasses.field(
         default="linear", metadata={"added": True}
     )
-    """How gap sizes are drawn: ``linear``, the paper's ``gap_size`` draw over the training
-    progress, or ``levels``, one :class:`GapLevels` level per env that follows its success."""
+    """How gaps are drawn: ``linear``, the paper's ``gap_size`` and ``gap_start`` draws over the
+    training progress, or ``levels``, one :class:`GapLevels` level per env that follows its
+    success and sets its gap size (or its gap start, :attr:`GapLevels.quantity`)."""
     gap_levels: GapLevels = dataclasses.field(default=GapLevels(), metadata={"added": True})
     """The levels of the ``levels`` gap curriculum."""
     dropout: Schedule = fixed(0.0)
@@ -220,7 +226,8 @@ class TaskConfig:
     def __post_init__(self):
         check_task(self)
         if self.gap_curriculum == "levels" and self.gap_levels.high is None:
-            levels = dataclasses.replace(self.gap_levels, high=self.final_gap_size)
+            top = self.final_gap_size if self.gap_levels.quantity == "size" else self.gap_start.high.end
+            levels = dataclasses.replace(self.gap_levels, high=top)
             object.__setattr__(self, "gap_levels", levels)
 
     @property
@@ -307,16 +314,22 @@ def check_task(task: TaskConfig) -> None:
             raise ValueError(f"{name} must be finite, got {c}")
         return min(values), max(values)
 
-    starts = extremes(task.gap_start, "gap start")
+    starts = [*extremes(task.gap_start, "gap start")]
     sizes = [*extremes(task.gap_size, "gap size")]
     if task.gap_curriculum == "levels":
         levels = task.gap_levels
-        top = task.final_gap_size if levels.high is None else levels.high
+        by_size = levels.quantity == "size"
+        top = levels.high
+        if top is None:
+            top = task.final_gap_size if by_size else task.gap_start.high.end
         if levels.low > top:
             raise ValueError(f"gap levels start at {levels.low:g} m, above their top {top:g} m")
-        sizes += [levels.low, top]
-    if not all(np.isfinite(sizes)):
-        raise ValueError(f"gap levels must be finite, got {task.gap_levels}")
+        if not all(np.isfinite([levels.low, top])):
+            raise ValueError(f"gap levels must be finite, got {task.gap_levels}")
+        if by_size:
+            sizes += [levels.low, top]
+        else:
+            starts = [min(starts[0], levels.low), max(starts[1], top)]
     if starts[0] < MIN_GAP_START:
         raise ValueError(
             f"gap start {starts[0]:g} m: must be at least {MIN_GAP_START:g} m (the robot starts at x = 0)"
@@ -344,8 +357,9 @@ def check_task(task: TaskConfig) -> None:
 
 
 def final_gap_size(task: TaskConfig) -> float:
-    """The gap [m] a task's curriculum ends at: the end of the linear one, or the top level."""
-    return task.gap_levels.high if task.gap_curriculum == "levels" else task.gap_size.high.end
+    """The gap [m] a task's curriculum ends at: the end of the linear one, or the top size level."""
+    by_size = task.gap_curriculum == "levels" and task.gap_levels.quantity == "size"
+    return task.gap_levels.high if by_size else task.gap_size.high.end
 
 
 def final_task(task: TaskConfig) -> TaskConfig:
@@ -354,7 +368,8 @@ def final_task(task: TaskConfig) -> TaskConfig:
     Dropout is 0 or 1 only: a stage evaluated with mentor-target observations keeps them all
     (stages 1, 2), one evaluated without them drops them all (stage 3, baseline). Every episode
     starts at rest at x = 0 (no running or replayed start) and lasts ``episode_seconds``. The gap is the
-    curriculum's last: the end of the linear one, or the top of the levels.
+    curriculum's last: the end of the linear one, or the top of the size levels; the gap starts are
+    drawn from the end of the ``gap_start`` curriculum (whatever start levels reached).
     """
     size = final_gap_size(task)
     return dataclasses.replace(

@@ -13,8 +13,8 @@ from agile_newton.task import GapLevels, final_task, make_task
 def test_levels_span_low_to_high():
     levels = GapLevels(low=0.1, high=0.9, step=0.05)
     assert levels.count == 17
-    assert levels.size(0) == pytest.approx(0.1) and levels.size(16) == pytest.approx(0.9)
-    assert torch.allclose(levels.size(torch.tensor([0.0, 8.0, 30.0])), torch.tensor([0.1, 0.5, 0.9]))
+    assert levels.value(0) == pytest.approx(0.1) and levels.value(16) == pytest.approx(0.9)
+    assert torch.allclose(levels.value(torch.tensor([0.0, 8.0, 30.0])), torch.tensor([0.1, 0.5, 0.9]))
     with pytest.raises(ValueError):
         GapLevels(low=0.5, high=0.3)
 
@@ -44,9 +44,33 @@ def test_an_env_moves_up_when_it_clears_down_when_it_falls_short_and_past_the_to
     env._mask.copy_(done)
     env._reset_masked()
     assert 0 <= int(env.gap_level[4]) < levels.count
-    expected = [levels.size(float(k)) for k in env.gap_level[:5].tolist()]
+    expected = [levels.value(float(k)) for k in env.gap_level[:5].tolist()]
     assert torch.allclose(env._gap_size[:5], torch.tensor(expected))
     assert float(env._gap_size[5]) == pytest.approx(levels.low)  # not done: its course stays as it was
+
+
+def test_start_levels_move_the_gap_away_and_keep_the_stages_gap_size():
+    levels = GapLevels(low=2.0, step=0.25, quantity="start")
+    task = dataclasses.replace(make_task("2"), gap_curriculum="levels", gap_levels=levels)
+    assert task.gap_levels.high == pytest.approx(3.0)  # the stage's last gap start
+    assert task.gap_levels.count == 5
+    env = MentorEnv(4, task=task, seed=0)
+    env.reset(seed=0)
+    assert torch.allclose(env._gap_start, torch.full((4,), 2.0))
+    assert torch.allclose(env._gap_size, torch.full((4,), 0.9))
+    env.gap_level = torch.tensor([1, 2, 3, 4])
+    env._mask.fill_(True)
+    env._reset_masked()
+    assert torch.allclose(env._gap_start, torch.tensor([2.25, 2.5, 2.75, 3.0]))
+    assert torch.allclose(env._gap_size, torch.full((4,), 0.9))
+    assert torch.allclose(env.mentor_target()[:, 0] - env._gap_start, env.mentor_target()[0, 0] - env._gap_start[0])
+    stats = env.episode_statistics()
+    assert stats["level_gap_p50"][0] == pytest.approx(2.625)
+    # the evaluation draws the stage's final starts, U(2, 3) m, whatever level the envs reached
+    final = final_task(task).curriculum_at(0.0)
+    assert (final["gap_start_low"], final["gap_start_high"]) == (2.0, 3.0)
+    with pytest.raises(ValueError, match="does not end on the"):
+        dataclasses.replace(task, gap_levels=GapLevels(low=2.0, high=5.5, quantity="start"))
 
 
 def test_levels_that_demote_only_on_a_fall_into_the_gap_keep_an_env_that_stopped_short():

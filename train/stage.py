@@ -166,11 +166,14 @@ class RunOptions:
     out at it). None: the course's, the paper's 0.9 m (gap) or 0.45 m (hurdle). Stages 2 and 3
     refuse a previous stage trained for another."""
     gap_curriculum: GapCurriculum = "linear"
-    """Gap sizes of training episodes: ``linear``, the paper's U(0.3, 0.3 -> 0.9 m) over the
-    iterations, or ``levels``, a level per env that moves up when it clears and down when it falls
-    short (``--gap-levels``). Evaluations take the curriculum's last gap (0.9 m)."""
+    """Gaps of training episodes: ``linear``, the paper's schedules over the iterations (stage 1's
+    sizes U(0.3, 0.3 -> 0.9 m), stage 2's starts U(2, 2 -> 3 m)), or ``levels``, a level per env
+    that moves up when it clears and down when it falls short (``--gap-levels``), of the gap size
+    or, with ``--gap-levels.quantity start``, of the gap start. Evaluations take the curriculum's
+    last gap (0.9 m) and the stage's final gap starts."""
     gap_levels: GapLevels = GapLevels()
-    """Levels of ``--gap-curriculum levels`` (their top is the final gap, ``--gap-size``)."""
+    """Levels of ``--gap-curriculum levels``. Their top is the final gap (``--gap-size``), or with
+    ``--gap-levels.quantity start`` the stage's last gap start (3 m in stages 2 and 3)."""
     workers: int = 1
     """Worker processes the population is split over; 1 trains in this process, more start a
     local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
@@ -244,7 +247,10 @@ def validate(args: StageArgs) -> None:
             "--search.kind pbt searches stage-1 mentors; stages 2, 3 and the baseline keep theirs"
         )
     if args.gap_levels.high is not None:
-        raise OptionError("--gap-levels.high: the top level is the final gap; set it with --gap-size")
+        raise OptionError(
+            "--gap-levels.high: the top level is the final gap (set it with --gap-size) or the "
+            "stage's last gap start"
+        )
     if not 0.0 <= args.replay_starts <= 1.0:
         raise OptionError(f"--replay-starts must be in [0, 1], got {args.replay_starts}")
     if not (math.isfinite(args.replay_start_distance) and args.replay_start_distance > 0.0):
