@@ -61,7 +61,7 @@ class UniformCurriculum:
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class GapLevels:
-    """A gap size, or a gap start, per env that follows the env's own success (legged_gym's terrain curriculum).
+    """A gap size or start per env that follows the env's own success (legged_gym's terrain curriculum).
 
     Level ``k`` is a value of ``low + k * step`` metres, up to ``high``: the env's gap size, or
     with ``quantity = "start"`` its gap start g_x (the gap size then follows the task's

@@ -63,7 +63,8 @@ def test_start_levels_move_the_gap_away_and_keep_the_stages_gap_size():
     env._reset_masked()
     assert torch.allclose(env._gap_start, torch.tensor([2.25, 2.5, 2.75, 3.0]))
     assert torch.allclose(env._gap_size, torch.full((4,), 0.9))
-    assert torch.allclose(env.mentor_target()[:, 0] - env._gap_start, env.mentor_target()[0, 0] - env._gap_start[0])
+    beyond_edge = env.mentor_target()[:, 0] - env._gap_start  # the mentor follows the gap
+    assert torch.allclose(beyond_edge, beyond_edge[0].expand(4))
     stats = env.episode_statistics()
     assert stats["level_gap_p50"][0] == pytest.approx(2.625)
     # the evaluation draws the stage's final starts, U(2, 3) m, whatever level the envs reached
