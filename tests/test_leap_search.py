@@ -202,10 +202,27 @@ def test_layouts_cycle_over_gap_starts_and_sizes():
     assert grid.tolist() == [[2.0, 0.5], [2.5, 0.5], [2.0, 0.9], [2.5, 0.9], [2.0, 0.5], [2.5, 0.5]]
 
 
+def test_a_gap_start_range_draws_each_generations_starts_uniformly():
+    args = leap_search.Args(gap_start_range=(2.0, 3.0), gap_sizes=(0.5, 0.9), gap_size=0.7)
+    rng = np.random.default_rng(0)
+    first, second = leap_search._layouts(args, 400, rng), leap_search._layouts(args, 400, rng)
+    for grid in (first, second):
+        assert (grid[:, 0] >= 2.0).all() and (grid[:, 0] <= 3.0).all()
+        assert abs(grid[:, 0].mean() - 2.5) < 0.05 and grid[:, 0].std() > 0.25  # U(2, 3): std 0.29
+        assert grid[:4, 1].tolist() == [0.5, 0.9, 0.5, 0.9]  # the sizes cycled, as without the range
+    assert not np.allclose(first[:, 0], second[:, 0])
+    evaluation = leap_search._layouts(args, 5, rng, evaluation=True)
+    assert (evaluation[:, 1] == 0.7).all() and len(set(evaluation[:, 0].tolist())) == 5
+    fixed = leap_search._layouts(leap_search.Args(gap_start=2.3), 3, rng, evaluation=True)
+    assert fixed.tolist() == [[2.3, 0.9]] * 3
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
         (["--population", "0"], "--population must be positive"),
+        (["--gap-start-range", "3.0", "2.0"], "--gap-start-range must be low <= high"),
+        (["--gap-start-range", "2.0", "5.0"], "leaves no room"),
         (["--gap-sizes", "3.8"], "leaves no room"),
         (["--gap-starts", "1.2"], "trigger distance"),
         (["--evaluate", "/nonexistent/best.json"], "cannot read"),
@@ -266,6 +283,7 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     )
     result = json.loads(report.read_text())
     assert result["starts"] == 3 and result["gap_size"] == 0.7
+    assert result["gap_start"] == 2.0 and result["by_start"]["gap_start"] == [2.0] * 3
     for key in ("cleared_rate", "crossed_rate", "fell_rate", "triggered_rate"):
         assert 0.0 <= result[key] <= 1.0
     assert len(result["by_start"]["cleared"]) == 3
@@ -292,6 +310,15 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     )
     result = json.loads(report.read_text())
     assert result["course"] == "hurdle" and result["gap_size"] == 0.45 and result["starts"] == 2
+    # over random gap starts, as stages 2 and 3 draw them
+    leap_search.main(
+        [*common, "--evaluate", str(out / "best.json"), "--gap-start-range", "2.0", "3.0"]
+        + ["--evaluation-starts", "2", "--evaluation-seconds", "0.3", "--json", str(report)]
+    )
+    result = json.loads(report.read_text())
+    assert result["gap_start"] is None and result["gap_start_range"] == [2.0, 3.0]
+    assert all(2.0 <= g <= 3.0 for g in result["by_start"]["gap_start"])
+    assert "at U(2, 3) m" in capsys.readouterr().out
 
 
 def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():

@@ -100,6 +100,10 @@ class Args:
     """Gap starts of the search's layouts [m]."""
     gap_sizes: tuple[float, ...] = (0.9,)
     """Gap sizes of the search's layouts [m]."""
+    gap_start_range: tuple[float, float] | None = None
+    """Draw the gap starts uniformly from ``[low, high]`` [m] instead of ``--gap-starts`` (the
+    search: each generation's starts, shared by its programs) and of ``--gap-start``
+    (``--evaluate``: one per evaluation start), as stages 2 and 3 draw them."""
     population: int = 64
     """Programs per generation."""
     starts: int = 6
@@ -162,7 +166,9 @@ class Args:
             )
         if not self.gap_starts or not self.gap_sizes:
             raise ValueError("--gap-starts and --gap-sizes need at least one value each")
-        for g_x in (*self.gap_starts, self.gap_start):
+        if self.gap_start_range is not None and not self.gap_start_range[0] <= self.gap_start_range[1]:
+            raise ValueError(f"--gap-start-range must be low <= high, got {self.gap_start_range}")
+        for g_x in (*self.gap_starts, self.gap_start, *(self.gap_start_range or ())):
             for g_s in (*self.gap_sizes, self.gap_size):
                 _check_layout(g_x, g_s, self.family)
                 if self.course == "hurdle" and g_s <= HURDLE_THICKNESS:
@@ -195,6 +201,21 @@ def layouts(gap_starts, gap_sizes, count: int) -> np.ndarray:
     """``count`` gap layouts ``(count, 2)``: ``(start, size)`` over ``gap_starts x gap_sizes``, cycled."""
     grid = [(g_x, g_s) for g_s in gap_sizes for g_x in gap_starts]
     return np.asarray([grid[i % len(grid)] for i in range(count)], dtype=np.float64)
+
+
+def _layouts(args: Args, count: int, rng: np.random.Generator, *, evaluation: bool = False) -> np.ndarray:
+    """The layouts of a search generation, or with ``evaluation`` of ``--evaluate``, ``(count, 2)``.
+
+    With ``--gap-start-range`` the starts are drawn from ``rng``, uniformly; otherwise they are
+    ``--gap-starts`` cycled (``--gap-start`` in an evaluation).
+    """
+    if args.gap_start_range is None:
+        if evaluation:
+            return np.tile([[args.gap_start, args.gap_size]], (count, 1))
+        return layouts(args.gap_starts, args.gap_sizes, count)
+    lo, hi = args.gap_start_range
+    sizes = np.full(count, args.gap_size) if evaluation else layouts([0.0], args.gap_sizes, count)[:, 1]
+    return np.stack((rng.uniform(lo, hi, count), sizes), axis=1)
 
 
 class LeapRunner:
@@ -570,13 +591,16 @@ def search(args: Args) -> dict:
     rng = np.random.default_rng(args.seed)
     std = np.full(family.dim, args.init_std)
     elite_count = max(1, round(args.elite_fraction * args.population))
-    layout = layouts(args.gap_starts, args.gap_sizes, args.starts)
+    layout_rng = np.random.default_rng([args.seed, 1])  # apart from the starts' draws
+    layout = _layouts(args, args.starts, layout_rng)
     seen: list[tuple[float, np.ndarray]] = []
     rows = []
     bar = tqdm(range(args.generations), desc="leap search", unit="gen", file=sys.stderr, dynamic_ncols=True)
     for generation in bar:
         programs = np.clip(mean + std * rng.standard_normal((args.population, family.dim)), -1.0, 1.0)
         programs[0] = max(seen, key=lambda s: s[0])[1] if seen else np.clip(mean, -1.0, 1.0)
+        if args.gap_start_range is not None and generation > 0:
+            layout = _layouts(args, args.starts, layout_rng)
         result = runner.run(programs, layout, rng, seed=args.seed + generation)
         fitness = result["score"].mean(1)
         order = np.argsort(-fitness)
@@ -597,7 +621,7 @@ def search(args: Args) -> dict:
         )
     bar.close()
     candidates = distinct_best(seen, args.final_candidates)
-    final_layout = layouts(args.gap_starts, args.gap_sizes, args.population * args.starts // len(candidates))
+    final_layout = _layouts(args, args.population * args.starts // len(candidates), layout_rng)
     final = runner.run(candidates, final_layout, rng, seed=args.seed + args.generations)
     summaries = [_summary(final, i) for i in range(len(candidates))]
     best = int(np.argmax([s["score"] for s in summaries]))
@@ -645,7 +669,7 @@ def evaluate(args: Args) -> dict:
     start = time.perf_counter()
     runner = LeapRunner(args.evaluation_starts, args, gait, family)
     rng = np.random.default_rng(args.seed)
-    layout = np.tile([[args.gap_start, args.gap_size]], (args.evaluation_starts, 1))
+    layout = _layouts(args, args.evaluation_starts, np.random.default_rng([args.seed, 1]), evaluation=True)
     r = runner.run(theta[None], layout, rng, seed=args.seed, episode=True)
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
@@ -655,11 +679,12 @@ def evaluate(args: Args) -> dict:
         "program": str(args.evaluate),
         "sync_trigger_phase": program.get("trigger_phase"),
         "course": args.course,
-        "gap_start": args.gap_start,
+        "gap_start": args.gap_start if args.gap_start_range is None else None,
+        "gap_start_range": args.gap_start_range,
         "gap_size": args.gap_size,
         "starts": args.evaluation_starts,
         **_summary(r, 0),
-        "by_start": {key: r[key][0].tolist() for key in by_start},
+        "by_start": {"gap_start": layout[:, 0].tolist(), **{key: r[key][0].tolist() for key in by_start}},
         "motors": r["motors"],
         "actuator": {
             "peak_torque": actuator.peak_torque,
@@ -689,9 +714,11 @@ def main(argv: list[str] | None = None) -> None:
             result = search(args)
         else:
             result = evaluate(args)
+            lo_hi = args.gap_start_range
+            where = f"{args.gap_start:g}" if lo_hi is None else f"U({lo_hi[0]:g}, {lo_hi[1]:g})"
             print(
                 f"{args.evaluate}: {args.course} course, gap {result['gap_size']:g} m at "
-                f"{result['gap_start']:g} m: cleared "
+                f"{where} m: cleared "
                 f"{result['cleared_rate']:.0%}, crossed {result['crossed_rate']:.0%} of {result['starts']} "
                 f"starts; edge speed {result['edge_speed']:.2f} m/s, longest flight "
                 f"{result['longest_flight']:.2f} s",
