@@ -222,6 +222,7 @@ def test_a_gap_start_range_draws_each_generations_starts_uniformly():
     [
         (["--population", "0"], "--population must be positive"),
         (["--gap-start-range", "3.0", "2.0"], "--gap-start-range must be low <= high"),
+        (["--action-noise", "-0.1"], "--action-noise must be a finite std"),
         (["--gap-start-range", "2.0", "5.0"], "leaves no room"),
         (["--gap-sizes", "3.8"], "leaves no room"),
         (["--gap-starts", "1.2"], "trigger distance"),
@@ -319,6 +320,7 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     assert result["gap_start"] is None and result["gap_start_range"] == [2.0, 3.0]
     assert all(2.0 <= g <= 3.0 for g in result["by_start"]["gap_start"])
     assert "at U(2, 3) m" in capsys.readouterr().out
+    assert result["action_noise"] == 0.0
 
 
 def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
@@ -411,3 +413,22 @@ def test_prior_config_takes_the_files_gait_ranges_and_program(tmp_path):
         PMTGConfig(leap=config.leap)
     with pytest.raises(ValueError, match="in \\[-1, 1\\]"):
         leap_search.LeapPrior(family=family, theta=(2.0,) * family.dim)
+
+
+def test_action_noise_moves_the_runs_and_repeats_with_the_seed():
+    from agile_newton.pmtg import PMTGConfig
+
+    args = leap_search.Args(seconds=0.3, gap_starts=(2.0,))
+    family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
+    runner = leap_search.LeapRunner(2, args, PMTGConfig(gait=tuple(BASE * 0.1)), family)
+
+    def run(noise: float, seed: int) -> np.ndarray:
+        runner.args = dataclasses.replace(args, action_noise=noise)
+        layout = leap_search.layouts((2.0,), (0.9,), 2)
+        return runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=seed)["max_x"]
+
+    plain = run(0.0, 0)
+    assert np.allclose(plain, run(0.0, 1))  # without noise, the reset's seed changes nothing here
+    noisy = run(0.5, 0)
+    assert not np.allclose(noisy, plain)
+    assert np.array_equal(noisy, run(0.5, 0)) and not np.allclose(noisy, run(0.5, 1))

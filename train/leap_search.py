@@ -138,6 +138,10 @@ class Args:
     """Gap size of ``--evaluate`` [m] (the task's gap)."""
     perturbation: StartPerturbation = StartPerturbation()
     """Perturbation of the starts."""
+    action_noise: float = 0.0
+    """Std of Gaussian noise on the action in every step (action units; the program runs at a zero
+    action), drawn from the run's seed: like a policy's exploration noise over the program
+    (``train.eval --action-noise``), so that a search scores how a program holds up under it."""
     device: str = "cpu"
     """Device: cpu or cuda:N."""
     seed: int = 0
@@ -178,6 +182,8 @@ class Args:
                     )
         if self.sync_phase is not None and not 0.0 <= self.sync_phase <= 2.0 * math.pi:
             raise ValueError(f"--sync-phase must be in [0, 2 pi] rad, got {self.sync_phase}")
+        if not (math.isfinite(self.action_noise) and self.action_noise >= 0.0):
+            raise ValueError(f"--action-noise must be a finite std >= 0, got {self.action_noise}")
         lo, hi = self.perturbation.friction
         if not 0.0 < lo <= hi:
             raise ValueError(f"--perturbation.friction must be 0 < low <= high, got {lo} {hi}")
@@ -321,10 +327,14 @@ class LeapRunner:
         settle_steps = round(args.settle_seconds / env.dt)
         seconds = args.evaluation_seconds if episode else args.seconds
         horizon = max(1, round(seconds / env.dt))
+        noise = torch.Generator(device=dev).manual_seed(seed) if args.action_noise > 0.0 else None
         for _ in range(horizon):
             program_time = control.program_time()
             env.pmtg.set_gait(control.gait())
-            _, _, terminated, truncated, info = env.step(self._zero)
+            action = self._zero
+            if noise is not None:
+                action = args.action_noise * torch.randn(action.shape, generator=noise, device=dev)
+            _, _, terminated, truncated, info = env.step(action)
             x = info["trunk_x"]
             control.observe(x, gap_start, phase=env.pmtg.phase, velocity=info["forward_velocity"])
             if motors is not None:
@@ -694,6 +704,7 @@ def evaluate(args: Args) -> dict:
         "trigger_distance": program["trigger_distance"],
         "program_duration": program["duration"],
         "perturbation": dataclasses.asdict(args.perturbation),
+        "action_noise": args.action_noise,
         "env_steps": runner.env_steps,
         "wall_s": time.perf_counter() - start,
     }
