@@ -432,3 +432,19 @@ def test_action_noise_moves_the_runs_and_repeats_with_the_seed():
     noisy = run(0.5, 0)
     assert not np.allclose(noisy, plain)
     assert np.array_equal(noisy, run(0.5, 0)) and not np.allclose(noisy, run(0.5, 1))
+
+
+def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
+    from agile_newton.pmtg import PMTGConfig
+
+    args = leap_search.Args(seconds=0.05, lidar_edge=True, gap_starts=(2.0,))
+    family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
+    runner = leap_search.LeapRunner(2, args, PMTGConfig(gait=tuple(BASE * 0.1)), family)
+    layout = np.array([[2.0, 0.9], [2.3, 0.9]])
+    runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
+    # from the start at x = 0 the forward rays already cross the surface over both holes, a ray
+    # spacing or so beyond the edge (they come within 2 cm as the robot runs nearer)
+    seen = runner.edge.edge - torch.tensor([2.0, 2.3])
+    assert (seen >= 0.0).all() and (seen < 0.3).all(), seen
+    course_edge = dataclasses.replace(args, lidar_edge=False)
+    assert leap_search.LeapRunner(2, course_edge, PMTGConfig(), family).edge is None

@@ -51,6 +51,7 @@ import warp as wp
 from tqdm import tqdm
 
 from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
+from agile_newton.edge_sensing import LidarEdge
 from agile_newton.leap_program import LeapController, LeapFamily, LeapPrior, describe, with_phase_sync
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
@@ -138,6 +139,10 @@ class Args:
     """Gap size of ``--evaluate`` [m] (the task's gap)."""
     perturbation: StartPerturbation = StartPerturbation()
     """Perturbation of the starts."""
+    lidar_edge: bool = False
+    """The programs find the near edge with the LiDAR (:class:`agile_newton.edge_sensing.LidarEdge`,
+    from about 2.3 m before it), as they do in stage 3 and its evaluation where the mentor is
+    dropped, instead of reading it from the course."""
     action_noise: float = 0.0
     """Std of Gaussian noise on the action in every step (action units; the program runs at a zero
     action), drawn from the run's seed: like a policy's exploration noise over the program
@@ -259,6 +264,10 @@ class LeapRunner:
         self._demand = wp.to_torch(sim.drive.tau_demand)
         self._speed = wp.to_torch(sim.drive.speed)
         self._zero = torch.zeros(num_envs, self.env.action_dim, device=self.env.device)
+        self.edge = LidarEdge(self.env.lidar, num_envs, device=self.env.device) if args.lidar_edge else None
+        """The near edge seen with the LiDAR (``--lidar-edge``), or ``None``: the course's."""
+        self._pose = wp.to_torch(sim.joint_q)[:, :7]
+        self._depth = wp.to_torch(self.env.lidar.depth)
 
     def _lay_out(self, gap_start: torch.Tensor, gap_size: torch.Tensor) -> None:
         course = self.env.course
@@ -314,6 +323,8 @@ class LeapRunner:
         self.starts.draw(rng)
         env.reset(seed=seed)
         self._lay_out(gap_start, gap_size)
+        if self.edge is not None:
+            self.edge.reset()  # the reset's scans saw the layout before this one
         before = env.total_env_steps
         n = env.num_envs
         alive = torch.ones(n, dtype=torch.bool, device=dev)
@@ -336,7 +347,11 @@ class LeapRunner:
                 action = args.action_noise * torch.randn(action.shape, generator=noise, device=dev)
             _, _, terminated, truncated, info = env.step(action)
             x = info["trunk_x"]
-            control.observe(x, gap_start, phase=env.pmtg.phase, velocity=info["forward_velocity"])
+            edge = gap_start
+            if self.edge is not None:
+                self.edge.update(self._pose, self._depth)
+                edge = self.edge.edge
+            control.observe(x, edge, phase=env.pmtg.phase, velocity=info["forward_velocity"])
             if motors is not None:
                 window = (program_time >= 0.0) & (program_time <= control.duration)
                 motors.add(alive, window, self._torque, self._demand, self._speed)
@@ -705,6 +720,7 @@ def evaluate(args: Args) -> dict:
         "program_duration": program["duration"],
         "perturbation": dataclasses.asdict(args.perturbation),
         "action_noise": args.action_noise,
+        "lidar_edge": args.lidar_edge,
         "env_steps": runner.env_steps,
         "wall_s": time.perf_counter() - start,
     }
