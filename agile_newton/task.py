@@ -226,9 +226,16 @@ class TaskConfig:
     def __post_init__(self):
         check_task(self)
         if self.gap_curriculum == "levels" and self.gap_levels.high is None:
-            top = self.final_gap_size if self.gap_levels.quantity == "size" else self.gap_start.high.end
-            levels = dataclasses.replace(self.gap_levels, high=top)
+            levels = dataclasses.replace(self.gap_levels, high=self.curriculum_end)
             object.__setattr__(self, "gap_levels", levels)
+
+    @property
+    def curriculum_end(self) -> float:
+        """The end of the linear curriculum of the levels' quantity [m] (the default top level).
+
+        The final gap size, or with gap-start levels the largest final gap start.
+        """
+        return self.final_gap_size if self.gap_levels.quantity == "size" else self.gap_start.high.end
 
     @property
     def final_gap_size(self) -> float:
@@ -319,9 +326,7 @@ def check_task(task: TaskConfig) -> None:
     if task.gap_curriculum == "levels":
         levels = task.gap_levels
         by_size = levels.quantity == "size"
-        top = levels.high
-        if top is None:
-            top = task.final_gap_size if by_size else task.gap_start.high.end
+        top = task.curriculum_end if levels.high is None else levels.high
         if levels.low > top:
             raise ValueError(f"gap levels start at {levels.low:g} m, above their top {top:g} m")
         if not all(np.isfinite([levels.low, top])):

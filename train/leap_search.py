@@ -225,7 +225,7 @@ def _layouts(args: Args, count: int, rng: np.random.Generator, *, evaluation: bo
             return np.tile([[args.gap_start, args.gap_size]], (count, 1))
         return layouts(args.gap_starts, args.gap_sizes, count)
     lo, hi = args.gap_start_range
-    sizes = np.full(count, args.gap_size) if evaluation else layouts([0.0], args.gap_sizes, count)[:, 1]
+    sizes = np.resize(np.asarray([args.gap_size] if evaluation else args.gap_sizes, dtype=np.float64), count)
     return np.stack((rng.uniform(lo, hi, count), sizes), axis=1)
 
 
