@@ -463,9 +463,13 @@ class MentorEnv:
         """
         action, nonfinite_action = self._clean_action(actions)
         dropped = self._draw_dropout()
+        executed = action
         if self.leap is not None:
             self.pmtg.set_gait(self.leap.gait())
-        self.pmtg.step(action, self.dt, self._target_q)
+            feedback = self.leap.feedback(self.obs[:, slice(*OBS_LAYOUT["imu"])])
+            if feedback is not None:
+                executed = (action + feedback).clamp(-1.0, 1.0)  # an action's range, as a search runs it
+        self.pmtg.step(executed, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()
         self.total_env_steps += self.num_envs

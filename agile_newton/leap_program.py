@@ -31,10 +31,20 @@ the phase, advancing at ``f + df``, reaches ``phi*`` (modulo a cycle) after ``ta
 every step, this is a feedback law on the stride: the trunk reaches the trigger point near the
 trigger phase.
 
+**Attitude feedback** (:attr:`LeapFamily.attitude_feedback`, off by default). The spline is open
+loop: it lands the trunk however the run-up brought it to the edge, and what it cannot correct
+rolls it over. With the feedback on, the program has :data:`FEEDBACK_LAYOUT`'s eight more numbers,
+the gains of a linear law on the trunk's attitude in the policy's IMU observation, whose offsets
+add to the action's joint residuals in every step of the episode (:meth:`LeapController.feedback`):
+the abduction of every leg and the knees, right against left, on the roll and the roll rate; the
+hips of the front pair and of the rear pair on the pitch and the pitch rate. Zero gains change
+nothing.
+
 A program is a vector ``theta`` in [-1, 1]^D (:attr:`LeapFamily.dim`), decoded by
 :meth:`LeapFamily.decode`: the trigger distance and the knot spacing (affine maps of their
 ranges), the approach offsets (``approach_scale * theta``), the knots (``knot_scale *
-theta``) and, with the sync, the trigger phase (``pi (theta + 1)``, the last number).
+theta``), with the sync the trigger phase (``pi (theta + 1)``) and with the feedback its gains
+(:attr:`LeapFamily.feedback_scale` ``* theta``).
 ``theta = 0`` triggers at the middle of the trigger range and changes nothing: the base gait.
 """
 
@@ -70,6 +80,21 @@ HEADER_LAYOUT: tuple[str, ...] = (
 """Names of a program's first numbers, before its knots."""
 SYNC_LAYOUT: tuple[str, ...] = ("trigger_phase",)
 """Names of the numbers after the knots of a program with :attr:`LeapFamily.phase_sync`."""
+FEEDBACK_LAYOUT: tuple[str, ...] = (
+    "roll_abduction_p",
+    "roll_abduction_d",
+    "roll_knee_p",
+    "roll_knee_d",
+    "pitch_front_hip_p",
+    "pitch_front_hip_d",
+    "pitch_rear_hip_p",
+    "pitch_rear_hip_d",
+)
+"""Names of the last numbers of a program with :attr:`LeapFamily.attitude_feedback`: the gains of
+its residual offsets on the trunk's roll and pitch (``_p``, per rad) and on their rates (``_d``, per
+rad/s); see :meth:`LeapController.feedback`."""
+RIGHT_SIDE = (1.0, -1.0, 1.0, -1.0)
+"""Sign of each leg (FR, FL, RR, RL) in the feedback's knee offsets on the roll: right legs +1."""
 SPEED_SMOOTHING = 0.2
 """Weight of each step's forward velocity in the phase sync's smoothed speed (a time constant of
 about five policy steps)."""
@@ -110,6 +135,11 @@ class LeapFamily:
     at the program's trigger phase (see the module docstring); adds the number ``trigger_phase``."""
     sync_max_offset: float = dataclasses.field(default=1.5, metadata={"added": True})
     """Largest frequency offset of the phase sync [Hz]."""
+    attitude_feedback: bool = dataclasses.field(default=False, metadata={"added": True})
+    """Add a linear feedback on the trunk's roll and pitch to the joint residuals (see the module
+    docstring); adds the numbers of :data:`FEEDBACK_LAYOUT`, after the knots and the sync's."""
+    feedback_scale: tuple[float, float] = dataclasses.field(default=(2.0, 0.2), metadata={"added": True})
+    """Largest feedback gain on an angle [action units / rad] and on a rate [action units / (rad/s)]."""
 
     def __post_init__(self):
         if self.knot_count < 1:
@@ -124,15 +154,27 @@ class LeapFamily:
             raise ValueError("approach_scale and knot_scale must be non-negative")
         if not self.sync_max_offset >= 0.0:
             raise ValueError(f"sync_max_offset must be non-negative, got {self.sync_max_offset}")
+        if len(self.feedback_scale) != 2 or not all(v >= 0.0 for v in self.feedback_scale):
+            raise ValueError(f"feedback_scale must be two non-negative gains, got {self.feedback_scale}")
 
     @property
     def dim(self) -> int:
         """Numbers of a program.
 
         :data:`HEADER_LAYOUT`, ``knot_count`` knots of :data:`KNOT_DIM`, then :data:`SYNC_LAYOUT`
-        with :attr:`phase_sync`.
+        with :attr:`phase_sync` and :data:`FEEDBACK_LAYOUT` with :attr:`attitude_feedback`.
         """
-        return len(HEADER_LAYOUT) + self.knot_count * KNOT_DIM + (len(SYNC_LAYOUT) if self.phase_sync else 0)
+        return self.feedback_index + (len(FEEDBACK_LAYOUT) if self.attitude_feedback else 0)
+
+    @property
+    def sync_index(self) -> int:
+        """Index of the trigger phase in a program (with :attr:`phase_sync`): the first after the knots."""
+        return len(HEADER_LAYOUT) + self.knot_count * KNOT_DIM
+
+    @property
+    def feedback_index(self) -> int:
+        """Index of the first feedback gain in a program (with :attr:`attitude_feedback`)."""
+        return self.sync_index + (len(SYNC_LAYOUT) if self.phase_sync else 0)
 
     def decode(self, theta) -> dict[str, np.ndarray]:
         """Physical values of programs ``theta`` ``(..., dim)`` (clipped to [-1, 1]).
@@ -140,13 +182,14 @@ class LeapFamily:
         Returns:
             ``trigger_distance`` [m] and ``knot_spacing`` [s], ``(...)``; ``approach`` ``(..., 3)``
             and ``knots`` ``(..., K, KNOT_DIM)`` [action units]; with :attr:`phase_sync` also
-            ``trigger_phase`` [rad], ``(...)``.
+            ``trigger_phase`` [rad], ``(...)``; with :attr:`attitude_feedback` also
+            ``feedback``, the gains ``(..., 8)`` in the order of :data:`FEEDBACK_LAYOUT`
+            [action units per rad or per rad/s].
         """
         theta = np.clip(np.asarray(theta, dtype=np.float64), -1.0, 1.0)
         if theta.shape[-1] != self.dim:
             raise ValueError(f"a leap program takes {self.dim} numbers, got {theta.shape[-1]}")
-        head = len(HEADER_LAYOUT)
-        tail = head + self.knot_count * KNOT_DIM
+        head, tail = len(HEADER_LAYOUT), self.sync_index
         decoded = {
             "trigger_distance": _affine(theta[..., 0], self.trigger_distance),
             "knot_spacing": _affine(theta[..., 1], self.knot_spacing),
@@ -156,12 +199,16 @@ class LeapFamily:
         }
         if self.phase_sync:
             decoded["trigger_phase"] = math.pi * (theta[..., tail] + 1.0)
+        if self.attitude_feedback:
+            scale = np.tile(self.feedback_scale, len(FEEDBACK_LAYOUT) // 2)
+            decoded["feedback"] = scale * theta[..., self.feedback_index :]
         return decoded
 
     def layout(self) -> list[str]:
         """Names of a program's numbers, in order."""
         knots = [f"knot{k}_{name}" for k in range(self.knot_count) for name in KNOT_LAYOUT]
-        return [*HEADER_LAYOUT, *knots, *(SYNC_LAYOUT if self.phase_sync else ())]
+        sync = SYNC_LAYOUT if self.phase_sync else ()
+        return [*HEADER_LAYOUT, *knots, *sync, *(FEEDBACK_LAYOUT if self.attitude_feedback else ())]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -203,9 +250,27 @@ def with_phase_sync(family: LeapFamily, theta, trigger_phase: float) -> tuple[Le
     number = trigger_phase / math.pi - 1.0
     if family.phase_sync:
         theta = theta.copy()
-        theta[-1] = number
+        theta[family.sync_index] = number
         return family, theta
-    return dataclasses.replace(family, phase_sync=True), np.append(theta, number)
+    return dataclasses.replace(family, phase_sync=True), np.insert(theta, family.sync_index, number)
+
+
+def with_attitude_feedback(family: LeapFamily, theta) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` with the attitude feedback on, and program ``theta`` with zero gains if it had none.
+
+    A program of a family with the feedback is returned as it is; zero gains run it unchanged.
+
+    Args:
+        family: The program's family.
+        theta: The program, ``(family.dim,)``.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.shape != (family.dim,):
+        raise ValueError(f"a program of this family takes {family.dim} numbers, got {theta.shape}")
+    if family.attitude_feedback:
+        return family, theta.copy()
+    gains = np.zeros(len(FEEDBACK_LAYOUT))
+    return dataclasses.replace(family, attitude_feedback=True), np.append(theta, gains)
 
 
 class LeapController:
@@ -263,6 +328,14 @@ class LeapController:
             else None
         )
         """Trigger phase of each env's program [rad], ``(E,)``; ``None`` without the phase sync."""
+        self.feedback_gains = (
+            torch.as_tensor(decoded["feedback"], dtype=torch.float32, device=device)
+            if family.attitude_feedback
+            else None
+        )
+        """Attitude feedback gains of each env's program, ``(E, 8)`` (:data:`FEEDBACK_LAYOUT`);
+        ``None`` without the feedback."""
+        self._side = torch.tensor(RIGHT_SIDE, device=device)
         self.frequency_range = frequency_range
         self.step_count = 0
         self._phase = torch.zeros(num_envs, device=device)
@@ -382,6 +455,34 @@ class LeapController:
         chosen = torch.where(torch.isfinite(self._to_trigger), chosen, torch.zeros_like(chosen))
         return 2.0 * chosen / (hi - lo)
 
+    def feedback(self, imu: torch.Tensor) -> torch.Tensor | None:
+        """The attitude feedback's offsets of the next step's action, ``(E, ACTION_DIM)`` [action units].
+
+        Zero on the TG actions; on the joint residuals (legs FR, FL, RR, RL; abduction, hip, knee),
+        with gains ``g`` in the order of :data:`FEEDBACK_LAYOUT`, roll ``r``, pitch ``p`` and their
+        rates: every abduction ``g0 r + g1 dr``; every knee ``s (g2 r + g3 dr)``, ``s`` the leg's
+        side (:data:`RIGHT_SIDE`); the front hips ``g4 p + g5 dp`` and the rear hips ``g6 p + g7 dp``.
+        The offsets add to the policy's action, and the sum is clipped to [-1, 1] as an action is.
+
+        Args:
+            imu: The IMU part of the observation the step acts on, ``(E, 5)``: roll, pitch [rad],
+                roll rate, pitch rate, yaw rate [rad/s] (:data:`agile_newton.env.OBS_LAYOUT`).
+
+        Returns:
+            The offsets, or ``None`` for a family without the feedback.
+        """
+        if self.feedback_gains is None:
+            return None
+        g = self.feedback_gains
+        roll, pitch, roll_rate, pitch_rate = imu[:, 0], imu[:, 1], imu[:, 2], imu[:, 3]
+        offset = torch.zeros(len(g), 4, 3, device=self.device)
+        offset[:, :, 0] = (g[:, 0] * roll + g[:, 1] * roll_rate)[:, None]
+        offset[:, :, 2] = (g[:, 2] * roll + g[:, 3] * roll_rate)[:, None] * self._side
+        offset[:, :2, 1] = (g[:, 4] * pitch + g[:, 5] * pitch_rate)[:, None]
+        offset[:, 2:, 1] = (g[:, 6] * pitch + g[:, 7] * pitch_rate)[:, None]
+        tg = torch.zeros(len(g), TG_ACTION_DIM, device=self.device)
+        return torch.cat((tg, offset.view(len(g), -1)), dim=1)
+
     def gait(self) -> torch.Tensor:
         """The next step's gait program per env, base plus delta, ``(E, GAIT_DIM)``."""
         d = self.delta()
@@ -396,9 +497,11 @@ class LeapController:
 def describe(family: LeapFamily, theta) -> dict:
     """A program's decoded values as plain data (lists), for a JSON file."""
     decoded = family.decode(theta)
-    sync = {"trigger_phase": float(decoded["trigger_phase"])} if family.phase_sync else {}
+    extra = {"trigger_phase": float(decoded["trigger_phase"])} if family.phase_sync else {}
+    if family.attitude_feedback:
+        extra["feedback"] = dict(zip(FEEDBACK_LAYOUT, (float(v) for v in decoded["feedback"]), strict=True))
     return {
-        **sync,
+        **extra,
         "trigger_distance": float(decoded["trigger_distance"]),
         "knot_spacing": float(decoded["knot_spacing"]),
         "duration": float((family.knot_count + 1) * decoded["knot_spacing"]),

@@ -9,11 +9,13 @@ import torch
 import warp as wp
 
 from agile_newton.leap_program import (
+    FEEDBACK_LAYOUT,
     HEADER_LAYOUT,
     KNOT_DIM,
     KNOT_LAYOUT,
     LeapController,
     LeapFamily,
+    with_attitude_feedback,
     with_phase_sync,
 )
 from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
@@ -171,6 +173,43 @@ def test_phase_sync_brings_every_start_to_the_trigger_point_at_the_trigger_phase
         )
     with pytest.raises(ValueError, match="trigger phase"):
         with_phase_sync(family, theta, 7.0)
+
+
+def test_attitude_feedback_offsets_the_named_residuals_by_its_gains():
+    family = LeapFamily(knot_count=1, phase_sync=True, feedback_scale=(2.0, 0.5))
+    theta = np.linspace(-0.9, 0.9, family.dim)
+    fed_family, fed = with_attitude_feedback(family, theta)
+    assert fed_family.dim == family.dim + len(FEEDBACK_LAYOUT)
+    assert fed_family.layout()[-len(FEEDBACK_LAYOUT) :] == list(FEEDBACK_LAYOUT)
+    assert fed[: family.dim].tolist() == theta.tolist() and not fed[family.dim :].any()
+    assert with_attitude_feedback(fed_family, fed)[1].tolist() == fed.tolist()  # already on: unchanged
+    # the sync's number keeps its place before the gains
+    resynced_family, resynced = with_phase_sync(fed_family, fed, 2.0)
+    assert resynced_family.decode(resynced)["trigger_phase"] == pytest.approx(2.0)
+    assert resynced[fed_family.feedback_index :].tolist() == fed[fed_family.feedback_index :].tolist()
+    unsynced = dataclasses.replace(fed_family, phase_sync=False)
+    synced_family, synced = with_phase_sync(unsynced, np.delete(fed, family.sync_index), 2.0)
+    assert synced_family == fed_family and synced[synced_family.feedback_index :].tolist() == [0.0] * 8
+
+    gains = np.array([0.5, -1.0, 0.25, 1.0, -0.5, 0.2, 1.0, -0.4])
+    fed[fed_family.feedback_index :] = gains
+    decoded = fed_family.decode(fed)["feedback"]
+    assert decoded == pytest.approx(gains * np.tile([2.0, 0.5], 4))
+    cpu = torch.device("cpu")
+    control = LeapController(fed_family, BASE, np.stack([fed, fed]), dt=DT, device=cpu)
+    imu = torch.tensor([[0.1, -0.2, 1.0, 2.0, 9.0], [0.0, 0.0, 0.0, 0.0, 5.0]])
+    offset = control.feedback(imu)
+    assert offset.shape == (2, 15) and not offset[:, :3].any() and not offset[1].any()
+    legs = offset[0, 3:].view(4, 3)  # FR, FL, RR, RL x (abduction, hip, knee)
+    g = decoded
+    assert legs[:, 0] == pytest.approx([g[0] * 0.1 + g[1] * 1.0] * 4)
+    knee = g[2] * 0.1 + g[3] * 1.0
+    assert legs[:, 2] == pytest.approx([knee, -knee, knee, -knee])
+    front, rear = g[4] * -0.2 + g[5] * 2.0, g[6] * -0.2 + g[7] * 2.0
+    assert legs[:, 1] == pytest.approx([front, front, rear, rear])
+    assert LeapController(family, BASE, theta[None], dt=DT, device=cpu).feedback(imu[:1]) is None
+    with pytest.raises(ValueError, match="feedback_scale"):
+        LeapFamily(feedback_scale=(1.0, -1.0))
 
 
 def test_controller_reset_of_some_envs_starts_only_their_episodes_again():
@@ -343,15 +382,20 @@ def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
 @pytest.mark.slow
 def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
     """``PMTGConfig.leap`` in the env gives, at zero action, the steps of the controller driven by hand."""
-    from agile_newton.env import MentorEnv
+    from agile_newton.env import OBS_LAYOUT, MentorEnv
     from agile_newton.task import make_task
 
     family = LeapFamily(
-        knot_count=2, trigger_distance=(1.98, 1.98), knot_spacing=(0.05, 0.05), phase_sync=True
+        knot_count=2,
+        trigger_distance=(1.98, 1.98),
+        knot_spacing=(0.05, 0.05),
+        phase_sync=True,
+        attitude_feedback=True,
     )
     theta = np.zeros(family.dim)
     theta[len(HEADER_LAYOUT) + KNOT_LAYOUT.index("height")] = 0.8  # knot 0 raises the walking height
-    theta[-1] = 0.3  # trigger phase
+    theta[family.sync_index] = 0.3  # trigger phase
+    theta[family.feedback_index :] = np.linspace(-0.3, 0.3, len(FEEDBACK_LAYOUT))
     gait = PMTGConfig(leg_offsets=(0.0, 0.0, 0.5, 0.5), gait=tuple(0.2 * np.sin(np.arange(GAIT_DIM))))
     prior = leap_search.LeapPrior(family=family, theta=tuple(theta))
     task = make_task("1")
@@ -369,19 +413,24 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
     by_prior.reset(seed=3)
     by_hand.reset(seed=3)
     zero = torch.zeros(2, by_prior.action_dim)
-    moved = False
+    imu = slice(*OBS_LAYOUT["imu"])
+    moved = fed = False
     for _ in range(60):
         by_hand.pmtg.set_gait(control.gait())
-        _, _, _, _, hand = by_hand.step(zero)
+        feedback = control.feedback(by_hand.obs[:, imu])
+        fed |= bool(feedback.abs().max() > 1e-3)
+        _, _, hand_terminated, hand_truncated, hand = by_hand.step(zero + feedback)
         control.observe(
             hand["trunk_x"], gap_start, phase=by_hand.pmtg.phase, velocity=hand["forward_velocity"]
         )
+        control.reset(hand_terminated | hand_truncated)  # the env's reset episodes
         _, _, _, _, info = by_prior.step(zero)
         assert torch.equal(info["trunk_x"], hand["trunk_x"])
         moved |= not torch.allclose(
             by_prior.pmtg.gait, torch.tensor(gait.gait, dtype=torch.float32).expand(2, -1)
         )
-    assert moved  # the sync and the knots changed the gait program
+    assert moved and fed  # the sync and the knots changed the gait program, the feedback the residuals
+    assert torch.equal(by_prior.prev_action, zero)  # the observation holds the policy's own action
     assert (by_prior.leap.trigger_step >= 0).all() and torch.equal(
         by_prior.leap.trigger_step, control.trigger_step
     )
@@ -432,6 +481,26 @@ def test_action_noise_moves_the_runs_and_repeats_with_the_seed():
     noisy = run(0.5, 0)
     assert not np.allclose(noisy, plain)
     assert np.array_equal(noisy, run(0.5, 0)) and not np.allclose(noisy, run(0.5, 1))
+
+
+def test_attitude_feedback_moves_the_runs_and_zero_gains_do_not():
+    from agile_newton.pmtg import PMTGConfig
+
+    args = leap_search.Args(seconds=0.3, gap_starts=(2.0,))
+    family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
+    fed_family, zero_gains = with_attitude_feedback(family, np.zeros(family.dim))
+    layout = leap_search.layouts((2.0,), (0.9,), 2)
+    gait = PMTGConfig(gait=tuple(BASE * 0.1))
+
+    def run(run_family, programs) -> np.ndarray:
+        runner = leap_search.LeapRunner(len(programs) * 2, args, gait, run_family)
+        return runner.run(programs, layout, np.random.default_rng(0), seed=0)["max_x"]
+
+    plain = run(family, np.zeros((2, family.dim)))  # the same world and draws as below
+    strong = zero_gains.copy()
+    strong[fed_family.feedback_index :] = 1.0
+    fed = run(fed_family, np.stack([zero_gains, strong]))
+    assert np.array_equal(fed[0], plain[0]) and not np.allclose(fed[1], plain[0])
 
 
 def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():

@@ -52,7 +52,14 @@ from tqdm import tqdm
 
 from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
 from agile_newton.edge_sensing import LidarEdge
-from agile_newton.leap_program import LeapController, LeapFamily, LeapPrior, describe, with_phase_sync
+from agile_newton.leap_program import (
+    LeapController,
+    LeapFamily,
+    LeapPrior,
+    describe,
+    with_attitude_feedback,
+    with_phase_sync,
+)
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
 from train import checkpoint as ckpt
@@ -91,6 +98,13 @@ class Args:
     """Turn the phase sync (:attr:`agile_newton.leap_program.LeapFamily.phase_sync`) on, at this
     trigger phase [rad, 0-2 pi]: of the first generation's centre (the ``--start`` program, or the
     plain gait), or of the ``--evaluate`` program."""
+    attitude_feedback: bool = False
+    """Turn the attitude feedback (:attr:`agile_newton.leap_program.LeapFamily.attitude_feedback`)
+    on, with zero gains, in the first generation's centre (the ``--start`` program, or the plain
+    gait): the search then also tunes the gains of a linear law on the trunk's roll and pitch."""
+    feedback_init_std: float = 0.3
+    """Initial std of the gains that ``--attitude-feedback`` adds (the other numbers start at
+    ``--init-std``)."""
     height: tuple[float, float] | None = None
     """PMTG walking-height range [rad of knee] instead of the gait file's ((-0.4, 0.2)); the gait's
     height number is moved so that its height stays the same."""
@@ -164,7 +178,8 @@ class Args:
             if not 0.0 < getattr(self, name) <= EPISODE_SECONDS:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be in (0, {EPISODE_SECONDS:g}], got {getattr(self, name)}")
-        for name in ("init_std", "min_std", "settle_seconds", "clear_bonus", "fall_cost"):
+        stds = ("init_std", "feedback_init_std", "min_std")
+        for name in (*stds, "settle_seconds", "clear_bonus", "fall_cost"):
             if not getattr(self, name) >= 0.0:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be non-negative, got {getattr(self, name)}")
@@ -244,7 +259,7 @@ class LeapRunner:
     """
 
     def __init__(self, num_envs: int, args: Args, gait: PMTGConfig, family: LeapFamily):
-        from agile_newton.env import MentorEnv
+        from agile_newton.env import OBS_LAYOUT, MentorEnv
 
         task = dataclasses.replace(make_task("1", args.course), episode_seconds=EPISODE_SECONDS)
         self.env = MentorEnv(
@@ -268,6 +283,7 @@ class LeapRunner:
         """The near edge seen with the LiDAR (``--lidar-edge``), or ``None``: the course's."""
         self._pose = wp.to_torch(sim.joint_q)[:, :7]
         self._depth = wp.to_torch(self.env.lidar.depth)
+        self._imu = slice(*OBS_LAYOUT["imu"])
 
     def _lay_out(self, gap_start: torch.Tensor, gap_size: torch.Tensor) -> None:
         course = self.env.course
@@ -345,6 +361,9 @@ class LeapRunner:
             action = self._zero
             if noise is not None:
                 action = args.action_noise * torch.randn(action.shape, generator=noise, device=dev)
+            feedback = control.feedback(env.obs[:, self._imu])
+            if feedback is not None:
+                action = action + feedback
             _, _, terminated, truncated, info = env.step(action)
             x = info["trunk_x"]
             edge = gap_start
@@ -612,9 +631,12 @@ def search(args: Args) -> dict:
     mean = np.zeros(family.dim) if mean is None else mean
     if args.sync_phase is not None:
         family, mean = with_phase_sync(family, mean, args.sync_phase)
+    std = np.full(family.dim, args.init_std)
+    if args.attitude_feedback and not family.attitude_feedback:
+        family, mean = with_attitude_feedback(family, mean)
+        std = np.append(std, np.full(family.dim - len(std), args.feedback_init_std))
     runner = LeapRunner(args.population * args.starts, args, gait, family)
     rng = np.random.default_rng(args.seed)
-    std = np.full(family.dim, args.init_std)
     elite_count = max(1, round(args.elite_fraction * args.population))
     layout_rng = np.random.default_rng([args.seed, 1])  # apart from the starts' draws
     layout = _layouts(args, args.starts, layout_rng)

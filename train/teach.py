@@ -122,7 +122,7 @@ class TeachArgs:
 @torch.no_grad()
 def record(args: TeachArgs) -> dict:
     """Run the program with action noise; returns the recording (tensors) and its figures."""
-    from agile_newton.env import MentorEnv
+    from agile_newton.env import OBS_LAYOUT, MentorEnv
 
     pmtg, family, theta, _ = load_leap(args.program)
     env = MentorEnv(
@@ -140,6 +140,7 @@ def record(args: TeachArgs) -> dict:
         family, pmtg.gait, programs, dt=env.dt, device=dev, frequency_range=pmtg.frequency
     )
     gap_start = wp.to_torch(env.course.gap_start)
+    imu = slice(*OBS_LAYOUT["imu"])
     generator = torch.Generator(device=dev).manual_seed(args.seed)
     steps = max(1, round(args.seconds / env.dt))
     obs = env.reset(seed=args.seed)
@@ -147,6 +148,9 @@ def record(args: TeachArgs) -> dict:
     clipped = cleared = episodes = 0
     for _ in tqdm(range(steps), desc="recording", unit="step", leave=False):
         action = env.pmtg.action_for_gait(control.gait(), env.dt)
+        feedback = control.feedback(obs[:, imu])
+        if feedback is not None:
+            action = action + feedback
         clipped += int((action.abs() > 1.0).any(dim=1).sum())
         noise = args.noise_std * torch.randn(action.shape, generator=generator, device=dev)
         columns["obs"].append(obs.clone())
