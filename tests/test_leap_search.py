@@ -517,3 +517,20 @@ def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
     assert (seen >= 0.0).all() and (seen < 0.3).all(), seen
     course_edge = dataclasses.replace(args, lidar_edge=False)
     assert leap_search.LeapRunner(2, course_edge, PMTGConfig(), family).edge is None
+
+
+def test_archive_ranks_a_rescored_program_by_its_mean_fitness():
+    from train.gait_search import ProgramArchive
+
+    archive = ProgramArchive()
+    lucky, steady = np.full(3, 0.5), np.full(3, -0.5)
+    archive.add(2.0, lucky)
+    archive.add(1.0, steady)
+    assert archive.best().tolist() == lucky.tolist()
+    archive.add(-1.0, lucky)  # carried over and scored again from new starts: mean 0.5
+    archive.add(1.0, steady)
+    assert archive.best().tolist() == steady.tolist() and len(archive) == 2
+    assert [(m, n) for m, n, _ in archive.ranked()] == [(1.0, 2), (0.5, 2)]
+    assert archive.distinct_best(3).tolist() == [steady.tolist(), lucky.tolist(), steady.tolist()]
+    with pytest.raises(ValueError, match="no program"):
+        ProgramArchive().best()

@@ -10,7 +10,8 @@ one batched world. A start scores its mean speed [m/s]; one that falls scores ``
 fall_cost) / seconds`` instead. A program's fitness is its mean score over the starts, so a
 chaotic gait that runs from one exact start only scores low. The cross-entropy method keeps the
 ``--elite-fraction`` best programs and draws the next generation from their mean and std; the
-best program so far is carried over unchanged.
+best program so far, by its mean fitness over every generation that ran it
+(:class:`ProgramArchive`), is carried over unchanged and scored again from the new starts.
 
 At the end the ``--final-candidates`` best distinct programs of the search are run again from
 many more perturbed starts, and the fastest by that evaluation is written to ``OUT/best.json``
@@ -101,19 +102,43 @@ class PerturbedStarts:
         self._mu.copy_(torch.where(self._world_shapes, friction[self._shape_world], self._mu))
 
 
-def distinct_best(seen: list[tuple[float, np.ndarray]], count: int) -> np.ndarray:
-    """The ``count`` best programs of ``seen`` (fitness, program pairs), each once.
+class ProgramArchive:
+    """The programs a search has scored, each with its mean fitness over every generation that ran it.
 
-    Where there are fewer distinct programs than ``count``, the best fills the rest.
+    A search carries its best program so far into the next generation (:meth:`best`), where it runs
+    again from new starts; :meth:`add` takes that score into the program's mean, so a lucky first
+    score is averaged away instead of being kept.
     """
-    out: list[np.ndarray] = []
-    for _, program in sorted(seen, key=lambda s: -s[0]):
-        if not any(np.array_equal(program, o) for o in out):
-            out.append(program)
-        if len(out) == count:
-            break
-    out += [out[0]] * (count - len(out))
-    return np.stack(out)
+
+    def __init__(self):
+        self._entries: dict[bytes, list] = {}
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def add(self, fitness: float, program: np.ndarray) -> None:
+        """Record one generation's ``fitness`` of ``program`` (a program seen before: one more score)."""
+        program = np.asarray(program, dtype=np.float64)
+        entry = self._entries.setdefault(program.tobytes(), [0.0, 0, program.copy()])
+        entry[0] += float(fitness)
+        entry[1] += 1
+
+    def ranked(self) -> list[tuple[float, int, np.ndarray]]:
+        """``(mean fitness, generations scored, program)`` of every program, best first."""
+        entries = [(total / count, count, program) for total, count, program in self._entries.values()]
+        return sorted(entries, key=lambda e: -e[0])
+
+    def best(self) -> np.ndarray:
+        """The program of the best mean fitness."""
+        if not self._entries:
+            raise ValueError("the archive holds no program")
+        return self.ranked()[0][2].copy()
+
+    def distinct_best(self, count: int) -> np.ndarray:
+        """The ``count`` best programs by mean fitness, ``(count, dim)``; the best fills up a shortfall."""
+        out = [program for _, _, program in self.ranked()[:count]]
+        out += [out[0]] * (count - len(out))
+        return np.stack(out)
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -260,12 +285,12 @@ def search(args: Args) -> dict:
     mean = np.zeros(GAIT_DIM) if start_program is None else np.asarray(start_program.gait, dtype=np.float64)
     std = np.full(GAIT_DIM, args.init_std)
     elite_count = max(1, round(args.elite_fraction * args.population))
-    seen: list[tuple[float, np.ndarray]] = []
+    archive = ProgramArchive()
     rows = []
     for generation in range(args.generations):
         programs = np.clip(mean + std * rng.standard_normal((args.population, GAIT_DIM)), -1.0, 1.0)
-        if seen:
-            programs[0] = max(seen, key=lambda s: s[0])[1]
+        if len(archive):
+            programs[0] = archive.best()
         elif start_program is not None:
             programs[0] = mean
         result = runner.run(programs, rng, seed=args.seed + generation)
@@ -273,7 +298,8 @@ def search(args: Args) -> dict:
         order = np.argsort(-fitness)
         elite = programs[order[:elite_count]]
         mean, std = elite.mean(0), np.maximum(elite.std(0), args.min_std)
-        seen.extend((float(fitness[i]), programs[i].copy()) for i in order[:elite_count])
+        for i in {0, *order[:elite_count].tolist()}:  # the carried program is scored again each time
+            archive.add(fitness[i], programs[i])
         row = {
             "generation": generation,
             "env_steps": runner.env_steps,
@@ -292,7 +318,7 @@ def search(args: Args) -> dict:
             f"mean {row['mean_fitness']:5.2f}  std {row['std']:.3f}  {row['wall_s'] / 60:.1f} min",
             flush=True,
         )
-    candidates = distinct_best(seen, args.final_candidates)
+    candidates = archive.distinct_best(args.final_candidates)
     final = runner.run(candidates, rng, seed=args.seed + args.generations)
     print(_program_table(candidates, final, pmtg), flush=True)
     best = int(np.argmax(final["score"].mean(1)))

@@ -17,10 +17,12 @@ its trunk got past the far edge (at most :data:`~agile_newton.task.CLEAR_MARGIN`
 ``--settle-seconds`` later), minus ``--fall-cost`` when it fell (into the gap, or over). A
 program's fitness is its mean score over the starts. The cross-entropy method keeps the
 ``--elite-fraction`` best and draws the next generation from their mean and std; the best
-program so far is carried over unchanged. At the end the ``--final-candidates`` best distinct
-programs run again from ``population * starts / final_candidates`` new starts each, and the
-best by that run is written to ``OUT/best.json`` (program, decoded knots, PMTG settings, the
-options, env steps, wall time) beside ``OUT/generations.csv``::
+program so far, by its mean fitness over every generation that ran it
+(:class:`~train.gait_search.ProgramArchive`), is carried over unchanged and scored again. At the
+end the ``--final-candidates`` best distinct programs run again from ``population * starts /
+final_candidates`` new starts each, and the best by that run is written to ``OUT/best.json``
+(program, decoded knots, PMTG settings, the options, env steps, wall time) beside
+``OUT/generations.csv``::
 
     python -m train.leap_search --gap-sizes 0.7 --out results/leap_search
     python -m train.leap_search --evaluate results/leap_search/best.json --gap-size 0.9 --json eval.json
@@ -65,7 +67,7 @@ from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed
 from train import checkpoint as ckpt
 from train import gait_search
 from train.errors import INPUT_ERRORS, OutputError, exit_on_error
-from train.gait_search import PerturbedStarts, StartPerturbation, distinct_best
+from train.gait_search import PerturbedStarts, ProgramArchive, StartPerturbation
 
 EPISODE_SECONDS = 4.0
 """Length of an evaluation episode, the task's time limit [s]."""
@@ -640,12 +642,12 @@ def search(args: Args) -> dict:
     elite_count = max(1, round(args.elite_fraction * args.population))
     layout_rng = np.random.default_rng([args.seed, 1])  # apart from the starts' draws
     layout = _layouts(args, args.starts, layout_rng)
-    seen: list[tuple[float, np.ndarray]] = []
+    archive = ProgramArchive()
     rows = []
     bar = tqdm(range(args.generations), desc="leap search", unit="gen", file=sys.stderr, dynamic_ncols=True)
     for generation in bar:
         programs = np.clip(mean + std * rng.standard_normal((args.population, family.dim)), -1.0, 1.0)
-        programs[0] = max(seen, key=lambda s: s[0])[1] if seen else np.clip(mean, -1.0, 1.0)
+        programs[0] = archive.best() if len(archive) else np.clip(mean, -1.0, 1.0)
         if args.gap_start_range is not None and generation > 0:
             layout = _layouts(args, args.starts, layout_rng)
         result = runner.run(programs, layout, rng, seed=args.seed + generation)
@@ -653,7 +655,8 @@ def search(args: Args) -> dict:
         order = np.argsort(-fitness)
         elite = programs[order[:elite_count]]
         mean, std = elite.mean(0), np.maximum(elite.std(0), args.min_std)
-        seen.extend((float(fitness[i]), programs[i].copy()) for i in order[:elite_count])
+        for i in {0, *order[:elite_count].tolist()}:  # the carried program is scored again each time
+            archive.add(fitness[i], programs[i])
         row = _fitness_row(
             generation, runner, time.perf_counter() - start, result, fitness, order, elite_count, std
         )
@@ -667,7 +670,7 @@ def search(args: Args) -> dict:
             file=sys.stdout,
         )
     bar.close()
-    candidates = distinct_best(seen, args.final_candidates)
+    candidates = archive.distinct_best(args.final_candidates)
     final_layout = _layouts(args, args.population * args.starts // len(candidates), layout_rng)
     final = runner.run(candidates, final_layout, rng, seed=args.seed + args.generations)
     summaries = [_summary(final, i) for i in range(len(candidates))]

@@ -31,6 +31,8 @@ prior = [
     "--pmtg.leap.family.knot-scale", str(f.knot_scale),
     "--pmtg.leap.family." + ("phase-sync" if f.phase_sync else "no-phase-sync"),
     "--pmtg.leap.family.sync-max-offset", str(f.sync_max_offset),
+    "--pmtg.leap.family." + ("attitude-feedback" if f.attitude_feedback else "no-attitude-feedback"),
+    "--pmtg.leap.family.feedback-scale", *map(str, f.feedback_scale),
 ]
 print(" ".join(flags + prior * (sys.argv[2] == "prior")))
 PY
