@@ -5,8 +5,9 @@
 # mentor; stages 2 and 3 at action std 0.01, learning rate from 1e-5, 40 iterations each. Runs, or
 # resumes, the stages in order (results/leap_prior/run.sh per stage).
 #   bash results/paper_05_gx_more/run.sh [last stage: 1, 2 or 3]
+# DIR and PROGRAM run the same stages into another directory over another program file.
 cd "$(dirname "$0")/../.."
-export DIR=results/paper_05_gx_more GAP=0.5 PROGRAM=results/leap_gx/search_0.5_more/best.json
+export DIR=${DIR:-results/paper_05_gx_more} GAP=0.5 PROGRAM=${PROGRAM:-results/leap_gx/search_0.5_more/best.json}
 LOW_NOISE="--ppo.init-noise-std 0.01 --ppo.learning-rate 1e-5"
 stage() {  # stage, iterations, extra options
   STAGE=$1 ITERATIONS=$2 EXTRA="$LOW_NOISE $3" bash results/leap_prior/run.sh prior || exit 1
