@@ -210,8 +210,9 @@ class MentorEnv:
         self.leap: LeapController | None = None
         """The controller of ``pmtg_config.leap``, which sets the PMTG's gait program every step
         (and, with an attitude feedback, adds its offsets to the action, from the IMU observation
-        the step acts on). It reads the gap's near edge from the course where the step's mentor observation is given
-        (the mentor's checkpoint holds the same), and from :attr:`leap_edge` where it is dropped."""
+        the step acts on). It reads the gap's near edge from the course where the step's mentor
+        observation is given (the mentor's checkpoint holds the same), and from :attr:`leap_edge`
+        where it is dropped."""
         self.leap_edge: LidarEdge | None = None
         """The near edge located with the LiDAR, for :attr:`leap` (with a leap program, in a task
         that drops the mentor out)."""
