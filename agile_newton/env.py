@@ -468,9 +468,8 @@ class MentorEnv:
         executed = action
         if self.leap is not None:
             self.pmtg.set_gait(self.leap.gait())
-            feedback = self.leap.feedback(self.obs[:, slice(*OBS_LAYOUT["imu"])])
-            if feedback is not None:
-                executed = (action + feedback).clamp(-1.0, 1.0)  # an action's range, as a search runs it
+            fed = self.leap.add_feedback(action, self.obs[:, slice(*OBS_LAYOUT["imu"])])
+            executed = fed.clamp(-1.0, 1.0)  # an action's range, as a search runs it
         self.pmtg.step(executed, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()

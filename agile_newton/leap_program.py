@@ -483,6 +483,11 @@ class LeapController:
         tg = torch.zeros(len(g), TG_ACTION_DIM, device=self.device)
         return torch.cat((tg, offset.view(len(g), -1)), dim=1)
 
+    def add_feedback(self, action: torch.Tensor, imu: torch.Tensor) -> torch.Tensor:
+        """``action`` ``(E, ACTION_DIM)`` plus :meth:`feedback`'s offsets from ``imu`` (or as it is)."""
+        feedback = self.feedback(imu)
+        return action if feedback is None else action + feedback
+
     def gait(self) -> torch.Tensor:
         """The next step's gait program per env, base plus delta, ``(E, GAIT_DIM)``."""
         d = self.delta()

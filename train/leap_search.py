@@ -363,9 +363,7 @@ class LeapRunner:
             action = self._zero
             if noise is not None:
                 action = args.action_noise * torch.randn(action.shape, generator=noise, device=dev)
-            feedback = control.feedback(env.obs[:, self._imu])
-            if feedback is not None:
-                action = action + feedback
+            action = control.add_feedback(action, env.obs[:, self._imu])
             _, _, terminated, truncated, info = env.step(action)
             x = info["trunk_x"]
             edge = gap_start

@@ -147,10 +147,7 @@ def record(args: TeachArgs) -> dict:
     columns = {key: [] for key in ("obs", "action", "reward", "terminated", "truncated")}
     clipped = cleared = episodes = 0
     for _ in tqdm(range(steps), desc="recording", unit="step", leave=False):
-        action = env.pmtg.action_for_gait(control.gait(), env.dt)
-        feedback = control.feedback(obs[:, imu])
-        if feedback is not None:
-            action = action + feedback
+        action = control.add_feedback(env.pmtg.action_for_gait(control.gait(), env.dt), obs[:, imu])
         clipped += int((action.abs() > 1.0).any(dim=1).sum())
         noise = args.noise_std * torch.randn(action.shape, generator=generator, device=dev)
         columns["obs"].append(obs.clone())
