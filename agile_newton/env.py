@@ -212,10 +212,10 @@ class MentorEnv:
         (and, with an attitude feedback, adds its offsets to the action, from the IMU observation
         the step acts on). It reads the gap's near edge from the course where the step's mentor
         observation is given (the mentor's checkpoint holds the same), and from :attr:`leap_edge`
-        where it is dropped."""
+        where it is dropped (or everywhere, with ``pmtg_config.leap.lidar_edge``)."""
         self.leap_edge: LidarEdge | None = None
         """The near edge located with the LiDAR, for :attr:`leap` (with a leap program, in a task
-        that drops the mentor out)."""
+        that drops the mentor out or a program that reads only the LiDAR's edge)."""
         if pmtg_config.leap.theta:
             self.leap = LeapController(
                 pmtg_config.leap.family,
@@ -225,7 +225,8 @@ class MentorEnv:
                 device=self.device,
                 frequency_range=pmtg_config.frequency,
             )
-            if task.dropout.start > 0.0 or task.dropout.end > 0.0:  # the mentor is ever dropped
+            ever_dropped = task.dropout.start > 0.0 or task.dropout.end > 0.0
+            if ever_dropped or pmtg_config.leap.lidar_edge:
                 self.leap_edge = LidarEdge(self.lidar, num_envs, device=self.device)
         self.progress = 0.0
         self.total_env_steps = 0
@@ -479,7 +480,9 @@ class MentorEnv:
         trunk = self._trunk()
         if self.leap is not None:
             edge = self._gap_start
-            if self.leap_edge is not None:
+            if self.pmtg.config.leap.lidar_edge:
+                edge = self.leap_edge.edge
+            elif self.leap_edge is not None:
                 edge = torch.where(dropped, self.leap_edge.edge, edge)
             self.leap.observe(trunk.x, edge, phase=self.pmtg.phase, velocity=trunk.forward_velocity)
         reward, reached = self._compute_reward(trunk)

@@ -224,6 +224,11 @@ class LeapPrior:
     """The program's family."""
     theta: tuple[float, ...] = ()
     """The program, ``family.dim`` numbers in [-1, 1]; empty for none."""
+    lidar_edge: bool = dataclasses.field(default=False, metadata={"added": True})
+    """Time the program on the near edge located with the LiDAR in every step. Off (the
+    default), it reads the course's edge where the mentor observation is given and the LiDAR's
+    only where the mentor is dropped. On, a program searched on the LiDAR's edge
+    (``train.leap_search --lidar-edge``) runs under the policy as it was searched, in every stage."""
 
     def __post_init__(self):
         if self.theta:

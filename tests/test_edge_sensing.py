@@ -97,3 +97,34 @@ def test_without_the_mentor_the_program_fires_where_the_course_edge_fires_it():
         assert past.min() >= 0.0 and past.max() < (0.03 if stage == "2" else 0.06), (stage, past)
     errors = torch.cat(errors)
     assert len(errors) and errors.min() >= 0.0 and errors.max() < 0.03
+
+
+@pytest.mark.slow
+def test_a_program_on_the_lidar_edge_fires_with_the_mentor_where_it_fires_without_it():
+    """``LeapPrior.lidar_edge``: with the mentor given (stage 2) the program reads the LiDAR's edge
+    as stage 3 does, so from the same starts it fires at the same steps; on the course's edge it does
+    not wait for the scan's estimate."""
+    import dataclasses
+
+    from agile_newton.env import MentorEnv
+    from agile_newton.task import make_task
+    from train.leap_search import prior_config
+
+    course_edge = prior_config(PROGRAM)
+    lidar_edge = dataclasses.replace(course_edge, leap=dataclasses.replace(course_edge.leap, lidar_edge=True))
+    fired = {}
+    for name, stage, config in (("stage2", "2", lidar_edge), ("stage3", "3", course_edge),
+                                ("course", "2", course_edge)):
+        env = MentorEnv(4, task=make_task(stage, gap_size=0.5), seed=5, pmtg_config=config)
+        env.set_progress(1.0)
+        env.reset(seed=5)
+        assert (env.leap_edge is not None) == (name != "course")
+        zero = torch.zeros(4, env.action_dim)
+        for _ in range(300):
+            env.step(zero)
+            if (env.leap.trigger_step >= 0).all():
+                break
+        fired[name] = env.leap.trigger_step.clone()
+    assert (fired["stage2"] >= 0).all()
+    assert torch.equal(fired["stage2"], fired["stage3"])
+    assert not torch.equal(fired["course"], fired["stage3"])

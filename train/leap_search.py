@@ -546,13 +546,17 @@ def prior_config(path: Path) -> PMTGConfig:
 
     The file's gait, PMTG ranges and leg offsets, with the program as
     :attr:`~agile_newton.pmtg.PMTGConfig.leap`: in a :class:`~agile_newton.env.MentorEnv` of these
-    settings a zero action runs the program as this search runs it.
+    settings a zero action runs the program as this search runs it: a program searched on the
+    LiDAR's edge (``--lidar-edge``) reads it there too
+    (:attr:`~agile_newton.leap_program.LeapPrior.lidar_edge`).
 
     Raises:
         CheckpointError: The file is missing or is not a leap program file.
     """
-    gait, family, theta, _ = load_leap(path)
-    return dataclasses.replace(gait, leap=LeapPrior(family=family, theta=tuple(float(v) for v in theta)))
+    gait, family, theta, data = load_leap(path)
+    lidar_edge = bool(data.get("search", {}).get("lidar_edge", False))
+    prior = LeapPrior(family=family, theta=tuple(float(v) for v in theta), lidar_edge=lidar_edge)
+    return dataclasses.replace(gait, leap=prior)
 
 
 def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict, fitness, order, elite, std):
