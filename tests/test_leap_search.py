@@ -268,6 +268,7 @@ def test_a_gap_start_range_draws_each_generations_starts_uniformly():
         (["--evaluate", "/nonexistent/best.json"], "cannot read"),
         (["--course", "hurdle", "--gap-sizes", "0.08"], "wider than its 0.1 m hurdle"),
         (["--sync-phase", "7"], "--sync-phase must be in"),
+        (["--sync-max-offset", "-1"], "--sync-max-offset must be non-negative"),
     ],
 )
 def test_a_bad_option_is_one_error_line(argv, message, capsys, tmp_path):
@@ -297,9 +298,12 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
             "2",
             "--gap-sizes",
             "0.5",
+            "--sync-max-offset",
+            "2.5",
         ]
     )
     best = json.loads((out / "best.json").read_text())
+    assert best["leap"]["family"]["sync_max_offset"] == 2.5
     assert len(best["pmtg"]["gait"]) == GAIT_DIM and best["final_starts"] == 2
     assert len(best["leap"]["theta"]) == LeapFamily().dim == len(best["leap"]["layout"])
     assert best["env_steps"] > 0 and best["wall_s"] > 0
@@ -458,6 +462,10 @@ def test_prior_config_takes_the_files_gait_ranges_and_program(tmp_path):
     assert config.residual == 0.6 and config.height == (-0.4, 0.5)
     assert config.leg_offsets == (0, 0, 0.5, 0.5) and config.gait == pytest.approx(tuple(BASE))
     assert config.leap.family == family and config.leap.theta == pytest.approx(tuple(theta))
+    assert not config.leap.lidar_edge
+    searched = json.loads(path.read_text()) | {"search": {"lidar_edge": True}}
+    path.write_text(json.dumps(searched))
+    assert leap_search.prior_config(path).leap.lidar_edge  # searched on the LiDAR's edge, run on it
     with pytest.raises(ValueError, match="runs over a gait"):
         PMTGConfig(leap=config.leap)
     with pytest.raises(ValueError, match="in \\[-1, 1\\]"):

@@ -96,6 +96,10 @@ class Args:
     """Largest PMTG residual [rad] instead of the gait file's (0.4); the gait's residual numbers
     are rescaled so that its joint targets stay the same where they were not clipped
     (:func:`with_ranges`)."""
+    sync_max_offset: float | None = None
+    """Largest frequency offset of the phase sync [Hz]
+    (:attr:`agile_newton.leap_program.LeapFamily.sync_max_offset`) instead of the ``--start`` or
+    ``--evaluate`` program's (or ``--family``'s)."""
     sync_phase: float | None = None
     """Turn the phase sync (:attr:`agile_newton.leap_program.LeapFamily.phase_sync`) on, at this
     trigger phase [rad, 0-2 pi]: of the first generation's centre (the ``--start`` program, or the
@@ -202,6 +206,8 @@ class Args:
                         f"gap size {g_s:g} m: the hurdle course needs a gap wider than its "
                         f"{HURDLE_THICKNESS:g} m hurdle"
                     )
+        if self.sync_max_offset is not None and not self.sync_max_offset >= 0.0:
+            raise ValueError(f"--sync-max-offset must be non-negative, got {self.sync_max_offset}")
         if self.sync_phase is not None and not 0.0 <= self.sync_phase <= 2.0 * math.pi:
             raise ValueError(f"--sync-phase must be in [0, 2 pi] rad, got {self.sync_phase}")
         if not (math.isfinite(self.action_noise) and self.action_noise >= 0.0):
@@ -621,6 +627,15 @@ def phase_spread(phases: np.ndarray) -> dict:
     return {"trigger_phase_mean": float(np.angle(z) % (2.0 * math.pi)), "trigger_phase_spread": spread}
 
 
+def _with_sync_options(args: Args, family: LeapFamily, theta: np.ndarray) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` and program ``theta`` with ``--sync-phase`` and ``--sync-max-offset`` applied."""
+    if args.sync_phase is not None:
+        family, theta = with_phase_sync(family, theta, args.sync_phase)
+    if args.sync_max_offset is not None:
+        family = dataclasses.replace(family, sync_max_offset=args.sync_max_offset)
+    return family, theta
+
+
 def search(args: Args) -> dict:
     """Run the search; the result (also written to ``args.out``)."""
     args.validate()
@@ -633,8 +648,7 @@ def search(args: Args) -> dict:
         gait, family, mean, _ = load_leap(args.start)
         gait = with_ranges(gait, residual=args.residual, height=args.height)
     mean = np.zeros(family.dim) if mean is None else mean
-    if args.sync_phase is not None:
-        family, mean = with_phase_sync(family, mean, args.sync_phase)
+    family, mean = _with_sync_options(args, family, mean)
     std = np.full(family.dim, args.init_std)
     if args.attitude_feedback and not family.attitude_feedback:
         family, mean = with_attitude_feedback(family, mean)
@@ -714,8 +728,7 @@ def search(args: Args) -> dict:
 def evaluate(args: Args) -> dict:
     """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts."""
     gait, family, theta, _ = load_leap(args.evaluate)
-    if args.sync_phase is not None:
-        family, theta = with_phase_sync(family, theta, args.sync_phase)
+    family, theta = _with_sync_options(args, family, theta)
     args = dataclasses.replace(args, family=family)
     args.validate()
     start = time.perf_counter()
