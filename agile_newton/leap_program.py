@@ -33,12 +33,13 @@ trigger phase.
 
 **Attitude feedback** (:attr:`LeapFamily.attitude_feedback`, off by default). The spline is open
 loop: it lands the trunk however the run-up brought it to the edge, and what it cannot correct
-rolls it over. With the feedback on, the program has :data:`FEEDBACK_LAYOUT`'s eight more numbers,
+rolls it over. With the feedback on, the program has more numbers (:attr:`LeapFamily.feedback_terms`),
 the gains of a linear law on the trunk's attitude in the policy's IMU observation, whose offsets
-add to the action's joint residuals in every step of the episode (:meth:`LeapController.feedback`):
-the abduction of every leg and the knees, right against left, on the roll and the roll rate; the
-hips of the front pair and of the rear pair on the pitch and the pitch rate. Zero gains change
-nothing.
+add to the action's joint residuals in every step of the episode (:meth:`LeapController.feedback`).
+By default (:data:`FEEDBACK_LAYOUT`, eight gains): the abduction of every leg and the knees, right
+against left, on the roll and the roll rate; the hips of the front pair and of the rear pair on the
+pitch and the pitch rate. :data:`FEEDBACK_TERMS` names the others, such as each pair's knees on the
+pitch. Zero gains change nothing.
 
 A program is a vector ``theta`` in [-1, 1]^D (:attr:`LeapFamily.dim`), decoded by
 :meth:`LeapFamily.decode`: the trigger distance and the knot spacing (affine maps of their
@@ -80,21 +81,32 @@ HEADER_LAYOUT: tuple[str, ...] = (
 """Names of a program's first numbers, before its knots."""
 SYNC_LAYOUT: tuple[str, ...] = ("trigger_phase",)
 """Names of the numbers after the knots of a program with :attr:`LeapFamily.phase_sync`."""
-FEEDBACK_LAYOUT: tuple[str, ...] = (
-    "roll_abduction_p",
-    "roll_abduction_d",
-    "roll_knee_p",
-    "roll_knee_d",
-    "pitch_front_hip_p",
-    "pitch_front_hip_d",
-    "pitch_rear_hip_p",
-    "pitch_rear_hip_d",
-)
-"""Names of the last numbers of a program with :attr:`LeapFamily.attitude_feedback`: the gains of
-its residual offsets on the trunk's roll and pitch (``_p``, per rad) and on their rates (``_d``, per
-rad/s); see :meth:`LeapController.feedback`."""
 RIGHT_SIDE = (1.0, -1.0, 1.0, -1.0)
-"""Sign of each leg (FR, FL, RR, RL) in the feedback's knee offsets on the roll: right legs +1."""
+"""Sign of each leg (FR, FL, RR, RL) in the feedback's offsets on the roll: right legs +1."""
+_LEGS = {
+    "every": (1.0, 1.0, 1.0, 1.0),
+    "side": RIGHT_SIDE,
+    "front": (1.0, 1.0, 0.0, 0.0),
+    "rear": (0.0, 0.0, 1.0, 1.0),
+}
+_TERM_SHAPES = {  # a term's angle, the legs it acts on (with their signs) and the joint
+    "roll_abduction": ("roll", "every", "abduction"),
+    "roll_knee": ("roll", "side", "knee"),
+    "pitch_front_hip": ("pitch", "front", "hip"),
+    "pitch_rear_hip": ("pitch", "rear", "hip"),
+    "pitch_front_knee": ("pitch", "front", "knee"),
+    "pitch_rear_knee": ("pitch", "rear", "knee"),
+    "roll_hip": ("roll", "side", "hip"),
+}
+FEEDBACK_TERMS: tuple[str, ...] = tuple(f"{shape}_{kind}" for shape in _TERM_SHAPES for kind in ("p", "d"))
+"""Names of the gains an attitude feedback can have (:attr:`LeapFamily.feedback_terms`): the
+offset of one joint (abduction, hip or knee) of some legs on the trunk's roll or pitch (``_p``, per
+rad) or on its rate (``_d``, per rad/s). ``roll_abduction`` acts on every abduction, ``roll_knee``
+and ``roll_hip`` on the knees or hips right against left (:data:`RIGHT_SIDE`), ``pitch_front_*`` and
+``pitch_rear_*`` on the hips or knees of one pair; see :meth:`LeapController.feedback`."""
+FEEDBACK_LAYOUT: tuple[str, ...] = FEEDBACK_TERMS[:8]
+"""The default :attr:`LeapFamily.feedback_terms`: the abductions and the knees on the roll, the hips
+of each pair on the pitch."""
 SPEED_SMOOTHING = 0.2
 """Weight of each step's forward velocity in the phase sync's smoothed speed (a time constant of
 about five policy steps)."""
@@ -137,9 +149,11 @@ class LeapFamily:
     """Largest frequency offset of the phase sync [Hz]."""
     attitude_feedback: bool = dataclasses.field(default=False, metadata={"added": True})
     """Add a linear feedback on the trunk's roll and pitch to the joint residuals (see the module
-    docstring); adds the numbers of :data:`FEEDBACK_LAYOUT`, after the knots and the sync's."""
+    docstring); adds the gains of :attr:`feedback_terms`, after the knots and the sync's."""
     feedback_scale: tuple[float, float] = dataclasses.field(default=(2.0, 0.2), metadata={"added": True})
     """Largest feedback gain on an angle [action units / rad] and on a rate [action units / (rad/s)]."""
+    feedback_terms: tuple[str, ...] = dataclasses.field(default=FEEDBACK_LAYOUT, metadata={"added": True})
+    """The gains of the attitude feedback, in a program's order (names of :data:`FEEDBACK_TERMS`)."""
 
     def __post_init__(self):
         if self.knot_count < 1:
@@ -156,15 +170,19 @@ class LeapFamily:
             raise ValueError(f"sync_max_offset must be non-negative, got {self.sync_max_offset}")
         if len(self.feedback_scale) != 2 or not all(v >= 0.0 for v in self.feedback_scale):
             raise ValueError(f"feedback_scale must be two non-negative gains, got {self.feedback_scale}")
+        unknown = sorted(set(self.feedback_terms) - set(FEEDBACK_TERMS))
+        if unknown or len(set(self.feedback_terms)) != len(self.feedback_terms) or not self.feedback_terms:
+            terms = list(self.feedback_terms)
+            raise ValueError(f"feedback_terms must be distinct names of {list(FEEDBACK_TERMS)}, got {terms}")
 
     @property
     def dim(self) -> int:
         """Numbers of a program.
 
         :data:`HEADER_LAYOUT`, ``knot_count`` knots of :data:`KNOT_DIM`, then :data:`SYNC_LAYOUT`
-        with :attr:`phase_sync` and :data:`FEEDBACK_LAYOUT` with :attr:`attitude_feedback`.
+        with :attr:`phase_sync` and :attr:`feedback_terms` with :attr:`attitude_feedback`.
         """
-        return self.feedback_index + (len(FEEDBACK_LAYOUT) if self.attitude_feedback else 0)
+        return self.feedback_index + (len(self.feedback_terms) if self.attitude_feedback else 0)
 
     @property
     def sync_index(self) -> int:
@@ -183,8 +201,8 @@ class LeapFamily:
             ``trigger_distance`` [m] and ``knot_spacing`` [s], ``(...)``; ``approach`` ``(..., 3)``
             and ``knots`` ``(..., K, KNOT_DIM)`` [action units]; with :attr:`phase_sync` also
             ``trigger_phase`` [rad], ``(...)``; with :attr:`attitude_feedback` also
-            ``feedback``, the gains ``(..., 8)`` in the order of :data:`FEEDBACK_LAYOUT`
-            [action units per rad or per rad/s].
+            ``feedback``, the gains ``(..., len(feedback_terms))`` in the order of
+            :attr:`feedback_terms` [action units per rad or per rad/s].
         """
         theta = np.clip(np.asarray(theta, dtype=np.float64), -1.0, 1.0)
         if theta.shape[-1] != self.dim:
@@ -200,7 +218,7 @@ class LeapFamily:
         if self.phase_sync:
             decoded["trigger_phase"] = math.pi * (theta[..., tail] + 1.0)
         if self.attitude_feedback:
-            scale = np.tile(self.feedback_scale, len(FEEDBACK_LAYOUT) // 2)
+            scale = np.array([self.feedback_scale[name.endswith("_d")] for name in self.feedback_terms])
             decoded["feedback"] = scale * theta[..., self.feedback_index :]
         return decoded
 
@@ -208,7 +226,7 @@ class LeapFamily:
         """Names of a program's numbers, in order."""
         knots = [f"knot{k}_{name}" for k in range(self.knot_count) for name in KNOT_LAYOUT]
         sync = SYNC_LAYOUT if self.phase_sync else ()
-        return [*HEADER_LAYOUT, *knots, *sync, *(FEEDBACK_LAYOUT if self.attitude_feedback else ())]
+        return [*HEADER_LAYOUT, *knots, *sync, *(self.feedback_terms if self.attitude_feedback else ())]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -260,22 +278,26 @@ def with_phase_sync(family: LeapFamily, theta, trigger_phase: float) -> tuple[Le
     return dataclasses.replace(family, phase_sync=True), np.insert(theta, family.sync_index, number)
 
 
-def with_attitude_feedback(family: LeapFamily, theta) -> tuple[LeapFamily, np.ndarray]:
-    """``family`` with the attitude feedback on, and program ``theta`` with zero gains if it had none.
+def with_attitude_feedback(
+    family: LeapFamily, theta, terms: tuple[str, ...] = FEEDBACK_LAYOUT
+) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` with the attitude feedback on and every gain of ``terms``, and program ``theta``.
 
-    A program of a family with the feedback is returned as it is; zero gains run it unchanged.
+    A program keeps the gains it has, in their order; the terms it lacks follow them at zero gain,
+    which runs it unchanged.
 
     Args:
         family: The program's family.
         theta: The program, ``(family.dim,)``.
+        terms: Names of :data:`FEEDBACK_TERMS` the feedback is to have.
     """
     theta = np.asarray(theta, dtype=np.float64)
     if theta.shape != (family.dim,):
         raise ValueError(f"a program of this family takes {family.dim} numbers, got {theta.shape}")
-    if family.attitude_feedback:
-        return family, theta.copy()
-    gains = np.zeros(len(FEEDBACK_LAYOUT))
-    return dataclasses.replace(family, attitude_feedback=True), np.append(theta, gains)
+    have = family.feedback_terms if family.attitude_feedback else ()
+    added = tuple(name for name in dict.fromkeys(terms) if name not in have)
+    fed = dataclasses.replace(family, attitude_feedback=True, feedback_terms=(*have, *added))
+    return fed, np.append(theta, np.zeros(len(added)))
 
 
 class LeapController:
@@ -338,9 +360,11 @@ class LeapController:
             if family.attitude_feedback
             else None
         )
-        """Attitude feedback gains of each env's program, ``(E, 8)`` (:data:`FEEDBACK_LAYOUT`);
+        """Attitude feedback gains of each env's program, ``(E, T)`` (:attr:`LeapFamily.feedback_terms`);
         ``None`` without the feedback."""
-        self._side = torch.tensor(RIGHT_SIDE, device=device)
+        signal, pattern = _feedback_map(family.feedback_terms)
+        self._signal = torch.tensor(signal, device=device)
+        self._pattern = torch.as_tensor(pattern, dtype=torch.float32, device=device)
         self.frequency_range = frequency_range
         self.step_count = 0
         self._phase = torch.zeros(num_envs, device=device)
@@ -463,11 +487,13 @@ class LeapController:
     def feedback(self, imu: torch.Tensor) -> torch.Tensor | None:
         """The attitude feedback's offsets of the next step's action, ``(E, ACTION_DIM)`` [action units].
 
-        Zero on the TG actions; on the joint residuals (legs FR, FL, RR, RL; abduction, hip, knee),
-        with gains ``g`` in the order of :data:`FEEDBACK_LAYOUT`, roll ``r``, pitch ``p`` and their
-        rates: every abduction ``g0 r + g1 dr``; every knee ``s (g2 r + g3 dr)``, ``s`` the leg's
-        side (:data:`RIGHT_SIDE`); the front hips ``g4 p + g5 dp`` and the rear hips ``g6 p + g7 dp``.
-        The offsets add to the policy's action, and the sum is clipped to [-1, 1] as an action is.
+        Zero on the TG actions; on the joint residuals (legs FR, FL, RR, RL; abduction, hip, knee)
+        the sum over the terms (:attr:`LeapFamily.feedback_terms`) of gain times signal (roll ``r``,
+        pitch ``p``, or their rates) on the term's joint of its legs, with the legs' signs. With the
+        default terms and gains ``g``: every abduction ``g0 r + g1 dr``; every knee ``s (g2 r + g3
+        dr)``, ``s`` the leg's side (:data:`RIGHT_SIDE`); the front hips ``g4 p + g5 dp`` and the rear
+        hips ``g6 p + g7 dp``. The offsets add to the policy's action, and the sum is clipped to
+        [-1, 1] as an action is.
 
         Args:
             imu: The IMU part of the observation the step acts on, ``(E, 5)``: roll, pitch [rad],
@@ -479,14 +505,9 @@ class LeapController:
         if self.feedback_gains is None:
             return None
         g = self.feedback_gains
-        roll, pitch, roll_rate, pitch_rate = imu[:, 0], imu[:, 1], imu[:, 2], imu[:, 3]
-        offset = torch.zeros(len(g), 4, 3, device=self.device)
-        offset[:, :, 0] = (g[:, 0] * roll + g[:, 1] * roll_rate)[:, None]
-        offset[:, :, 2] = (g[:, 2] * roll + g[:, 3] * roll_rate)[:, None] * self._side
-        offset[:, :2, 1] = (g[:, 4] * pitch + g[:, 5] * pitch_rate)[:, None]
-        offset[:, 2:, 1] = (g[:, 6] * pitch + g[:, 7] * pitch_rate)[:, None]
+        offset = (g * imu[:, self._signal]) @ self._pattern  # (E, 12)
         tg = torch.zeros(len(g), TG_ACTION_DIM, device=self.device)
-        return torch.cat((tg, offset.view(len(g), -1)), dim=1)
+        return torch.cat((tg, offset), dim=1)
 
     def add_feedback(self, action: torch.Tensor, imu: torch.Tensor) -> torch.Tensor:
         """``action`` ``(E, ACTION_DIM)`` plus :meth:`feedback`'s offsets from ``imu`` (or as it is)."""
@@ -504,12 +525,27 @@ class LeapController:
         return gait
 
 
+def _feedback_map(terms: tuple[str, ...]) -> tuple[list[int], np.ndarray]:
+    """Each term's IMU column and its offsets of the 12 joint residuals per unit of gain times signal.
+
+    The columns: roll 0, pitch 1, their rates 2 and 3; the offsets ``(T, 12)``.
+    """
+    joints = ("abduction", "hip", "knee")
+    signal, pattern = [], np.zeros((len(terms), 4, 3))
+    for row, name in enumerate(terms):
+        angle, legs, joint = _TERM_SHAPES[name[:-2]]
+        signal.append(("roll", "pitch").index(angle) + 2 * name.endswith("_d"))
+        pattern[row, :, joints.index(joint)] = _LEGS[legs]
+    return signal, pattern.reshape(len(terms), 12)
+
+
 def describe(family: LeapFamily, theta) -> dict:
     """A program's decoded values as plain data (lists), for a JSON file."""
     decoded = family.decode(theta)
     extra = {"trigger_phase": float(decoded["trigger_phase"])} if family.phase_sync else {}
     if family.attitude_feedback:
-        extra["feedback"] = dict(zip(FEEDBACK_LAYOUT, (float(v) for v in decoded["feedback"]), strict=True))
+        gains = (float(v) for v in decoded["feedback"])
+        extra["feedback"] = dict(zip(family.feedback_terms, gains, strict=True))
     return {
         **extra,
         "trigger_distance": float(decoded["trigger_distance"]),

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -212,6 +213,30 @@ def test_attitude_feedback_offsets_the_named_residuals_by_its_gains():
         LeapFamily(feedback_scale=(1.0, -1.0))
 
 
+def test_more_feedback_terms_extend_a_program_and_offset_their_joints():
+    family = LeapFamily(knot_count=1)
+    fed_family, fed = with_attitude_feedback(family, np.zeros(family.dim))
+    fed[fed_family.feedback_index :] = 0.5
+    knees = ("pitch_front_knee_p", "pitch_rear_knee_d", "roll_hip_p")
+    more_family, more = with_attitude_feedback(fed_family, fed, (*FEEDBACK_LAYOUT, *knees))
+    assert more_family.feedback_terms == (*FEEDBACK_LAYOUT, *knees)  # the old gains kept, in place
+    assert more[: fed_family.dim].tolist() == fed.tolist() and not more[fed_family.dim :].any()
+    assert more_family.layout()[-3:] == list(knees)
+    assert more_family.decode(more)["feedback"].shape == (11,)
+    gains = np.zeros(more_family.dim)
+    gains[more_family.feedback_index + 8 :] = [0.5, -1.0, 0.25]
+    control = LeapController(more_family, BASE, gains[None], dt=DT, device=torch.device("cpu"))
+    imu = torch.tensor([[0.1, -0.2, 1.0, 2.0, 9.0]])
+    legs = control.feedback(imu)[0, 3:].view(4, 3)  # FR, FL, RR, RL x (abduction, hip, knee)
+    scale = more_family.feedback_scale
+    front, rear = 0.5 * scale[0] * -0.2, -1.0 * scale[1] * 2.0
+    assert legs[:, 2] == pytest.approx([front, front, rear, rear])
+    hip = 0.25 * scale[0] * 0.1
+    assert legs[:, 1] == pytest.approx([hip, -hip, hip, -hip]) and not legs[:, 0].any()
+    with pytest.raises(ValueError, match="feedback_terms"):
+        LeapFamily(feedback_terms=("pitch_knee_p",))
+
+
 def test_controller_reset_of_some_envs_starts_only_their_episodes_again():
     family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
     control = LeapController(family, BASE, np.zeros((2, family.dim)), dt=DT, device=torch.device("cpu"))
@@ -269,6 +294,7 @@ def test_a_gap_start_range_draws_each_generations_starts_uniformly():
         (["--course", "hurdle", "--gap-sizes", "0.08"], "wider than its 0.1 m hurdle"),
         (["--sync-phase", "7"], "--sync-phase must be in"),
         (["--sync-max-offset", "-1"], "--sync-max-offset must be non-negative"),
+        (["--feedback-terms", "pitch_knee_p"], "--feedback-terms: unknown"),
     ],
 )
 def test_a_bad_option_is_one_error_line(argv, message, capsys, tmp_path):
@@ -331,6 +357,9 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     for key in ("cleared_rate", "crossed_rate", "fell_rate", "triggered_rate"):
         assert 0.0 <= result[key] <= 1.0
     assert len(result["by_start"]["cleared"]) == 3
+    assert result["fell_forward_rate"] + result["fell_sideways_rate"] <= result["fell_rate"] + 1e-9
+    fell = np.array(result["by_start"]["fell"])
+    assert np.isnan(np.array(result["by_start"]["fall_pitch"], dtype=float)[~fell]).all()
     knee = result["motors"]["episode"]["knee"]
     assert 0.0 <= knee["saturated_share"] <= 1.0
     assert 0.0 < knee["max_torque"] <= result["actuator"]["peak_torque"] + 1e-4
@@ -525,6 +554,25 @@ def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
     assert (seen >= 0.0).all() and (seen < 0.3).all(), seen
     course_edge = dataclasses.replace(args, lidar_edge=False)
     assert leap_search.LeapRunner(2, course_edge, PMTGConfig(), family).edge is None
+
+
+def test_summary_sorts_the_falls_over_by_the_trunks_attitude():
+    nan = math.nan
+    row = {  # four starts: cleared, fell in, fell nose down, fell on its side
+        "cleared": [True, False, False, False],
+        "fell": [False, True, True, True],
+        "fell_into_gap": [False, True, False, False],
+        "fall_roll": [nan, 0.1, 0.2, -0.9],
+        "fall_pitch": [nan, 0.9, 0.95, 0.3],
+    }
+    result = {key: np.array([v]) for key, v in row.items()}
+    for key in ("score", "crossed", "overflow", "triggered", "max_x", "edge_speed", "peak_speed"):
+        result[key] = np.zeros((1, 4))
+    result["longest_flight"] = np.zeros((1, 4))
+    result["trigger_phase"] = np.full((1, 4), nan)
+    summary = leap_search._summary(result, 0)
+    assert summary["fell_rate"] == 0.75 and summary["fell_into_gap_rate"] == 0.25
+    assert summary["fell_forward_rate"] == 0.25 and summary["fell_sideways_rate"] == 0.25
 
 
 def test_archive_ranks_a_rescored_program_by_its_mean_fitness():

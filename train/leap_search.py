@@ -55,6 +55,8 @@ from tqdm import tqdm
 from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
 from agile_newton.edge_sensing import LidarEdge
 from agile_newton.leap_program import (
+    FEEDBACK_LAYOUT,
+    FEEDBACK_TERMS,
     LeapController,
     LeapFamily,
     LeapPrior,
@@ -108,6 +110,10 @@ class Args:
     """Turn the attitude feedback (:attr:`agile_newton.leap_program.LeapFamily.attitude_feedback`)
     on, with zero gains, in the first generation's centre (the ``--start`` program, or the plain
     gait): the search then also tunes the gains of a linear law on the trunk's roll and pitch."""
+    feedback_terms: tuple[str, ...] = FEEDBACK_LAYOUT
+    """With ``--attitude-feedback``: the gains the feedback is to have (names of
+    :data:`agile_newton.leap_program.FEEDBACK_TERMS`). The start program keeps the gains it has; the
+    terms it lacks are added at zero gain."""
     feedback_init_std: float = 0.3
     """Initial std of the gains that ``--attitude-feedback`` adds (the other numbers start at
     ``--init-std``)."""
@@ -206,6 +212,9 @@ class Args:
                         f"gap size {g_s:g} m: the hurdle course needs a gap wider than its "
                         f"{HURDLE_THICKNESS:g} m hurdle"
                     )
+        unknown = sorted(set(self.feedback_terms) - set(FEEDBACK_TERMS))
+        if unknown:
+            raise ValueError(f"--feedback-terms: unknown {unknown}; the terms are {list(FEEDBACK_TERMS)}")
         if self.sync_max_offset is not None and not self.sync_max_offset >= 0.0:
             raise ValueError(f"--sync-max-offset must be non-negative, got {self.sync_max_offset}")
         if self.sync_phase is not None and not 0.0 <= self.sync_phase <= 2.0 * math.pi:
@@ -325,7 +334,9 @@ class LeapRunner:
             ``(K, starts)`` arrays: ``score``, ``cleared``, ``crossed``, ``fell``,
             ``fell_into_gap``, ``overflow`` (ended by a solver buffer overflow), ``max_x`` [m] past
             the far edge, ``edge_speed`` and ``peak_speed`` [m/s], ``longest_flight`` [s],
-            ``triggered``, ``trigger_phase`` (the gait phase at the trigger [rad], NaN untriggered);
+            ``triggered``, ``trigger_phase`` (the gait phase at the trigger [rad], NaN untriggered),
+            ``fall_roll`` and ``fall_pitch`` (the trunk's in the last observation of a fall [rad],
+            pitch positive nose down; NaN without a fall);
             with ``episode`` also ``motors``, the motor figures of all the envs
             (:meth:`_MotorTally.summary`).
         """
@@ -358,6 +369,7 @@ class LeapRunner:
         max_x = torch.full((n,), -math.inf, device=dev)
         edge_speed = torch.full((n,), math.nan, device=dev)
         peak_speed, flight, settled = zeros.clone(), zeros.clone(), zeros.clone()
+        fall_attitude = torch.full((n, 2), math.nan, device=dev)  # roll, pitch at the fall
         motors = _MotorTally(env.sim.drive.actuator, dev) if episode else None
         settle_steps = round(args.settle_seconds / env.dt)
         seconds = args.evaluation_seconds if episode else args.seconds
@@ -388,6 +400,8 @@ class LeapRunner:
             over = info.get("overflow", torch.zeros_like(done))
             fall = info["fell_over"] | info["fell_into_gap"] | info["nonfinite"]
             fell |= done & fall & ~over
+            attitude = info["final_obs"][:, self._imu][:, :2]
+            fall_attitude = torch.where((done & fall & ~over)[:, None], attitude, fall_attitude)
             fell_in |= done & info["fell_into_gap"] & ~over
             overflow |= done & over
             env_cleared |= done & info["cleared_gap"]
@@ -419,6 +433,8 @@ class LeapRunner:
             "longest_flight": flight,
             "triggered": control.trigger_step >= 0,
             "trigger_phase": control.fired_phase,
+            "fall_roll": fall_attitude[:, 0],
+            "fall_pitch": fall_attitude[:, 1],
         }
         result = {key: v.cpu().numpy().reshape(k, starts) for key, v in out.items()}
         if motors is not None:
@@ -592,6 +608,8 @@ def _summary(result: dict, index: int) -> dict:
         return float(values.mean()) if len(values) else math.nan
 
     flights = result["longest_flight"][index][result["cleared"][index]]
+    over = result["fell"][index] & ~result["fell_into_gap"][index]  # fell over, on either side
+    roll, pitch = np.abs(result["fall_roll"][index]), result["fall_pitch"][index]
     return {
         **phase_spread(result["trigger_phase"][index]),
         "score": mean("score"),
@@ -599,6 +617,8 @@ def _summary(result: dict, index: int) -> dict:
         "crossed_rate": float(result["crossed"][index].mean()),
         "fell_rate": float(result["fell"][index].mean()),
         "fell_into_gap_rate": float(result["fell_into_gap"][index].mean()),
+        "fell_forward_rate": float((over & (pitch > roll)).mean()),
+        "fell_sideways_rate": float((over & (roll >= np.abs(pitch))).mean()),
         "overflow_rate": float(result["overflow"][index].mean()),
         "triggered_rate": float(result["triggered"][index].mean()),
         "max_x_past_far_edge": mean("max_x"),
@@ -650,8 +670,8 @@ def search(args: Args) -> dict:
     mean = np.zeros(family.dim) if mean is None else mean
     family, mean = _with_sync_options(args, family, mean)
     std = np.full(family.dim, args.init_std)
-    if args.attitude_feedback and not family.attitude_feedback:
-        family, mean = with_attitude_feedback(family, mean)
+    if args.attitude_feedback:
+        family, mean = with_attitude_feedback(family, mean, args.feedback_terms)
         std = np.append(std, np.full(family.dim - len(std), args.feedback_init_std))
     runner = LeapRunner(args.population * args.starts, args, gait, family)
     rng = np.random.default_rng(args.seed)
@@ -739,7 +759,7 @@ def evaluate(args: Args) -> dict:
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
     by_start = ("cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight")
-    by_start += ("trigger_phase",)
+    by_start += ("trigger_phase", "fall_roll", "fall_pitch")
     return {
         "program": str(args.evaluate),
         "sync_trigger_phase": program.get("trigger_phase"),
@@ -787,8 +807,9 @@ def main(argv: list[str] | None = None) -> None:
                 f"{args.evaluate}: {args.course} course, gap {result['gap_size']:g} m at "
                 f"{where} m: cleared "
                 f"{result['cleared_rate']:.0%}, crossed {result['crossed_rate']:.0%} of {result['starts']} "
-                f"starts; edge speed {result['edge_speed']:.2f} m/s, longest flight "
-                f"{result['longest_flight']:.2f} s",
+                f"starts; fell over forward {result['fell_forward_rate']:.0%}, sideways "
+                f"{result['fell_sideways_rate']:.0%}; edge speed {result['edge_speed']:.2f} m/s, longest "
+                f"flight {result['longest_flight']:.2f} s",
                 flush=True,
             )
     if args.json is not None:

@@ -33,6 +33,7 @@ prior = [
     "--pmtg.leap.family.sync-max-offset", str(f.sync_max_offset),
     "--pmtg.leap.family." + ("attitude-feedback" if f.attitude_feedback else "no-attitude-feedback"),
     "--pmtg.leap.family.feedback-scale", *map(str, f.feedback_scale),
+    "--pmtg.leap.family.feedback-terms", *f.feedback_terms,
     "--pmtg.leap." + ("lidar-edge" if c.leap.lidar_edge else "no-lidar-edge"),
 ]
 print(" ".join(flags + prior * (sys.argv[2] == "prior")))
