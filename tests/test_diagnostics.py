@@ -96,6 +96,26 @@ def test_diagnostics_figure_from_metrics(tmp_path):
     assert all(p.read_bytes().startswith(b"\x89PNG") for p in paths)
 
 
+def test_diagnostics_figure_only_of_what_was_measured(tmp_path):
+    out = tmp_path / "stage_1"
+    out.mkdir()
+    fields = list(stage.METRIC_FIELDS)
+    diagnostics = {name for name, _, _ in plot.DIAGNOSTICS} | {f for f in fields if f.startswith("cleared_")}
+
+    def write(measured: set[str]) -> None:
+        with (out / "metrics.csv").open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields)
+            writer.writeheader()
+            for it in range(3):
+                row = {k: math.nan if k in diagnostics - measured else 0.5 for k in fields}
+                writer.writerow({**row, "iteration": it, "member": 0, "env_steps": (it + 1) * 100})
+
+    write(set())  # no episode ended: nothing to draw
+    assert plot.plot_diagnostics(plot.read_run(tmp_path), path=tmp_path / "d.png") is None
+    write({"edge_speed"})
+    assert plot.plot_diagnostics(plot.read_run(tmp_path), path=tmp_path / "d.png") == tmp_path / "d.png"
+
+
 def test_training_episodes_may_last_longer_than_evaluations():
     task = dataclasses.replace(_task(2.0, 0.3, 0.05), training_episode_seconds=0.08)
     env = MentorEnv(1, task=task)

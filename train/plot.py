@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 from matplotlib.figure import Figure
+from matplotlib.ticker import EngFormatter
 
 from train.checkpoint import RENAMED_COLUMNS
 from train.errors import INPUT_ERRORS, exit_on_error
@@ -258,6 +259,7 @@ def plot_metric(
             )
     axes[-1].set_xlabel("env steps per member")
     axes[-1].set_xlim(left=0.0)
+    axes[-1].xaxis.set_major_formatter(EngFormatter(sep=" "))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
@@ -276,53 +278,67 @@ def _stage_offsets(stages: dict[str, StageMetrics]) -> dict[str, float]:
 def plot_diagnostics(stages: dict[str, StageMetrics], *, path: Path) -> Path | None:
     """Write the episode diagnostics of every stage (``None`` when no stage has them).
 
+    One panel per diagnostic some stage measured, and one of stage 1's cleared rate by gap size
+    where it has those columns.
+
     Args:
         stages: Metrics by stage name, from :func:`read_run`.
         path: PNG file to write.
     """
-    if not any(name in m.columns for m in stages.values() for name, _, _ in DIAGNOSTICS):
+    measured = [
+        (name, label, ylim)
+        for name, label, ylim in DIAGNOSTICS
+        if any(name in m.columns and np.isfinite(m.columns[name]).any() for m in stages.values())
+    ]
+    first = stages.get("1")
+    sizes = sorted(
+        name
+        for name, values in (first.columns if first else {}).items()
+        if name.startswith(GAP_SIZE_PREFIX) and np.isfinite(values).any()
+    )
+    panels = len(measured) + bool(sizes)
+    if not panels:
         return None
     offsets = _stage_offsets(stages)
-    fig = Figure(figsize=(10.0, 8.0), layout="constrained")
-    axes = fig.subplots(math.ceil((len(DIAGNOSTICS) + 1) / 2), 2, sharex=True).ravel()
-    for ax, (name, label, ylim) in zip(axes, DIAGNOSTICS, strict=False):
+    rows = math.ceil(panels / 2)
+    fig = Figure(figsize=(10.0, 2.2 * rows + 1.0), layout="constrained")
+    axes = fig.subplots(rows, 2, sharex=True, squeeze=False).ravel()
+    for ax, (name, label, ylim) in zip(axes, measured, strict=False):
         for stage, metrics in stages.items():
             if name in metrics.columns:
                 stage_label, color = STYLE[stage]
                 _draw(ax, metrics.curve(name, offset=offsets[stage]), color, stage_label, dashed=False)
-        ax.set_ylabel(label)
+        ax.set_title(label, fontsize="medium")
         if ylim is not None:
             ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize="small")
-    by_size = axes[len(DIAGNOSTICS)]
-    first = stages.get("1")
-    sizes = sorted(n for n in (first.columns if first else {}) if n.startswith(GAP_SIZE_PREFIX))
-    cmap = [f"C{i}" for i in range(len(sizes))]
-    for name, color in zip(sizes, cmap, strict=True):
-        curve = first.curve(name, offset=offsets["1"])
-        if curve.steps.size:
-            by_size.plot(
-                curve.steps,
-                curve.mean,
-                "-o",
-                color=color,
-                markersize=3,
-                label=f"gap >= {name.removeprefix('cleared_')} m",
-            )
-    by_size.set_ylabel("cleared, stage 1, by gap size")
-    by_size.set_ylim(-0.05, 1.05)
-    by_size.grid(alpha=0.3)
     if sizes:
+        by_size = axes[len(measured)]
+        for i, name in enumerate(sizes):
+            curve = first.curve(name, offset=offsets["1"])
+            label = f"gap >= {name.removeprefix('cleared_')} m"
+            by_size.plot(curve.steps, curve.mean, "-o", color=f"C{i}", markersize=3, label=label)
+        by_size.set_title("cleared, stage 1, by gap size", fontsize="medium")
+        by_size.set_ylim(-0.05, 1.05)
+        by_size.grid(alpha=0.3)
         by_size.legend(loc="best", fontsize="small")
-    for ax in axes[len(DIAGNOSTICS) + 1 :]:
-        ax.axis("off")
-    for ax in axes[-2:]:
-        ax.set_xlabel("env steps per member")
+    _finish_grid(axes, panels)
     fig.suptitle("Training episodes: population mean, band from the worst to the best member")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
+
+
+def _finish_grid(axes, panels: int) -> None:
+    """Hide a grid's unused axes and label the x axis under the last panel of each column."""
+    for ax in axes[panels:]:
+        ax.axis("off")
+    for ax in axes[max(0, panels - 2) : panels]:
+        ax.set_xlabel("env steps per member")
+        ax.xaxis.set_tick_params(labelbottom=True)
+    for ax in axes[:panels]:
+        ax.xaxis.set_major_formatter(EngFormatter(sep=" "))
 
 
 def plot_learning(stages: dict[str, StageMetrics], *, path: Path) -> Path | None:
@@ -355,16 +371,12 @@ def plot_learning(stages: dict[str, StageMetrics], *, path: Path) -> Path | None
         for stage in STAGE_ORDER[1:]:
             if stage in offsets:
                 ax.axvline(offsets[stage], color="black", linestyle=":", linewidth=0.8)
-        ax.set_ylabel(label)
+        ax.set_title(label, fontsize="medium")
         if log and positive:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize="small")
-    for ax in axes[len(measured) :]:
-        ax.axis("off")
-    for ax in axes[max(0, len(measured) - 2) : len(measured)]:  # the last panel of each column
-        ax.set_xlabel("env steps per member")
-        ax.xaxis.set_tick_params(labelbottom=True)
+    _finish_grid(axes, len(measured))
     fig.suptitle("Learner per iteration: one line per member")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
