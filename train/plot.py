@@ -311,6 +311,8 @@ def plot_diagnostics(stages: dict[str, StageMetrics], *, path: Path) -> Path | N
         ax.set_title(label, fontsize="medium")
         if ylim is not None:
             ax.set_ylim(*ylim)
+        else:
+            _widen_if_flat(ax)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize="small")
     if sizes:
@@ -328,6 +330,14 @@ def plot_diagnostics(stages: dict[str, StageMetrics], *, path: Path) -> Path | N
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
+
+
+def _widen_if_flat(ax) -> None:
+    """Give a constant series (a fixed gap size, in float32) a 10 % band instead of its rounding noise."""
+    lo, hi = ax.dataLim.intervaly
+    if np.isfinite(lo) and np.isfinite(hi) and hi - lo <= 1e-6 * max(1.0, abs(hi)):
+        half = 0.05 * max(abs(hi), 1e-3)
+        ax.set_ylim(lo - half, hi + half)
 
 
 def _finish_grid(axes, panels: int) -> None:
