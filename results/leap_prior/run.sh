@@ -2,7 +2,7 @@
 # Stage $STAGE (1 by default) on the $COURSE course (gap, or hurdle) at a gap of $GAP m with PPO
 # over a leap program (PMTGConfig.leap: a zero action runs the program), or over the program's
 # gait alone (the control: results/teach_ab's control arm at 0.7 m, the same options). Resumes
-# where it stopped.
+# where it stopped. SEED sets the run's seed (0).
 #   bash results/leap_prior/run.sh prior|control     (EXTRA: more train.stage options)
 cd "$(dirname "$0")/../.."
 ARM=${1:?usage: $0 prior|control}
@@ -41,7 +41,7 @@ PY
 )
 COMMON="--stage $STAGE --num-envs 512 --population 4 --eval-envs-per-member 16 --ppo.init-noise-std 0.1 \
   --mentor-ranges.m1 0.3 0.7 --mentor-ranges.m2 0.25 0.35 --mentor-ranges.m3 0.1 0.3 \
-  --mentor-ranges.m4 0.0 0.1 --mentor-ranges.m5 0.1 0.15 --search.ranking cleared --seed 0 $PMTG \
+  --mentor-ranges.m4 0.0 0.1 --mentor-ranges.m5 0.1 0.15 --search.ranking cleared --seed ${SEED:-0} $PMTG \
   --course $COURSE --gap-size $GAP ${EXTRA:-}"
 # a run with its training state resumes (and extends to a larger ITERATIONS); a finished one without it is kept
 resume=""; [ -f $DIR/stage_$STAGE/last.pt ] && resume="--resume"

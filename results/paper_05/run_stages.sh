@@ -5,9 +5,10 @@
 # results/paper_05_gx_more/run.sh runs them but with 80 iterations of stage 3, and the baseline: no
 # mentor, the final task from the start, over the same program, at the stages' total env steps
 # (24,576 + 491,520 + 983,040 = 122 iterations of 12,288). Each resumes where it stopped.
-#   bash results/paper_05/run_stages.sh [stages|baseline]   (both by default, in turn)
+#   bash results/paper_05/run_stages.sh [stages|baseline]   (both by default, in turn; DIR and SEED
+#   run them into another directory with another seed)
 cd "$(dirname "$0")/../.."
-export DIR=results/paper_05 GAP=0.5 PROGRAM=${PROGRAM:-results/landing_pitch/knees/best.json}
+export DIR=${DIR:-results/paper_05} GAP=0.5 PROGRAM=${PROGRAM:-results/landing_pitch/knees/best.json}
 if [ "${1:-stages}" = stages ]; then
   STAGE3_ITERATIONS=80 bash results/paper_05_gx_more/run.sh 3 || exit 1
 fi
