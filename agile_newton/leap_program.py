@@ -278,6 +278,27 @@ def with_phase_sync(family: LeapFamily, theta, trigger_phase: float) -> tuple[Le
     return dataclasses.replace(family, phase_sync=True), np.insert(theta, family.sync_index, number)
 
 
+def with_frequency_scale(family: LeapFamily, theta, factor: float) -> np.ndarray:
+    """Program ``theta`` with its frequency offsets, the approach's and every knot's, times ``factor``.
+
+    A frequency offset adds to the gait's frequency number in action units, so in a PMTG
+    frequency range ``factor`` times as wide (:attr:`agile_newton.pmtg.PMTGConfig.frequency`) the
+    scaled program offsets the gait by the same hertz as before.
+
+    Raises:
+        ValueError: ``theta`` is not a program of ``family``, or a scaled number leaves [-1, 1].
+    """
+    theta = np.array(theta, dtype=np.float64)
+    if theta.shape != (family.dim,):
+        raise ValueError(f"a program of this family takes {family.dim} numbers, got {theta.shape}")
+    names = ("approach_frequency", *(f"knot{k}_frequency" for k in range(family.knot_count)))
+    index = [family.layout().index(name) for name in names]
+    theta[index] *= factor
+    if not np.all(np.abs(theta[index]) <= 1.0):
+        raise ValueError(f"the program's frequency offsets leave [-1, 1] when scaled by {factor:g}")
+    return theta
+
+
 def with_attitude_feedback(
     family: LeapFamily, theta, terms: tuple[str, ...] = FEEDBACK_LAYOUT
 ) -> tuple[LeapFamily, np.ndarray]:

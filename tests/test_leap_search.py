@@ -115,15 +115,16 @@ def test_knot_moves_the_named_terms_of_the_gait_program():
 SYNC_BASE = np.concatenate(([0.0], BASE[1:]))  # 3 Hz, the middle of the frequency range
 
 
-def _phases_at_trigger(family, theta, start_phases, *, speed=2.0, gap_start=3.0):
-    """Run a PMTG on ``SYNC_BASE`` with a trunk at constant ``speed``; the phase at each env's trigger."""
+def _phases_at_trigger(family, theta, start_phases, *, speed=2.0, gap_start=3.0, config=None):
+    """Run a PMTG (``config``, by default on ``SYNC_BASE``) with a trunk at constant ``speed``; the
+    phase at each env's trigger, and the frequencies [Hz] of every step."""
     n = len(start_phases)
-    config = PMTGConfig(gait=tuple(SYNC_BASE))
+    config = PMTGConfig(gait=tuple(SYNC_BASE)) if config is None else config
     pmtg = PMTG(n, device=torch.device("cpu"), config=config)
     pmtg.phase.copy_(torch.as_tensor(start_phases, dtype=torch.float32))
     control = LeapController(
         family,
-        SYNC_BASE,
+        np.asarray(config.gait),
         np.repeat(theta[None], n, axis=0),
         dt=DT,
         device=torch.device("cpu"),
@@ -135,7 +136,7 @@ def _phases_at_trigger(family, theta, start_phases, *, speed=2.0, gap_start=3.0)
     frequencies = []
     for _ in range(250):
         pmtg.set_gait(control.gait())
-        frequencies.append(pmtg.tg_parameters(pmtg.gait[:, :3])[0].clone())
+        frequencies.append(pmtg.tg_parameters(pmtg.gait[:, :3].clamp(-1.0, 1.0))[0].clone())
         pmtg.step(torch.zeros(n, 15), DT, out)
         x += speed * DT
         control.observe(x, torch.full((n,), gap_start), phase=pmtg.phase, velocity=velocity)
@@ -174,6 +175,34 @@ def test_phase_sync_brings_every_start_to_the_trigger_point_at_the_trigger_phase
         )
     with pytest.raises(ValueError, match="trigger phase"):
         with_phase_sync(family, theta, 7.0)
+
+
+def test_a_wider_frequency_range_gives_the_sync_room_above_a_fast_gait_and_keeps_the_hertz():
+    family = LeapFamily(knot_count=2, trigger_distance=(0.5, 0.5))  # the sync reaches 1.5 Hz
+    knots = np.zeros((2, KNOT_DIM))
+    knots[:, 0] = 0.3, -0.6  # the knots' frequency offsets
+    family, theta = with_phase_sync(family, _theta(family, approach=(0.1, 0.0, 0.0), knots=knots), 1.0)
+    fast = PMTGConfig(gait=(0.96, *BASE[1:]))  # 4.44 Hz, 0.06 Hz under the top of (1.5, 4.5)
+    start_phases = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    short = {"gap_start": 1.5}  # 0.5 s to the trigger point at 2 m/s: slowing down alone reaches 0.75 cycle
+    narrow, narrow_hz = _phases_at_trigger(family, theta, start_phases, config=fast, **short)
+    assert _circular_distance(narrow, 1.0).max() > 0.8
+    args = leap_search.Args(frequency=(1.5, 6.0))
+    wide_config, wide_theta = leap_search._with_range_options(args, fast, family, theta)
+    assert wide_config.frequency == (1.5, 6.0)
+    wide, _ = _phases_at_trigger(family, wide_theta, start_phases, config=wide_config, **short)
+    assert _circular_distance(wide, 1.0).max() < 0.3  # a policy step's phase advance near 4.5 Hz
+    # without the sync the rescaled program offsets the gait by the same hertz in every step
+    plain = dataclasses.replace(family, phase_sync=False)
+    theta, wide_theta = np.delete(theta, family.sync_index), np.delete(wide_theta, family.sync_index)
+    _, hz = _phases_at_trigger(plain, theta, start_phases[:1], config=fast)
+    _, wide_hz = _phases_at_trigger(plain, wide_theta, start_phases[:1], config=wide_config)
+    within = hz < 4.5 - 1e-3
+    assert torch.allclose(hz[within], wide_hz[within], atol=1e-4) and hz.min() < 4.0
+    # where the old range clipped the program (knot 0), the wider one lets it through
+    assert hz.max() == pytest.approx(4.5) and wide_hz.max() > 4.8 and narrow_hz.max() <= 4.5 + 1e-4
+    with pytest.raises(ValueError, match="must hold the gait's frequency"):
+        leap_search.with_ranges(fast, residual=None, height=None, frequency=(1.5, 4.0))
 
 
 def test_attitude_feedback_offsets_the_named_residuals_by_its_gains():
@@ -482,13 +511,14 @@ def test_prior_config_takes_the_files_gait_ranges_and_program(tmp_path):
                     "gait": BASE.tolist(),
                     "residual": 0.6,
                     "height": [-0.4, 0.5],
+                    "frequency": [1.5, 6.0],
                 },
                 "leap": {"family": dataclasses.asdict(family), "theta": theta.tolist()},
             }
         )
     )
     config = leap_search.prior_config(path)
-    assert config.residual == 0.6 and config.height == (-0.4, 0.5)
+    assert config.residual == 0.6 and config.height == (-0.4, 0.5) and config.frequency == (1.5, 6.0)
     assert config.leg_offsets == (0, 0, 0.5, 0.5) and config.gait == pytest.approx(tuple(BASE))
     assert config.leap.family == family and config.leap.theta == pytest.approx(tuple(theta))
     assert not config.leap.lidar_edge

@@ -62,6 +62,7 @@ from agile_newton.leap_program import (
     LeapPrior,
     describe,
     with_attitude_feedback,
+    with_frequency_scale,
     with_phase_sync,
 )
 from agile_newton.pmtg import PMTGConfig
@@ -91,7 +92,7 @@ class Args:
     start: Path | None = None
     """Centre the first generation on this leap program file (a ``best.json`` of this search, whose
     gait and family it takes) instead of on the plain gait. Its knots keep their numbers, in action
-    units of the ranges in use."""
+    units of the ranges in use (but for its frequency offsets under ``--frequency``)."""
     family: LeapFamily = LeapFamily()
     """The program family: knots and ranges."""
     residual: float | None = None
@@ -120,6 +121,12 @@ class Args:
     height: tuple[float, float] | None = None
     """PMTG walking-height range [rad of knee] instead of the gait file's ((-0.4, 0.2)); the gait's
     height number is moved so that its height stays the same."""
+    frequency: tuple[float, float] | None = None
+    """PMTG frequency range [Hz] instead of the gait file's ((1.5, 4.5)), for the search's
+    programs or the ``--evaluate`` program: the gait's frequency number is moved so that its
+    frequency stays the same, and a ``--start`` or ``--evaluate`` program's frequency offsets are
+    scaled so that they keep their hertz (:func:`with_ranges`). A wider range gives the run-up, the
+    knots and the phase sync room above a gait near the top of the old one."""
     course: CourseName = "gap"
     """Course of the search and of ``--evaluate``: ``gap``, or ``hurdle`` (the hurdle at the
     centre of each gap, e.g. ``--gap-sizes 0.45 --gap-size 0.45``, the paper's)."""
@@ -496,20 +503,33 @@ class _MotorTally:
 
 
 def with_ranges(
-    gait: PMTGConfig, *, residual: float | None, height: tuple[float, float] | None
+    gait: PMTGConfig,
+    *,
+    residual: float | None,
+    height: tuple[float, float] | None,
+    frequency: tuple[float, float] | None = None,
 ) -> PMTGConfig:
     """``gait`` with other PMTG ranges and its program moved so that its joint targets stay the same.
 
-    The residual numbers scale by ``old / new`` residual, the height number maps the same height
-    into the new range; the program's other numbers keep their values. The targets stay the same
-    wherever the gait's residual sums ``c + a cos + b sin`` were within [-1, 1]; where the old range
-    clipped them, the wider one lets more through.
+    The residual numbers scale by ``old / new`` residual, the height and the frequency numbers map
+    the same height and frequency into the new ranges; the program's other numbers keep their
+    values. The targets stay the same wherever the gait's residual sums ``c + a cos + b sin`` were
+    within [-1, 1]; where the old range clipped them, the wider one lets more through.
 
     Raises:
         ValueError: A range does not hold the gait's value (the numbers would leave [-1, 1]).
     """
     program = np.asarray(gait.gait, dtype=np.float64)
     changes = {}
+    if frequency is not None:
+        (lo, hi), (new_lo, new_hi) = gait.frequency, frequency
+        f = lo + 0.5 * (program[0] + 1.0) * (hi - lo)
+        if not new_lo <= f <= new_hi or not 0.0 < new_lo < new_hi:
+            raise ValueError(
+                f"--frequency must hold the gait's frequency {f:.3f} Hz, got {new_lo:g} {new_hi:g}"
+            )
+        program[0] = 2.0 * (f - new_lo) / (new_hi - new_lo) - 1.0
+        changes["frequency"] = (float(new_lo), float(new_hi))
     if residual is not None:
         if not residual >= gait.residual:
             raise ValueError(
@@ -533,7 +553,24 @@ def _pmtg_data(gait: PMTGConfig) -> dict:
         "gait": [float(v) for v in gait.gait],
         "residual": gait.residual,
         "height": list(gait.height),
+        "frequency": list(gait.frequency),
     }
+
+
+def _with_range_options(
+    args: Args, gait: PMTGConfig, family: LeapFamily, theta: np.ndarray | None
+) -> tuple[PMTGConfig, np.ndarray | None]:
+    """``gait`` with the range options applied, and program ``theta`` kept in hertz.
+
+    ``--residual``, ``--height`` and ``--frequency`` move the gait (:func:`with_ranges`); under
+    ``--frequency`` the frequency offsets of ``theta`` (``None``: no program) are scaled so that
+    they offset the gait by the same hertz (:func:`~agile_newton.leap_program.with_frequency_scale`).
+    """
+    wide = with_ranges(gait, residual=args.residual, height=args.height, frequency=args.frequency)
+    if theta is not None and args.frequency is not None:
+        (lo, hi), (new_lo, new_hi) = gait.frequency, wide.frequency
+        theta = with_frequency_scale(family, theta, (hi - lo) / (new_hi - new_lo))
+    return wide, theta
 
 
 def load_leap(path: Path) -> tuple[PMTGConfig, LeapFamily, np.ndarray, dict]:
@@ -553,6 +590,7 @@ def load_leap(path: Path) -> tuple[PMTGConfig, LeapFamily, np.ndarray, dict]:
             gait,
             residual=float(pmtg.get("residual", gait.residual)),
             height=tuple(pmtg.get("height", gait.height)),
+            frequency=tuple(pmtg.get("frequency", gait.frequency)),
         )
         leap = data["leap"]
         family = LeapFamily(**{k: tuple(v) if isinstance(v, list) else v for k, v in leap["family"].items()})
@@ -662,11 +700,10 @@ def search(args: Args) -> dict:
     ckpt.check_writable(args.out)
     start = time.perf_counter()
     if args.start is None:
-        gait = with_ranges(gait_search.load_program(args.gait), residual=args.residual, height=args.height)
-        family, mean = args.family, None
+        gait, family, mean = gait_search.load_program(args.gait), args.family, None
     else:
         gait, family, mean, _ = load_leap(args.start)
-        gait = with_ranges(gait, residual=args.residual, height=args.height)
+    gait, mean = _with_range_options(args, gait, family, mean)
     mean = np.zeros(family.dim) if mean is None else mean
     family, mean = _with_sync_options(args, family, mean)
     std = np.full(family.dim, args.init_std)
@@ -748,6 +785,7 @@ def search(args: Args) -> dict:
 def evaluate(args: Args) -> dict:
     """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts."""
     gait, family, theta, _ = load_leap(args.evaluate)
+    gait, theta = _with_range_options(args, gait, family, theta)
     family, theta = _with_sync_options(args, family, theta)
     args = dataclasses.replace(args, family=family)
     args.validate()
