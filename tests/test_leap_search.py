@@ -376,12 +376,23 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
             "3",
             "--evaluation-seconds",
             "0.3",
+            "--frequency",
+            "1.5",
+            "6.0",
             "--json",
             str(report),
         ]
     )
     result = json.loads(report.read_text())
     assert result["starts"] == 3 and result["gap_size"] == 0.7
+    # the report is a program file of the program as it ran: in the wider range, run the same again
+    assert result["pmtg"]["frequency"] == [1.5, 6.0]
+    assert leap_search.prior_config(report).frequency == (1.5, 6.0)
+    again = tmp_path / "again.json"
+    argv = [*common, "--evaluate", str(report), "--gap-size", "0.7", "--evaluation-starts", "3"]
+    leap_search.main([*argv, "--evaluation-seconds", "0.3", "--json", str(again)])
+    assert json.loads(again.read_text())["by_start"] == result["by_start"]
+    assert json.loads(again.read_text())["leap"]["theta"] == result["leap"]["theta"]
     assert result["gap_start"] == 2.0 and result["by_start"]["gap_start"] == [2.0] * 3
     for key in ("cleared_rate", "crossed_rate", "fell_rate", "triggered_rate"):
         assert 0.0 <= result[key] <= 1.0

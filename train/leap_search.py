@@ -557,6 +557,15 @@ def _pmtg_data(gait: PMTGConfig) -> dict:
     }
 
 
+def _leap_data(family: LeapFamily, theta: np.ndarray) -> dict:
+    return {
+        "family": dataclasses.asdict(family),
+        "layout": family.layout(),
+        "theta": [float(v) for v in theta],
+        "program": describe(family, theta),
+    }
+
+
 def _with_range_options(
     args: Args, gait: PMTGConfig, family: LeapFamily, theta: np.ndarray | None
 ) -> tuple[PMTGConfig, np.ndarray | None]:
@@ -758,12 +767,7 @@ def search(args: Args) -> dict:
         )
     result = {
         "pmtg": _pmtg_data(gait),
-        "leap": {
-            "family": dataclasses.asdict(family),
-            "layout": family.layout(),
-            "theta": [float(v) for v in candidates[best]],
-            "program": describe(family, candidates[best]),
-        },
+        "leap": _leap_data(family, candidates[best]),
         "gait_program": str(args.gait if args.start is None else args.start),
         "final_starts": int(final_layout.shape[0]),
         "final_layouts": final_layout.tolist(),
@@ -783,7 +787,12 @@ def search(args: Args) -> dict:
 
 
 def evaluate(args: Args) -> dict:
-    """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts."""
+    """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts.
+
+    The result is itself a program file of the program as it ran (its ``"pmtg"``, ``"leap"`` and
+    options), with ``--frequency`` and the sync options applied: ``--evaluate``, ``--start`` and
+    :func:`prior_config` take it as they take a search's ``best.json``.
+    """
     gait, family, theta, _ = load_leap(args.evaluate)
     gait, theta = _with_range_options(args, gait, family, theta)
     family, theta = _with_sync_options(args, family, theta)
@@ -821,6 +830,9 @@ def evaluate(args: Args) -> dict:
         "lidar_edge": args.lidar_edge,
         "env_steps": runner.env_steps,
         "wall_s": time.perf_counter() - start,
+        "pmtg": _pmtg_data(gait),
+        "leap": _leap_data(family, theta),
+        "search": _plain(args),
     }
 
 
