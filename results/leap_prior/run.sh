@@ -20,7 +20,8 @@ c = prior_config(sys.argv[1])
 f = c.leap.family
 flags = [
     "--pmtg.leg-offsets", *map(str, c.leg_offsets), "--pmtg.residual", str(c.residual),
-    "--pmtg.height", *map(str, c.height), "--pmtg.gait", *map(repr, c.gait),
+    "--pmtg.height", *map(str, c.height), "--pmtg.frequency", *map(str, c.frequency),
+    "--pmtg.gait", *map(repr, c.gait),
 ]
 prior = [
     "--pmtg.leap.theta", *map(repr, c.leap.theta),

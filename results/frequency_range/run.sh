@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Searches from the frequency-range evaluations' programs, in the wider range (1.5-6 Hz), on the
+# LiDAR's edge over random gap starts U(2, 3) m:
+#   bash results/frequency_range/run.sh gap_0.9   # the 0.9 m program, with every feedback term
+#   bash results/frequency_range/run.sh hurdle    # the hurdle program
+set -euo pipefail
+OUT=results/frequency_range
+UNPERT="--perturbation.joint-noise 0 --perturbation.push-speed 0 --perturbation.yaw-rate 0 --perturbation.friction 0.5 0.5"
+COMMON="--frequency 1.5 6.0 --gap-start-range 2.0 3.0 --lidar-edge $UNPERT --population 32 --starts 16 \
+    --init-std 0.05 --final-candidates 4"
+ALL_TERMS=$(python -c "from agile_newton.leap_program import FEEDBACK_TERMS; print(' '.join(FEEDBACK_TERMS))")
+case "$1" in
+gap_0.9)
+    python -m train.leap_search --start results/leap_gx_fb/search_0.9/best.json --gap-sizes 0.9 --gap-size 0.9 \
+        $COMMON --generations 12 --attitude-feedback --feedback-terms $ALL_TERMS --seed 44 --out $OUT/search_0.9
+    ;;
+hurdle)
+    python -m train.leap_search --start results/hurdle_feedback_terms/more_continued/best.json --course hurdle \
+        --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 $COMMON --generations 8 --seed 45 --out $OUT/search_hurdle
+    ;;
+*) echo "usage: $0 gap_0.9|hurdle" >&2; exit 2 ;;
+esac
