@@ -2,6 +2,7 @@
 # Searches from the frequency-range evaluations' programs, in the wider range (1.5-6 Hz), on the
 # LiDAR's edge over random gap starts U(2, 3) m:
 #   bash results/frequency_range/run.sh gap_0.9   # the 0.9 m program, with every feedback term
+#   bash results/frequency_range/run.sh gap_0.9_more   # its result, searched on
 #   bash results/frequency_range/run.sh hurdle    # the hurdle program
 set -euo pipefail
 OUT=results/frequency_range
@@ -14,9 +15,13 @@ gap_0.9)
     python -m train.leap_search --start results/leap_gx_fb/search_0.9/best.json --gap-sizes 0.9 --gap-size 0.9 \
         $COMMON --generations 12 --attitude-feedback --feedback-terms $ALL_TERMS --seed 44 --out $OUT/search_0.9
     ;;
+gap_0.9_more)  # search_0.9 searched on
+    python -m train.leap_search --start $OUT/search_0.9/best.json --gap-sizes 0.9 --gap-size 0.9 \
+        $COMMON --generations 8 --seed 46 --out $OUT/search_0.9_more
+    ;;
 hurdle)
     python -m train.leap_search --start results/hurdle_feedback_terms/more_continued/best.json --course hurdle \
         --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 $COMMON --generations 8 --seed 45 --out $OUT/search_hurdle
     ;;
-*) echo "usage: $0 gap_0.9|hurdle" >&2; exit 2 ;;
+*) echo "usage: $0 gap_0.9|gap_0.9_more|hurdle" >&2; exit 2 ;;
 esac
