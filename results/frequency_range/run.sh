@@ -5,6 +5,7 @@
 #   bash results/frequency_range/run.sh gap_0.9_more   # its result, searched on
 #   bash results/frequency_range/run.sh gap_0.9_again   # that result, searched on
 #   bash results/frequency_range/run.sh gap_0.9_on   # and that one
+#   bash results/frequency_range/run.sh gap_0.9_on_more   # gap_0.9_on's result, searched on
 #   bash results/frequency_range/run.sh gap_0.9_on_noise   # the same, scored under action noise 0.01
 #   bash results/frequency_range/run.sh hurdle    # the hurdle program
 set -euo pipefail
@@ -30,6 +31,10 @@ gap_0.9_on)  # search_0.9_again searched on
     python -m train.leap_search --start $OUT/search_0.9_again/best.json --gap-sizes 0.9 --gap-size 0.9 \
         $COMMON --generations 10 --seed 48 --out $OUT/search_0.9_on
     ;;
+gap_0.9_on_more)  # search_0.9_on searched on
+    python -m train.leap_search --start $OUT/search_0.9_on/best.json --gap-sizes 0.9 --gap-size 0.9 \
+        $COMMON --generations 10 --seed 49 --out $OUT/search_0.9_on_more
+    ;;
 gap_0.9_on_noise)  # gap_0.9_on scored under a policy's exploration noise (std 0.01 on the action)
     python -m train.leap_search --start $OUT/search_0.9_again/best.json --gap-sizes 0.9 --gap-size 0.9 \
         $COMMON --action-noise 0.01 --generations 10 --seed 48 --out $OUT/search_0.9_on_noise
@@ -38,5 +43,5 @@ hurdle)
     python -m train.leap_search --start results/hurdle_feedback_terms/more_continued/best.json --course hurdle \
         --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 $COMMON --generations 8 --seed 45 --out $OUT/search_hurdle
     ;;
-*) echo "usage: $0 gap_0.9|gap_0.9_more|gap_0.9_again|gap_0.9_on|gap_0.9_on_noise|hurdle" >&2; exit 2 ;;
+*) echo "usage: $0 gap_0.9|gap_0.9_more|gap_0.9_again|gap_0.9_on|gap_0.9_on_more|gap_0.9_on_noise|hurdle" >&2; exit 2 ;;
 esac
