@@ -11,7 +11,7 @@ python -m train.leap_search --evaluate results/frequency_range/eval_gap_0.5_wide
     --action-noise 0.01 --json $OUT/eval_gap_0.5_wide_noise.json
 python -m train.leap_search --evaluate results/frequency_range/eval_hurdle_wide.json --course hurdle --gap-size 0.45 \
     $EVAL --action-noise 0.01 --json $OUT/eval_hurdle_wide_noise.json
-for p in search_0.9 search_0.9_more search_0.9_again search_0.9_on search_0.9_on_more search_0.9_on_noise; do
+for p in search_0.9 search_0.9_more search_0.9_again search_0.9_on search_0.9_on_more search_0.9_fifth search_0.9_on_noise; do
     python -m train.leap_search --evaluate results/frequency_range/$p/best.json --gap-size 0.9 $EVAL \
         --action-noise 0.01 --json $OUT/eval_${p}_noise.json
 done
