@@ -23,3 +23,5 @@ python -m train.eval --checkpoint results/paper_09_wide --stage 3 --gap-size 0.9
     --action-noise 0.01 --json $OUT/eval_paper_09_wide_stage_3_noise.json
 python -m train.eval --checkpoint results/paper_09_on/stage_1/best.pt --stage 3 --gap-size 0.9 --episodes 100 \
     --action-noise 0.01 --json $OUT/eval_paper_09_on_stage_1_on_stage_3_noise.json
+python -m train.eval --checkpoint results/paper_09_on_more/stage_1/best.pt --stage 3 --gap-size 0.9 --episodes 100 \
+    --action-noise 0.01 --json $OUT/eval_paper_09_on_more_stage_1_on_stage_3_noise.json
