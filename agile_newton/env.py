@@ -271,7 +271,8 @@ class MentorEnv:
         foot_body, foot_offset, foot_radius = toe_spheres(self.sim.model, self.sim.bodies_per_env)
         self._foot_body = torch.as_tensor(foot_body, dtype=torch.long, device=dev)
         self._foot_offset = torch.as_tensor(foot_offset, device=dev)
-        self._foot_radius = torch.as_tensor(foot_radius, device=dev)
+        self.toe_radius = torch.as_tensor(foot_radius, device=dev)
+        """Toe-sphere radius per foot, ``(F,)`` [m], feet in the order of :meth:`toe_positions`."""
         self._max_x = torch.zeros(e, device=dev)
         self._edge_speed = torch.full((e,), math.nan, device=dev)
         self._flight_steps = torch.zeros(e, device=dev)
@@ -323,12 +324,15 @@ class MentorEnv:
         cz = WALKING_HEIGHT + self._gap_size * m[:, 2] + m[:, 3]
         return torch.stack((cx, torch.zeros_like(cx), cz), dim=1)
 
+    def toe_positions(self) -> torch.Tensor:
+        """Toe-sphere centres per env in the world frame, ``(E, F, 3)`` [m] (FR, FL, RR, RL)."""
+        return transform_points(self._body_q[:, self._foot_body], self._foot_offset)
+
     def _in_flight(self) -> torch.Tensor:
         """``(E,)`` bool: no toe sphere touches the course (:func:`~agile_newton.feet.foot_contacts`)."""
-        feet = transform_points(self._body_q[:, self._foot_body], self._foot_offset)  # (E, F, 3)
         touching = foot_contacts(
-            feet,
-            self._foot_radius,
+            self.toe_positions(),
+            self.toe_radius,
             gap_start=self._gap_start[:, None],
             gap_size=self._gap_size[:, None],
             hurdle_height=self._hurdle_height[:, None],

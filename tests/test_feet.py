@@ -1,11 +1,11 @@
 """Foot contact: the ground outside the gap, the hurdle's top, nothing over the rest of the gap."""
 
 import torch
+import warp as wp
 
 from agile_newton.course import GAP_SIZE, HURDLE_HEIGHT, HURDLE_THICKNESS
 from agile_newton.env import MentorEnv
 from agile_newton.feet import FOOT_CONTACT_CLEARANCE, foot_contacts, surface_height
-from agile_newton.rotation import transform_points
 from agile_newton.task import make_task
 
 RADIUS = torch.full((4,), 0.02)
@@ -49,16 +49,28 @@ def test_contact_on_the_hurdle_course_per_env():
     ).any()
 
 
+def test_toe_positions_are_in_leg_order_about_the_trunk():
+    env = MentorEnv(2)
+    env.reset(seed=0)
+    toes = env.toe_positions()
+    assert toes.shape == (2, 4, 3)
+    trunk = wp.to_torch(env.sim.joint_q)[:, :2]  # the trunk's free joint: x, y first
+    side = torch.sign(toes[..., :2] - trunk[:, None])  # (front +x / rear -x, left +y / right -y)
+    expected = torch.tensor([[1.0, -1.0], [1.0, 1.0], [-1.0, -1.0], [-1.0, 1.0]])  # FR FL RR RL
+    assert (side == expected).all()
+    torch.testing.assert_close(env.toe_radius, RADIUS)
+
+
 def test_a_foot_on_the_hurdle_is_no_flight_of_the_env():
     env = MentorEnv(1, task=make_task("1", "hurdle"))
     env.reset(seed=0)
     body_q = env._body_q[:, : env.sim.bodies_per_env]
 
     def place_front_foot(x: float, bottom: float) -> None:
-        feet = transform_points(body_q[:, env._foot_body], env._foot_offset)[0]
+        feet = env.toe_positions()[0]
         front = int(torch.argmax(feet[:, 0]))
         body_q[..., 0] += x - feet[front, 0]
-        body_q[..., 2] += bottom + env._foot_radius[front] - feet[front, 2]
+        body_q[..., 2] += bottom + env.toe_radius[front] - feet[front, 2]
 
     place_front_foot(HURDLE_CENTRE, HURDLE_HEIGHT + 0.5 * FOOT_CONTACT_CLEARANCE)
     assert not env._in_flight().any()  # the front foot stands on the hurdle's top; the others hang

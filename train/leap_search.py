@@ -786,6 +786,46 @@ def search(args: Args) -> dict:
     return result
 
 
+@dataclasses.dataclass
+class Evaluation:
+    """The episodes of ``--evaluate``, ready to run: the program as it runs and its world.
+
+    Attributes:
+        args: The options, with the program's family (sync options applied).
+        gait: The gait, with the range options applied.
+        theta: The program ``(dim,)``.
+        layout: The gap layout of each episode, ``(starts, 2)``: ``(start, size)`` [m].
+        runner: The world, one env per episode.
+    """
+
+    args: Args
+    gait: PMTGConfig
+    theta: np.ndarray
+    layout: np.ndarray
+    runner: LeapRunner
+
+    def run(self) -> dict[str, np.ndarray]:
+        """Run the episodes (:meth:`LeapRunner.run` of the one program, seeded by ``args.seed``)."""
+        seed = self.args.seed
+        rng = np.random.default_rng(seed)
+        return self.runner.run(self.theta[None], self.layout, rng, seed=seed, episode=True)
+
+
+def prepare_evaluation(args: Args) -> Evaluation:
+    """The episodes of ``--evaluate``, not yet run.
+
+    The program file ``args.evaluate`` with the range and sync options applied, over
+    ``args.evaluation_starts`` perturbed starts.
+    """
+    gait, family, theta, _ = load_leap(args.evaluate)
+    gait, theta = _with_range_options(args, gait, family, theta)
+    family, theta = _with_sync_options(args, family, theta)
+    args = dataclasses.replace(args, family=family)
+    args.validate()
+    layout = _layouts(args, args.evaluation_starts, np.random.default_rng([args.seed, 1]), evaluation=True)
+    return Evaluation(args, gait, theta, layout, LeapRunner(args.evaluation_starts, args, gait, family))
+
+
 def evaluate(args: Args) -> dict:
     """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts.
 
@@ -793,16 +833,11 @@ def evaluate(args: Args) -> dict:
     options), with ``--frequency`` and the sync options applied: ``--evaluate``, ``--start`` and
     :func:`prior_config` take it as they take a search's ``best.json``.
     """
-    gait, family, theta, _ = load_leap(args.evaluate)
-    gait, theta = _with_range_options(args, gait, family, theta)
-    family, theta = _with_sync_options(args, family, theta)
-    args = dataclasses.replace(args, family=family)
-    args.validate()
     start = time.perf_counter()
-    runner = LeapRunner(args.evaluation_starts, args, gait, family)
-    rng = np.random.default_rng(args.seed)
-    layout = _layouts(args, args.evaluation_starts, np.random.default_rng([args.seed, 1]), evaluation=True)
-    r = runner.run(theta[None], layout, rng, seed=args.seed, episode=True)
+    episodes = prepare_evaluation(args)
+    args, theta, layout, runner = episodes.args, episodes.theta, episodes.layout, episodes.runner
+    family = args.family
+    r = episodes.run()
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
     by_start = ("cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight")
@@ -830,7 +865,7 @@ def evaluate(args: Args) -> dict:
         "lidar_edge": args.lidar_edge,
         "env_steps": runner.env_steps,
         "wall_s": time.perf_counter() - start,
-        "pmtg": _pmtg_data(gait),
+        "pmtg": _pmtg_data(episodes.gait),
         "leap": _leap_data(family, theta),
         "search": _plain(args),
     }

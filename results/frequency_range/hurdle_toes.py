@@ -8,41 +8,32 @@ higher than 5 mm above that), and is against the wall when lower.
     python results/frequency_range/hurdle_toes.py --evaluate PROGRAM --course hurdle --gap-size 0.45 ...
 """
 
-import dataclasses
 import sys
 
 import numpy as np
 import tyro
 
 from agile_newton.course import HURDLE_THICKNESS
-from agile_newton.rotation import transform_points
-from train import leap_search as ls
+from train import leap_search
 
 
 def main() -> None:
     """Run the episodes and print the shares."""
-    args = tyro.cli(ls.Args)
-    gait, family, theta, _ = ls.load_leap(args.evaluate)
-    gait, theta = ls._with_range_options(args, gait, family, theta)
-    family, theta = ls._with_sync_options(args, family, theta)
-    args = dataclasses.replace(args, family=family)
-    runner = ls.LeapRunner(args.evaluation_starts, args, gait, family)
-    env = runner.env
+    episodes = leap_search.prepare_evaluation(tyro.cli(leap_search.Args))
+    args, layout, env = episodes.args, episodes.layout, episodes.runner.env
     feet = []
     step = env.step
 
     def recording_step(action):
         out = step(action)
-        toes = transform_points(env._body_q[:, env._foot_body], env._foot_offset)
-        feet.append(toes[..., [0, 2]].clone().numpy())
+        feet.append(env.toe_positions()[..., [0, 2]].clone().numpy())
         return out
 
     env.step = recording_step
-    layout = ls._layouts(args, args.evaluation_starts, np.random.default_rng([args.seed, 1]), evaluation=True)
-    r = runner.run(theta[None], layout, np.random.default_rng(args.seed), seed=args.seed, episode=True)
+    r = episodes.run()
     toes = np.stack(feet, 1)  # (E, T, 4, 2): x, z
-    radius = float(env._foot_radius.max())
-    top = float(env._hurdle_height.max()) + radius
+    radius = float(env.toe_radius.max())
+    top = float(env.course.hurdle_height.numpy().max()) + radius
     centre = layout[:, 0] + layout[:, 1] / 2
     over = np.abs(toes[..., 0] - centre[:, None, None]) < HURDLE_THICKNESS / 2 + radius
     on_top = (over & (toes[..., 1] < top + 0.005) & (toes[..., 1] > top - 0.03)).any(1)  # (E, 4)
