@@ -27,7 +27,8 @@ sync on, the program has one more number, the *trigger phase* ``phi*``: before t
 policy step predicts the time ``tau = D / v`` the trunk needs for the distance ``D`` left to the
 trigger point at its smoothed forward speed ``v``, and offsets the gait frequency by the least
 ``df`` (at most :attr:`LeapFamily.sync_max_offset`, within the PMTG's frequency range) for which
-the phase, advancing at ``f + df``, reaches ``phi*`` (modulo a cycle) after ``tau``. Recomputed
+the phase, advancing at ``f + df``, reaches ``phi*`` (modulo a cycle) after ``tau``; with
+:attr:`LeapFamily.sync_bias`, the ``df`` nearest to that bias instead. Recomputed
 every step, this is a feedback law on the stride: the trunk reaches the trigger point near the
 trigger phase.
 
@@ -147,6 +148,10 @@ class LeapFamily:
     at the program's trigger phase (see the module docstring); adds the number ``trigger_phase``."""
     sync_max_offset: float = dataclasses.field(default=1.5, metadata={"added": True})
     """Largest frequency offset of the phase sync [Hz]."""
+    sync_bias: float = dataclasses.field(default=0.0, metadata={"added": True})
+    """Frequency offset the phase sync prefers [Hz]: of the offsets in reach that bring the trigger
+    phase (one per cycle), it takes the nearest to this. Zero: the least offset; negative: slow
+    down a stride rather than speed up nearly a whole one."""
     attitude_feedback: bool = dataclasses.field(default=False, metadata={"added": True})
     """Add a linear feedback on the trunk's roll and pitch to the joint residuals (see the module
     docstring); adds the gains of :attr:`feedback_terms`, after the knots and the sync's."""
@@ -168,6 +173,8 @@ class LeapFamily:
             raise ValueError("approach_scale and knot_scale must be non-negative")
         if not self.sync_max_offset >= 0.0:
             raise ValueError(f"sync_max_offset must be non-negative, got {self.sync_max_offset}")
+        if not math.isfinite(self.sync_bias):
+            raise ValueError(f"sync_bias must be finite, got {self.sync_bias}")
         if len(self.feedback_scale) != 2 or not all(v >= 0.0 for v in self.feedback_scale):
             raise ValueError(f"feedback_scale must be two non-negative gains, got {self.feedback_scale}")
         unknown = sorted(set(self.feedback_terms) - set(FEEDBACK_TERMS))
@@ -481,10 +488,10 @@ class LeapController:
     def sync_offset(self) -> torch.Tensor:
         """The phase sync's frequency offset of the next step [action units], ``(E,)``.
 
-        The least offset ``df`` [Hz] (at most ``sync_max_offset``, and within the frequency range)
-        with which the phase reaches the trigger phase, modulo a cycle, in the time the trunk needs
-        to the trigger point at its smoothed speed; with none in reach, the offset that comes
-        nearest, clipped. Zero before the first observation.
+        The offset ``df`` [Hz] nearest to ``sync_bias`` (at most ``sync_max_offset``, and within
+        the frequency range) with which the phase reaches the trigger phase, modulo a cycle, in the
+        time the trunk needs to the trigger point at its smoothed speed; with none in reach, the
+        offset that comes nearest, clipped. Zero before the first observation.
         """
         lo, hi = self.frequency_range
         f = _affine((self.base[0] + self.approach[:, 0]).clamp(-1.0, 1.0), self.frequency_range)
@@ -499,8 +506,9 @@ class LeapController:
         low = (torch.clamp(f - m, min=lo) - f)[:, None]
         high = (torch.clamp(f + m, max=hi) - f)[:, None]
         clipped = torch.maximum(torch.minimum(offsets, high), low)
-        # the cycle whose offset is in reach (or, with none, the least out of reach), then the least offset
-        cost = 1e3 * (offsets - clipped).abs() + offsets.abs()
+        # the cycle whose offset is in reach (or, with none, the least out of reach), then the one
+        # nearest to the bias
+        cost = 1e3 * (offsets - clipped).abs() + (offsets - self.family.sync_bias).abs()
         chosen = clipped.gather(1, cost.argmin(1, keepdim=True))[:, 0]
         chosen = torch.where(torch.isfinite(self._to_trigger), chosen, torch.zeros_like(chosen))
         return 2.0 * chosen / (hi - lo)

@@ -177,6 +177,23 @@ def test_phase_sync_brings_every_start_to_the_trigger_point_at_the_trigger_phase
         with_phase_sync(family, theta, 7.0)
 
 
+def test_sync_bias_picks_the_offset_nearest_to_it_and_still_meets_the_trigger_phase():
+    plain = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
+    family, theta = with_phase_sync(plain, np.zeros(plain.dim), 1.0)
+    start_phases = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    mean_offset = {}
+    for bias in (0.0, -0.6, 0.6):
+        biased = dataclasses.replace(family, sync_bias=bias)
+        phases, frequencies = _phases_at_trigger(biased, theta, start_phases)
+        assert _circular_distance(phases, 1.0).max() < 0.2
+        mean_offset[bias] = (frequencies[1:100] - 3.0).mean(0)  # before the trigger [Hz]
+    # the least offset speeds some starts up and slows others down; a bias sends them all its way
+    assert (mean_offset[0.0] > 0.1).any() and (mean_offset[0.0] < -0.1).any()
+    assert (mean_offset[-0.6] < 0.0).all() and (mean_offset[0.6] > 0.0).all()
+    with pytest.raises(ValueError, match="sync_bias"):
+        LeapFamily(sync_bias=math.nan)
+
+
 def test_a_wider_frequency_range_gives_the_sync_room_above_a_fast_gait_and_keeps_the_hertz():
     family = LeapFamily(knot_count=2, trigger_distance=(0.5, 0.5))  # the sync reaches 1.5 Hz
     knots = np.zeros((2, KNOT_DIM))

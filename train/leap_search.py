@@ -103,6 +103,10 @@ class Args:
     """Largest frequency offset of the phase sync [Hz]
     (:attr:`agile_newton.leap_program.LeapFamily.sync_max_offset`) instead of the ``--start`` or
     ``--evaluate`` program's (or ``--family``'s)."""
+    sync_bias: float | None = None
+    """Frequency offset the phase sync prefers [Hz]
+    (:attr:`agile_newton.leap_program.LeapFamily.sync_bias`) instead of the ``--start`` or
+    ``--evaluate`` program's (or ``--family``'s)."""
     sync_phase: float | None = None
     """Turn the phase sync (:attr:`agile_newton.leap_program.LeapFamily.phase_sync`) on, at this
     trigger phase [rad, 0-2 pi]: of the first generation's centre (the ``--start`` program, or the
@@ -224,6 +228,8 @@ class Args:
             raise ValueError(f"--feedback-terms: unknown {unknown}; the terms are {list(FEEDBACK_TERMS)}")
         if self.sync_max_offset is not None and not self.sync_max_offset >= 0.0:
             raise ValueError(f"--sync-max-offset must be non-negative, got {self.sync_max_offset}")
+        if self.sync_bias is not None and not math.isfinite(self.sync_bias):
+            raise ValueError(f"--sync-bias must be finite, got {self.sync_bias}")
         if self.sync_phase is not None and not 0.0 <= self.sync_phase <= 2.0 * math.pi:
             raise ValueError(f"--sync-phase must be in [0, 2 pi] rad, got {self.sync_phase}")
         if not (math.isfinite(self.action_noise) and self.action_noise >= 0.0):
@@ -695,11 +701,13 @@ def phase_spread(phases: np.ndarray) -> dict:
 
 
 def _with_sync_options(args: Args, family: LeapFamily, theta: np.ndarray) -> tuple[LeapFamily, np.ndarray]:
-    """``family`` and program ``theta`` with ``--sync-phase`` and ``--sync-max-offset`` applied."""
+    """``family`` and program ``theta`` with ``--sync-phase``, ``--sync-max-offset`` and ``--sync-bias``."""
     if args.sync_phase is not None:
         family, theta = with_phase_sync(family, theta, args.sync_phase)
     if args.sync_max_offset is not None:
         family = dataclasses.replace(family, sync_max_offset=args.sync_max_offset)
+    if args.sync_bias is not None:
+        family = dataclasses.replace(family, sync_bias=args.sync_bias)
     return family, theta
 
 
