@@ -9,6 +9,7 @@
 #   bash results/frequency_range/run.sh gap_0.9_on_noise   # the same, scored under action noise 0.01
 #   bash results/frequency_range/run.sh gap_0.9_fifth   # gap_0.9_on_more's result, searched on
 #   bash results/frequency_range/run.sh gap_0.9_sixth   # gap_0.9_fifth's result, searched on
+#   bash results/frequency_range/run.sh gap_0.9_seventh # gap_0.9_sixth's result, searched on
 #   bash results/frequency_range/run.sh hurdle    # the hurdle program
 #   bash results/frequency_range/run.sh hurdle_from_0.9   # the hurdle from the 0.9 m program
 set -euo pipefail
@@ -50,6 +51,10 @@ gap_0.9_sixth)  # search_0.9_fifth searched on
     python -m train.leap_search --start $OUT/search_0.9_fifth/best.json --gap-sizes 0.9 --gap-size 0.9 \
         $COMMON --generations 10 --seed 52 --out $OUT/search_0.9_sixth
     ;;
+gap_0.9_seventh)  # search_0.9_sixth searched on
+    python -m train.leap_search --start $OUT/search_0.9_sixth/best.json --gap-sizes 0.9 --gap-size 0.9 \
+        $COMMON --generations 10 --seed 54 --out $OUT/search_0.9_seventh
+    ;;
 hurdle_from_0.9)  # the hurdle searched from the 0.9 m program search_0.9_on, at a wider init std
     python -m train.leap_search --start $OUT/search_0.9_on/best.json --course hurdle \
         --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 $COMMON --init-std 0.2 --generations 12 --seed 50 \
@@ -59,5 +64,5 @@ hurdle)
     python -m train.leap_search --start results/hurdle_feedback_terms/more_continued/best.json --course hurdle \
         --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 $COMMON --generations 8 --seed 45 --out $OUT/search_hurdle
     ;;
-*) echo "usage: $0 gap_0.9|gap_0.9_more|gap_0.9_again|gap_0.9_on|gap_0.9_on_more|gap_0.9_on_noise|gap_0.9_fifth|gap_0.9_sixth|hurdle|hurdle_from_0.9" >&2; exit 2 ;;
+*) echo "usage: $0 gap_0.9|gap_0.9_more|gap_0.9_again|gap_0.9_on|gap_0.9_on_more|gap_0.9_on_noise|gap_0.9_fifth|gap_0.9_sixth|gap_0.9_seventh|hurdle|hurdle_from_0.9" >&2; exit 2 ;;
 esac
