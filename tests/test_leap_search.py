@@ -20,6 +20,7 @@ from agile_newton.leap_program import (
     with_phase_sync,
 )
 from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
+from agile_newton.task import CLEAR_MARGIN
 from train import leap_search
 
 DT = 0.01
@@ -598,6 +599,27 @@ def test_attitude_feedback_moves_the_runs_and_zero_gains_do_not():
     assert np.array_equal(fed[0], plain[0]) and not np.allclose(fed[1], plain[0])
 
 
+def test_score_success_runs_the_search_episodes_on_and_gives_the_bonus_for_the_track_end():
+    from agile_newton.pmtg import PMTGConfig
+
+    args = leap_search.Args(seconds=0.05, evaluation_seconds=0.2, gap_starts=(2.0,), clear_bonus=5.0)
+    family, gait = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5)), PMTGConfig(gait=tuple(BASE * 0.1))
+    layout = leap_search.layouts((2.0,), (0.9,), 2)
+    steps = {}
+    for score_success in (False, True):
+        run_args = dataclasses.replace(args, score_success=score_success)
+        runner = leap_search.LeapRunner(2, run_args, gait, family)
+        r = runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
+        steps[score_success] = runner.env_steps
+        bonus = r["success"] if score_success else r["cleared"]
+        fall = (r["fell"] | r["overflow"]).astype(float)
+        expected = np.minimum(r["max_x"], CLEAR_MARGIN) + 5.0 * bonus - args.fall_cost * fall
+        np.testing.assert_allclose(r["score"], expected, rtol=1e-6)
+        assert not r["success"].any()  # 0.2 s from rest is far from the track end
+    # a search episode ends at --seconds; scored on success it runs to --evaluation-seconds
+    assert steps[True] == 4 * steps[False] == 2 * 20
+
+
 def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
     from agile_newton.pmtg import PMTGConfig
 
@@ -624,7 +646,7 @@ def test_summary_sorts_the_falls_over_by_the_trunks_attitude():
         "fall_pitch": [nan, 0.9, 0.95, 0.3],
     }
     result = {key: np.array([v]) for key, v in row.items()}
-    for key in ("score", "crossed", "overflow", "triggered", "max_x", "edge_speed", "peak_speed"):
+    for key in ("score", "success", "crossed", "overflow", "triggered", "max_x", "edge_speed", "peak_speed"):
         result[key] = np.zeros((1, 4))
     result["longest_flight"] = np.zeros((1, 4))
     result["trigger_phase"] = np.full((1, 4), nan)

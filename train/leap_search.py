@@ -161,6 +161,11 @@ class Args:
     until it reaches the track end): an evaluation episode has to run on to the end."""
     clear_bonus: float = 1.0
     """Score of a cleared gap on top of the distance past the far edge [m]."""
+    score_success: bool = False
+    """Score the task's success instead of the clear: run each search episode as an evaluation
+    episode (to a fall, the track end or ``--evaluation-seconds``), and give ``--clear-bonus`` only
+    where the trunk reaches the track end upright in time (``train.eval``'s success), so that a
+    program that clears the gap and then slows down earns no bonus."""
     fall_cost: float = 0.5
     """Score a fall costs [m]."""
     final_candidates: int = 8
@@ -341,10 +346,12 @@ class LeapRunner:
             seed: Seed of the env's reset.
             episode: Run evaluation episodes (to a fall, the track end or the time limit, at most
                 ``--evaluation-seconds``) and record the motors; otherwise search episodes (to a
-                fall or ``--settle-seconds`` past the clearing line, at most ``--seconds``).
+                fall or ``--settle-seconds`` past the clearing line, at most ``--seconds``; with
+                ``--score-success`` as evaluation episodes, without the motors).
 
         Returns:
-            ``(K, starts)`` arrays: ``score``, ``cleared``, ``crossed``, ``fell``,
+            ``(K, starts)`` arrays: ``score``, ``cleared``, ``success`` (the track end reached
+            upright within the episode, as ``train.eval`` counts it), ``crossed``, ``fell``,
             ``fell_into_gap``, ``overflow`` (ended by a solver buffer overflow), ``max_x`` [m] past
             the far edge, ``edge_speed`` and ``peak_speed`` [m/s], ``longest_flight`` [s],
             ``triggered``, ``trigger_phase`` (the gait phase at the trigger [rad], NaN untriggered),
@@ -377,7 +384,7 @@ class LeapRunner:
         n = env.num_envs
         alive = torch.ones(n, dtype=torch.bool, device=dev)
         zeros = torch.zeros(n, device=dev)
-        fell, fell_in, overflow = (torch.zeros(n, dtype=torch.bool, device=dev) for _ in range(3))
+        fell, fell_in, overflow, success = (torch.zeros(n, dtype=torch.bool, device=dev) for _ in range(4))
         env_cleared = torch.zeros(n, dtype=torch.bool, device=dev)
         max_x = torch.full((n,), -math.inf, device=dev)
         edge_speed = torch.full((n,), math.nan, device=dev)
@@ -385,7 +392,8 @@ class LeapRunner:
         fall_attitude = torch.full((n, 2), math.nan, device=dev)  # roll, pitch at the fall
         motors = _MotorTally(env.sim.drive.actuator, dev) if episode else None
         settle_steps = round(args.settle_seconds / env.dt)
-        seconds = args.evaluation_seconds if episode else args.seconds
+        to_end = episode or args.score_success  # run on to a fall, the track end or the time limit
+        seconds = args.evaluation_seconds if to_end else args.seconds
         horizon = max(1, round(seconds / env.dt))
         noise = torch.Generator(device=dev).manual_seed(seed) if args.action_noise > 0.0 else None
         for _ in range(horizon):
@@ -418,24 +426,26 @@ class LeapRunner:
             fell_in |= done & info["fell_into_gap"] & ~over
             overflow |= done & over
             env_cleared |= done & info["cleared_gap"]
+            success |= done & info["success"]
             alive &= ~done
             settled = torch.where(alive & (max_x >= far + CLEAR_MARGIN), settled + 1.0, settled)
-            if not alive.any() or (not episode and bool(((~alive) | (settled >= settle_steps)).all())):
+            if not alive.any() or (not to_end and bool(((~alive) | (settled >= settle_steps)).all())):
                 break
         self.env_steps += env.total_env_steps - before
         past = max_x >= far + CLEAR_MARGIN
         # an ended episode has the env's verdict; one still running has cleared once it got past the
         # line (and, in a search, stayed upright --settle-seconds after)
-        cleared = env_cleared | (alive & past & (settled >= (0 if episode else settle_steps)))
+        cleared = env_cleared | (alive & past & (settled >= (0 if to_end else settle_steps)))
         beyond = max_x - far
         score = (
             beyond.clamp(max=CLEAR_MARGIN)
-            + args.clear_bonus * cleared.float()
+            + args.clear_bonus * (success if args.score_success else cleared).float()
             - args.fall_cost * (fell | overflow).float()
         )
         out = {
             "score": score,
             "cleared": cleared,
+            "success": success,
             "crossed": max_x >= far,
             "fell": fell,
             "fell_into_gap": fell_in,
@@ -644,6 +654,7 @@ def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict,
         "elite_fitness": float(fitness[order[:elite]].mean()),
         "mean_fitness": float(fitness.mean()),
         "best_cleared": float(result["cleared"][best].mean()),
+        "best_success": float(result["success"][best].mean()),
         "best_crossed": float(result["crossed"][best].mean()),
         "best_max_x": float(result["max_x"][best].mean()),
         "best_trigger_phase_spread": phase_spread(result["trigger_phase"][best])["trigger_phase_spread"],
@@ -667,6 +678,7 @@ def _summary(result: dict, index: int) -> dict:
         **phase_spread(result["trigger_phase"][index]),
         "score": mean("score"),
         "cleared_rate": float(result["cleared"][index].mean()),
+        "success_rate": float(result["success"][index].mean()),
         "crossed_rate": float(result["crossed"][index].mean()),
         "fell_rate": float(result["fell"][index].mean()),
         "fell_into_gap_rate": float(result["fell_into_gap"][index].mean()),
@@ -768,7 +780,8 @@ def search(args: Args) -> dict:
     for rank, i in enumerate(np.argsort([-s["score"] for s in summaries])):
         s = summaries[i]
         print(
-            f"final {rank}: score {s['score']:5.2f}  cleared {s['cleared_rate']:.0%}  crossed "
+            f"final {rank}: score {s['score']:5.2f}  cleared {s['cleared_rate']:.0%}  success "
+            f"{s['success_rate']:.0%}  crossed "
             f"{s['crossed_rate']:.0%}  edge speed {s['edge_speed']:.2f} m/s  "
             f"flight {s['longest_flight']:.2f} s",
             flush=True,
@@ -848,8 +861,8 @@ def evaluate(args: Args) -> dict:
     r = episodes.run()
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
-    by_start = ("cleared", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed", "longest_flight")
-    by_start += ("trigger_phase", "fall_roll", "fall_pitch")
+    by_start = ("cleared", "success", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed")
+    by_start += ("longest_flight", "trigger_phase", "fall_roll", "fall_pitch")
     return {
         "program": str(args.evaluate),
         "sync_trigger_phase": program.get("trigger_phase"),
@@ -899,7 +912,8 @@ def main(argv: list[str] | None = None) -> None:
             print(
                 f"{args.evaluate}: {args.course} course, gap {result['gap_size']:g} m at "
                 f"{where} m: cleared "
-                f"{result['cleared_rate']:.0%}, crossed {result['crossed_rate']:.0%} of {result['starts']} "
+                f"{result['cleared_rate']:.0%} (success {result['success_rate']:.0%}), crossed "
+                f"{result['crossed_rate']:.0%} of {result['starts']} "
                 f"starts; fell over forward {result['fell_forward_rate']:.0%}, sideways "
                 f"{result['fell_sideways_rate']:.0%}; edge speed {result['edge_speed']:.2f} m/s, longest "
                 f"flight {result['longest_flight']:.2f} s",
