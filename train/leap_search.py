@@ -766,7 +766,8 @@ def search(args: Args) -> dict:
         bar.set_postfix(best=f"{row['best_fitness']:.2f}", cleared=f"{row['best_cleared']:.0%}")
         tqdm.write(
             f"gen {generation:3d}  best {row['best_fitness']:5.2f} (cleared {row['best_cleared']:.0%}, "
-            f"crossed {row['best_crossed']:.0%}, {row['best_max_x']:+.2f} m past the far edge)  "
+            f"success {row['best_success']:.0%}, crossed {row['best_crossed']:.0%}, "
+            f"{row['best_max_x']:+.2f} m past the far edge)  "
             f"elite {row['elite_fitness']:5.2f}  mean {row['mean_fitness']:5.2f}  std {row['std']:.3f}  "
             f"{row['wall_s'] / 60:.1f} min",
             file=sys.stdout,
