@@ -1,0 +1,19 @@
+#!/bin/bash
+# The 0.9 m search scored on the task's success (train.leap_search --score-success) against the
+# same search scored on the clear (results/frequency_range/run.sh gap_0.9_seventh, the control: the
+# same start program, seed and generations); then, at the same env steps, twice the starts per
+# program in half the generations.
+#   bash results/score_success/run.sh success        # 10 generations of 32 programs x 16 starts
+#   bash results/score_success/run.sh more_starts    # 5 generations of 32 programs x 32 starts
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+OUT=results/score_success
+UNPERT="--perturbation.joint-noise 0 --perturbation.push-speed 0 --perturbation.yaw-rate 0 --perturbation.friction 0.5 0.5"
+COMMON="--start results/frequency_range/search_0.9_sixth/best.json --score-success --gap-sizes 0.9 --gap-size 0.9 \
+    --frequency 1.5 6.0 --gap-start-range 2.0 3.0 --lidar-edge $UNPERT --population 32 --init-std 0.05 \
+    --final-candidates 4"
+case "$1" in
+success) python -m train.leap_search $COMMON --starts 16 --generations 10 --seed 54 --out $OUT/search_0.9_success ;;
+more_starts) python -m train.leap_search $COMMON --starts 32 --generations 5 --seed 55 --out $OUT/search_0.9_more_starts ;;
+*) echo "usage: $0 success|more_starts" >&2; exit 2 ;;
+esac
