@@ -2,7 +2,7 @@
 # The paper's three stages at the 0.9 m gap over the leap program that results/leap_gx searched
 # over random gap starts ($PROGRAM, results/leap_gx/search/best.json by default). Stage 1 is two
 # iterations from a policy whose action starts at exactly zero (the program alone), to pick the
-# mentor; stages 2 and 3 are results/paper's: action std 0.01, learning rate from 1e-5, 60
+# mentor; stages 2 and 3 are results/paper_leap_zero's: action std 0.01, learning rate from 1e-5, 60
 # iterations each. Runs, or resumes, the stages in order (results/leap_prior/run.sh per stage).
 #   bash results/paper_gx/run.sh [last stage: 1, 2 or 3]
 cd "$(dirname "$0")/../.."

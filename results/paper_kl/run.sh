@@ -1,6 +1,6 @@
 #!/bin/bash
 # Stage 2 at the 0.9 m gap from the 0.9 m stage-1 policy (results/leap_zero, copied to stage_1/),
-# as results/paper/run.sh, with a KL target of 0.1 (10x the default) instead of 0.01.
+# as results/paper_leap_zero/run.sh, with a KL target of 0.1 (10x the default) instead of 0.01.
 # Runs, or resumes, the stage.
 #   bash results/paper_kl/run.sh
 cd "$(dirname "$0")/../.."

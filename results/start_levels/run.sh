@@ -1,6 +1,6 @@
 #!/bin/bash
 # Stage 2 at the 0.9 m gap from the 0.9 m stage-1 policy (results/leap_zero, copied to stage_1/),
-# as results/paper/run.sh, with the gap start on levels (2 m to 3 m in steps of 5 cm, down on a
+# as results/paper_leap_zero/run.sh, with the gap start on levels (2 m to 3 m in steps of 5 cm, down on a
 # fall into the gap) instead of the paper's linear U(2, 2 -> 3 m). Runs, or resumes, the stage.
 #   bash results/start_levels/run.sh          (ITERATIONS: 60 by default)
 cd "$(dirname "$0")/../.."
