@@ -342,6 +342,8 @@ def test_a_gap_start_range_draws_each_generations_starts_uniformly():
         (["--sync-phase", "7"], "--sync-phase must be in"),
         (["--sync-max-offset", "-1"], "--sync-max-offset must be non-negative"),
         (["--feedback-terms", "pitch_knee_p"], "--feedback-terms: unknown"),
+        (["--hurdle-height", "0.1"], "--hurdle-height needs --course hurdle"),
+        (["--course", "hurdle", "--gap-sizes", "0.45", "--hurdle-height", "0"], "positive height"),
     ],
 )
 def test_a_bad_option_is_one_error_line(argv, message, capsys, tmp_path):
@@ -618,6 +620,29 @@ def test_score_success_runs_the_search_episodes_on_and_gives_the_bonus_for_the_t
         assert not r["success"].any()  # 0.2 s from rest is far from the track end
     # a search episode ends at --seconds; scored on success it runs to --evaluation-seconds
     assert steps[True] == 4 * steps[False] == 2 * 20
+
+
+def test_hurdle_height_lays_out_every_worlds_hurdle_at_it():
+    from agile_newton.pmtg import PMTGConfig
+
+    family, gait = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5)), PMTGConfig(gait=tuple(BASE * 0.1))
+    layout = leap_search.layouts((2.0,), (0.45,), 2)
+    tops = {}
+    for height in (None, 0.07):
+        args = leap_search.Args(
+            seconds=0.02, course="hurdle", gap_starts=(2.0,), gap_sizes=(0.45,), hurdle_height=height
+        )
+        runner = leap_search.LeapRunner(2, args, gait, family)
+        runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
+        course = runner.env.course
+        hurdle = course.roles.index("hurdle")
+        ids = course.shape_ids.numpy()[:, hurdle]
+        model = course.model
+        top = model.shape_transform.numpy()[ids, 2] + model.shape_scale.numpy()[ids, 2]
+        np.testing.assert_allclose(course.hurdle_height.numpy(), top, atol=1e-6)
+        tops[height] = top
+    np.testing.assert_allclose(tops[None], 0.2, atol=1e-6)  # the task's hurdle
+    np.testing.assert_allclose(tops[0.07], 0.07, atol=1e-6)
 
 
 def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():

@@ -134,6 +134,10 @@ class Args:
     course: CourseName = "gap"
     """Course of the search and of ``--evaluate``: ``gap``, or ``hurdle`` (the hurdle at the
     centre of each gap, e.g. ``--gap-sizes 0.45 --gap-size 0.45``, the paper's)."""
+    hurdle_height: float | None = None
+    """Hurdle height [m] of the hurdle course, in the search and in ``--evaluate``, instead of the
+    task's (:data:`agile_newton.course.HURDLE_HEIGHT`, 0.2 m): a lower hurdle, for a search that
+    raises it in steps (each one started from the last one's program)."""
     gap_starts: tuple[float, ...] = (2.0, 2.2, 2.5)
     """Gap starts of the search's layouts [m]."""
     gap_sizes: tuple[float, ...] = (0.9,)
@@ -228,6 +232,11 @@ class Args:
                         f"gap size {g_s:g} m: the hurdle course needs a gap wider than its "
                         f"{HURDLE_THICKNESS:g} m hurdle"
                     )
+        if self.hurdle_height is not None:
+            if self.course != "hurdle":
+                raise ValueError("--hurdle-height needs --course hurdle")
+            if not (math.isfinite(self.hurdle_height) and self.hurdle_height > 0.0):
+                raise ValueError(f"--hurdle-height must be a positive height [m], got {self.hurdle_height}")
         unknown = sorted(set(self.feedback_terms) - set(FEEDBACK_TERMS))
         if unknown:
             raise ValueError(f"--feedback-terms: unknown {unknown}; the terms are {list(FEEDBACK_TERMS)}")
@@ -323,7 +332,11 @@ class LeapRunner:
     def _lay_out(self, gap_start: torch.Tensor, gap_size: torch.Tensor) -> None:
         course = self.env.course
         course.apply_and_notify(
-            self.env.sim.solver, wp.from_torch(gap_start), wp.from_torch(gap_size), validate=False
+            self.env.sim.solver,
+            wp.from_torch(gap_start),
+            wp.from_torch(gap_size),
+            hurdle_height=self.args.hurdle_height,
+            validate=False,
         )
 
     @torch.no_grad()
