@@ -41,7 +41,7 @@ def main() -> None:
         episodes = leap_search.prepare_evaluation(args)
         family = episodes.args.family
         lo, hi = family.trigger_distance
-        distance = lo + 0.5 * (episodes.theta[0] + 1.0) * (hi - lo)  # the decoder's affine map
+        distance = float(family.decode(episodes.theta)["trigger_distance"])
         programs = np.repeat(episodes.theta[None], len(shifts), axis=0)
         programs[:, 0] = np.clip(2.0 * (distance + np.asarray(shifts) - lo) / (hi - lo) - 1.0, -1.0, 1.0)
         runner = leap_search.LeapRunner(len(shifts) * STARTS, episodes.args, episodes.gait, family)

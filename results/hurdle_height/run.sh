@@ -3,10 +3,10 @@
 # on the LiDAR's edge over random hurdle positions U(2, 3) m:
 #   bash results/hurdle_height/run.sh steps     # the hurdle raised in steps: 0.05, 0.1, 0.15, 0.2 m
 #   bash results/hurdle_height/run.sh control   # the same generations at the full 0.2 m
-#   bash results/hurdle_height/run.sh more      # the last step's program searched on at 0.2 m
 #   bash results/hurdle_height/run.sh climb     # the climbing hurdle program, success-scored (against
 #                                               # results/frequency_range's search_hurdle, cleared-scored)
 set -euo pipefail
+cd "$(dirname "$0")/../.."
 OUT=results/hurdle_height
 START=results/score_success/search_0.9_success/best.json
 UNPERT="--perturbation.joint-noise 0 --perturbation.push-speed 0 --perturbation.yaw-rate 0 --perturbation.friction 0.5 0.5"
@@ -29,15 +29,11 @@ control)
     python -m train.leap_search --start $START $COMMON --generations $((4 * GENERATIONS)) --seed 60 \
         --out $OUT/control
     ;;
-more)
-    python -m train.leap_search --start $OUT/steps_0.2/best.json $COMMON --generations 10 --seed 64 \
-        --out $OUT/more
-    ;;
 climb)  # as results/frequency_range/run.sh hurdle (init std 0.05, seed 45), but --score-success
     python -m train.leap_search --start results/frequency_range/eval_hurdle_wide.json --course hurdle \
         --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 --frequency 1.5 6.0 --gap-start-range 2.0 3.0 \
         --lidar-edge $UNPERT --population 32 --starts 16 --init-std 0.05 --final-candidates 4 \
         --generations 8 --seed ${SEED:-45} --score-success --out $OUT/climb${SEED:+_seed$SEED}
     ;;
-*) echo "usage: $0 steps|control|more|climb" >&2; exit 2 ;;
+*) echo "usage: $0 steps|control|climb" >&2; exit 2 ;;
 esac
