@@ -36,7 +36,7 @@ import warp as wp
 
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .edge_sensing import LidarEdge
-from .feet import foot_contacts
+from .feet import far_side_contacts, foot_contacts
 from .leap_program import LeapController
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .pmtg import ACTION_DIM, ACTION_LAYOUT, PMTG, TG_STATE_DIM, PMTGConfig
@@ -73,16 +73,18 @@ def _column_slices(columns: tuple[tuple[str, int], ...]) -> dict[str, slice]:
     return {name: slice(int(end) - width, int(end)) for (name, width), end in zip(columns, ends, strict=True)}
 
 
-_REPLAY = _column_slices((
-    ("q", BASE_COORD_COUNT + MOTOR_COUNT),
-    ("qd", BASE_COORD_COUNT - 1 + MOTOR_COUNT),
-    ("current", MOTOR_COUNT),
-    ("phase", 1),
-    ("prev_action", ACTION_DIM),
-    ("episode_step", 1),
-    ("edge", 1),
-    ("run_up", LeapController.RUN_UP_WIDTH),
-))
+_REPLAY = _column_slices(
+    (
+        ("q", BASE_COORD_COUNT + MOTOR_COUNT),
+        ("qd", BASE_COORD_COUNT - 1 + MOTOR_COUNT),
+        ("current", MOTOR_COUNT),
+        ("phase", 1),
+        ("prev_action", ACTION_DIM),
+        ("episode_step", 1),
+        ("edge", 1),
+        ("run_up", LeapController.RUN_UP_WIDTH),
+    )
+)
 """Columns of a stored state (``TaskConfig.replay_starts``): joint coordinates (the trunk's x
 relative to the near edge), joint velocities, motor currents, PMTG phase, previous action, episode
 step, and with a leap program the LiDAR edge (relative to the near edge) and the program's run-up."""
@@ -328,6 +330,17 @@ class MentorEnv:
         """Toe-sphere centres per env in the world frame, ``(E, F, 3)`` [m] (FR, FL, RR, RL)."""
         return transform_points(self._body_q[:, self._foot_body], self._foot_offset)
 
+    def far_side_touch(self) -> torch.Tensor:
+        """``(E,)`` bool: a front toe touches the ground past the gap's far edge.
+
+        The landing of a leap program's landing reset (:func:`~agile_newton.feet.far_side_contacts`).
+        """
+        feet = self.toe_positions()[:, :2]
+        touching = far_side_contacts(
+            feet, self.toe_radius[:2], gap_start=self._gap_start[:, None], gap_size=self._gap_size[:, None]
+        )
+        return touching.any(dim=1)
+
     def _in_flight(self) -> torch.Tensor:
         """``(E,)`` bool: no toe sphere touches the course (:func:`~agile_newton.feet.foot_contacts`)."""
         touching = foot_contacts(
@@ -488,7 +501,11 @@ class MentorEnv:
                 edge = self.leap_edge.edge
             elif self.leap_edge is not None:
                 edge = torch.where(dropped, self.leap_edge.edge, edge)
-            self.leap.observe(trunk.x, edge, phase=self.pmtg.phase, velocity=trunk.forward_velocity)
+            far_side = self.far_side_touch() if self.leap.landing_phase is not None else None
+            self.leap.observe(
+                trunk.x, edge, phase=self.pmtg.phase, velocity=trunk.forward_velocity, far_side=far_side
+            )
+            self.leap.reset_landing_phase(self.pmtg.phase)
         reward, reached = self._compute_reward(trunk)
         ending = self._check_termination(trunk)
         self.episode_return += reward

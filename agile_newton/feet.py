@@ -74,3 +74,27 @@ def foot_contacts(
         feet[..., 0], gap_start=gap_start, gap_size=gap_size, hurdle_height=hurdle_height
     )
     return feet[..., 2] - radius - surface <= clearance
+
+
+def far_side_contacts(
+    feet: torch.Tensor,
+    radius: torch.Tensor,
+    *,
+    gap_start: Value,
+    gap_size: Value,
+    clearance: float = FOOT_CONTACT_CLEARANCE,
+) -> torch.Tensor:
+    """Which toe spheres touch the ground past the gap's far edge: where a leap lands.
+
+    Args:
+        feet: Toe sphere centres ``(..., F, 3)`` [m] in the course frame.
+        radius: Toe sphere radii ``(F,)`` [m].
+        gap_start: Gap start [m], a scalar or broadcasting against ``feet[..., 0]``.
+        gap_size: Gap size [m], likewise.
+        clearance: Largest height of a sphere's bottom above the ground that counts as contact [m].
+
+    Returns:
+        ``(..., F)`` bool.
+    """
+    far = torch.as_tensor(gap_start, dtype=feet.dtype, device=feet.device) + gap_size
+    return (feet[..., 0] >= far) & (feet[..., 2] - radius <= clearance)

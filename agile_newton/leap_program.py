@@ -42,10 +42,20 @@ against left, on the roll and the roll rate; the hips of the front pair and of t
 pitch and the pitch rate. :data:`FEEDBACK_TERMS` names the others, such as each pair's knees on the
 pitch. Zero gains change nothing.
 
+**Landing reset** (:attr:`LeapFamily.landing_reset`, off by default). Timed from the trigger, the
+spline and the gait after it meet the landing in whatever phase of the stride the flight's length
+brings: over the positions of a gap or a hurdle the touchdown spreads over a good part of a cycle,
+and the landings in some phases end in a fall. With the reset on, the program has one more number,
+the *landing phase* ``phi_l``: at the landing, the first policy step after the trigger in which a
+front toe touches the ground past the gap's far edge (:meth:`agile_newton.env.MentorEnv.far_side_touch`),
+the gait phase is set to ``phi_l`` (:meth:`LeapController.reset_landing_phase`), once per episode,
+so that the stride after the landing starts from the same phase wherever the robot lands.
+
 A program is a vector ``theta`` in [-1, 1]^D (:attr:`LeapFamily.dim`), decoded by
 :meth:`LeapFamily.decode`: the trigger distance and the knot spacing (affine maps of their
 ranges), the approach offsets (``approach_scale * theta``), the knots (``knot_scale *
-theta``), with the sync the trigger phase (``pi (theta + 1)``) and with the feedback its gains
+theta``), with the sync the trigger phase (``pi (theta + 1)``), with the landing reset the landing
+phase (likewise) and with the feedback its gains
 (:attr:`LeapFamily.feedback_scale` ``* theta``).
 ``theta = 0`` triggers at the middle of the trigger range and changes nothing: the base gait.
 """
@@ -82,6 +92,8 @@ HEADER_LAYOUT: tuple[str, ...] = (
 """Names of a program's first numbers, before its knots."""
 SYNC_LAYOUT: tuple[str, ...] = ("trigger_phase",)
 """Names of the numbers after the knots of a program with :attr:`LeapFamily.phase_sync`."""
+LANDING_LAYOUT: tuple[str, ...] = ("landing_phase",)
+"""Names of the numbers after the sync's of a program with :attr:`LeapFamily.landing_reset`."""
 RIGHT_SIDE = (1.0, -1.0, 1.0, -1.0)
 """Sign of each leg (FR, FL, RR, RL) in the feedback's offsets on the roll: right legs +1."""
 _LEGS = {
@@ -152,6 +164,10 @@ class LeapFamily:
     """Frequency offset the phase sync prefers [Hz]: of the offsets in reach that bring the trigger
     phase (one per cycle), it takes the nearest to this. Zero: the least offset; negative: slow
     down a stride rather than speed up nearly a whole one."""
+    landing_reset: bool = dataclasses.field(default=False, metadata={"added": True})
+    """Set the gait phase to the program's landing phase at the landing, the first step after the
+    trigger in which a front toe touches the ground past the far edge (see the module docstring);
+    adds the number ``landing_phase``, after the knots and the sync's."""
     attitude_feedback: bool = dataclasses.field(default=False, metadata={"added": True})
     """Add a linear feedback on the trunk's roll and pitch to the joint residuals (see the module
     docstring); adds the gains of :attr:`feedback_terms`, after the knots and the sync's."""
@@ -187,7 +203,8 @@ class LeapFamily:
         """Numbers of a program.
 
         :data:`HEADER_LAYOUT`, ``knot_count`` knots of :data:`KNOT_DIM`, then :data:`SYNC_LAYOUT`
-        with :attr:`phase_sync` and :attr:`feedback_terms` with :attr:`attitude_feedback`.
+        with :attr:`phase_sync`, :data:`LANDING_LAYOUT` with :attr:`landing_reset` and
+        :attr:`feedback_terms` with :attr:`attitude_feedback`.
         """
         return self.feedback_index + (len(self.feedback_terms) if self.attitude_feedback else 0)
 
@@ -197,9 +214,14 @@ class LeapFamily:
         return len(HEADER_LAYOUT) + self.knot_count * KNOT_DIM
 
     @property
+    def landing_index(self) -> int:
+        """Index of the landing phase in a program (with :attr:`landing_reset`): after the sync's number."""
+        return self.sync_index + (len(SYNC_LAYOUT) if self.phase_sync else 0)
+
+    @property
     def feedback_index(self) -> int:
         """Index of the first feedback gain in a program (with :attr:`attitude_feedback`)."""
-        return self.sync_index + (len(SYNC_LAYOUT) if self.phase_sync else 0)
+        return self.landing_index + (len(LANDING_LAYOUT) if self.landing_reset else 0)
 
     def decode(self, theta) -> dict[str, np.ndarray]:
         """Physical values of programs ``theta`` ``(..., dim)`` (clipped to [-1, 1]).
@@ -207,7 +229,8 @@ class LeapFamily:
         Returns:
             ``trigger_distance`` [m] and ``knot_spacing`` [s], ``(...)``; ``approach`` ``(..., 3)``
             and ``knots`` ``(..., K, KNOT_DIM)`` [action units]; with :attr:`phase_sync` also
-            ``trigger_phase`` [rad], ``(...)``; with :attr:`attitude_feedback` also
+            ``trigger_phase`` [rad], ``(...)``; with :attr:`landing_reset` ``landing_phase`` [rad],
+            ``(...)``; with :attr:`attitude_feedback` also
             ``feedback``, the gains ``(..., len(feedback_terms))`` in the order of
             :attr:`feedback_terms` [action units per rad or per rad/s].
         """
@@ -224,6 +247,8 @@ class LeapFamily:
         }
         if self.phase_sync:
             decoded["trigger_phase"] = math.pi * (theta[..., tail] + 1.0)
+        if self.landing_reset:
+            decoded["landing_phase"] = math.pi * (theta[..., self.landing_index] + 1.0)
         if self.attitude_feedback:
             scale = np.array([self.feedback_scale[name.endswith("_d")] for name in self.feedback_terms])
             decoded["feedback"] = scale * theta[..., self.feedback_index :]
@@ -233,7 +258,9 @@ class LeapFamily:
         """Names of a program's numbers, in order."""
         knots = [f"knot{k}_{name}" for k in range(self.knot_count) for name in KNOT_LAYOUT]
         sync = SYNC_LAYOUT if self.phase_sync else ()
-        return [*HEADER_LAYOUT, *knots, *sync, *(self.feedback_terms if self.attitude_feedback else ())]
+        landing = LANDING_LAYOUT if self.landing_reset else ()
+        feedback = self.feedback_terms if self.attitude_feedback else ()
+        return [*HEADER_LAYOUT, *knots, *sync, *landing, *feedback]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -272,17 +299,37 @@ def with_phase_sync(family: LeapFamily, theta, trigger_phase: float) -> tuple[Le
         theta: The program, ``(family.dim,)``.
         trigger_phase: Trigger phase [rad], in [0, 2 pi].
     """
-    if not 0.0 <= trigger_phase <= 2.0 * math.pi:
-        raise ValueError(f"the trigger phase must be in [0, 2 pi] rad, got {trigger_phase}")
+    return _with_phase(family, theta, "phase_sync", "sync_index", trigger_phase, what="trigger phase")
+
+
+def with_landing_reset(family: LeapFamily, theta, landing_phase: float) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` with the landing reset on, and program ``theta`` with its landing phase set.
+
+    A program of a family without the reset keeps its other numbers and gains the landing phase.
+
+    Args:
+        family: The program's family.
+        theta: The program, ``(family.dim,)``.
+        landing_phase: Landing phase [rad], in [0, 2 pi].
+    """
+    return _with_phase(family, theta, "landing_reset", "landing_index", landing_phase, what="landing phase")
+
+
+def _with_phase(
+    family: LeapFamily, theta, switch: str, index: str, phase: float, *, what: str
+) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` with its option ``switch`` on, and ``theta`` with ``phase`` at ``family.<index>``."""
+    if not 0.0 <= phase <= 2.0 * math.pi:
+        raise ValueError(f"the {what} must be in [0, 2 pi] rad, got {phase}")
     theta = np.asarray(theta, dtype=np.float64)
     if theta.shape != (family.dim,):
         raise ValueError(f"a program of this family takes {family.dim} numbers, got {theta.shape}")
-    number = trigger_phase / math.pi - 1.0
-    if family.phase_sync:
+    number = phase / math.pi - 1.0
+    if getattr(family, switch):
         theta = theta.copy()
-        theta[family.sync_index] = number
+        theta[getattr(family, index)] = number
         return family, theta
-    return dataclasses.replace(family, phase_sync=True), np.insert(theta, family.sync_index, number)
+    return dataclasses.replace(family, **{switch: True}), np.insert(theta, getattr(family, index), number)
 
 
 def with_frequency_scale(family: LeapFamily, theta, factor: float) -> np.ndarray:
@@ -383,6 +430,18 @@ class LeapController:
             else None
         )
         """Trigger phase of each env's program [rad], ``(E,)``; ``None`` without the phase sync."""
+        self.landing_phase = (
+            torch.as_tensor(decoded["landing_phase"], dtype=torch.float32, device=device)
+            if family.landing_reset
+            else None
+        )
+        """Landing phase of each env's program [rad], ``(E,)``; ``None`` without the landing reset."""
+        self.landed = torch.zeros(num_envs, dtype=torch.bool, device=device)
+        """Whether each env's program has landed: a step after its trigger saw a front toe on the far side."""
+        self.landed_phase = torch.full((num_envs,), math.nan, device=device)
+        """Gait phase of each env at its landing [rad], before a landing reset (NaN before it, or when
+        no phase was observed)."""
+        self._landing = torch.zeros(num_envs, dtype=torch.bool, device=device)
         self.feedback_gains = (
             torch.as_tensor(decoded["feedback"], dtype=torch.float32, device=device)
             if family.attitude_feedback
@@ -406,8 +465,14 @@ class LeapController:
             mask = torch.ones_like(self.trigger_step, dtype=torch.bool)
         self.trigger_step.masked_fill_(mask, -1)
         self.fired_phase.masked_fill_(mask, math.nan)
+        self._unland(mask)
         self._speed.masked_fill_(mask, 0.0)
         self._to_trigger.masked_fill_(mask, math.inf)
+
+    def _unland(self, mask: torch.Tensor) -> None:
+        self.landed.masked_fill_(mask, False)
+        self.landed_phase.masked_fill_(mask, math.nan)
+        self._landing.masked_fill_(mask, False)
 
     RUN_UP_WIDTH = 3
     """Floats of :meth:`run_up_state` per env."""
@@ -424,6 +489,7 @@ class LeapController:
         """Start the envs in ``mask`` in a run-up of :meth:`run_up_state` ``state``, their trigger unfired."""
         self.trigger_step.masked_fill_(mask, -1)
         self.fired_phase.masked_fill_(mask, math.nan)
+        self._unland(mask)
         for value, column in zip((self._speed, self._phase, self._to_trigger), state.unbind(1), strict=True):
             value.copy_(torch.where(mask, column, value))
 
@@ -439,21 +505,37 @@ class LeapController:
         *,
         phase: torch.Tensor | None = None,
         velocity: torch.Tensor | None = None,
+        far_side: torch.Tensor | None = None,
     ) -> None:
-        """Count one policy step and fire the trigger of the envs now within their distance of the edge.
+        """Count one policy step: fire the triggers now in reach, mark the landings now made.
+
+        A trigger fires in the envs now within their distance of the edge; a landing is the first
+        step after an env's trigger in which its front toes touch the far side.
 
         Args:
             trunk_x: Trunk x after the step [m], ``(E,)``.
             gap_start: Near edge of each env's gap [m], ``(E,)``.
             phase: Gait phase after the step [rad], ``(E,)`` (:attr:`agile_newton.pmtg.PMTG.phase`);
-                recorded at the trigger. The phase sync needs it.
+                recorded at the trigger and at the landing. The phase sync and the landing reset
+                need it.
             velocity: Trunk forward velocity after the step [m/s], ``(E,)``. The phase sync needs it.
+            far_side: Whether a front toe touches the ground past the far edge after the step,
+                ``(E,)`` bool (:meth:`agile_newton.env.MentorEnv.far_side_touch`); the first such step
+                after the trigger is the landing. The landing reset needs it.
 
         Raises:
-            ValueError: The family has the phase sync and ``phase`` or ``velocity`` is missing.
+            ValueError: The family has the phase sync and ``phase`` or ``velocity`` is missing, or
+                the landing reset and ``phase`` or ``far_side`` is missing.
         """
         if self.trigger_phase is not None and (phase is None or velocity is None):
             raise ValueError("a program with the phase sync needs the phase and the velocity")
+        if self.landing_phase is not None and (phase is None or far_side is None):
+            raise ValueError("a program with the landing reset needs the phase and the far-side touch")
+        if far_side is not None:  # a landing comes after a trigger of an earlier step
+            self._landing = (self.trigger_step >= 0) & ~self.landed & far_side
+            self.landed |= self._landing
+            if phase is not None:
+                self.landed_phase = torch.where(self._landing, phase, self.landed_phase)
         self.step_count += 1
         fire = (self.trigger_step < 0) & (trunk_x >= gap_start - self.trigger_distance)
         self.trigger_step = torch.where(fire, self.step_count, self.trigger_step)
@@ -463,6 +545,14 @@ class LeapController:
         if velocity is not None:
             self._speed += SPEED_SMOOTHING * (torch.nan_to_num(velocity) - self._speed)
         self._to_trigger = gap_start - self.trigger_distance - trunk_x
+
+    def reset_landing_phase(self, phase: torch.Tensor) -> None:
+        """Set the PMTG's ``phase`` (``(E,)`` [rad], in place) to the landing phase where a landing was made.
+
+        The envs that landed in the step :meth:`observe` saw last; nothing without the landing reset.
+        """
+        if self.landing_phase is not None:
+            phase.copy_(torch.where(self._landing, self.landing_phase, phase))
 
     def program_time(self) -> torch.Tensor:
         """Program time of the next step's delta [s], ``(E,)``; negative before the trigger."""
@@ -572,6 +662,8 @@ def describe(family: LeapFamily, theta) -> dict:
     """A program's decoded values as plain data (lists), for a JSON file."""
     decoded = family.decode(theta)
     extra = {"trigger_phase": float(decoded["trigger_phase"])} if family.phase_sync else {}
+    if family.landing_reset:
+        extra["landing_phase"] = float(decoded["landing_phase"])
     if family.attitude_feedback:
         gains = (float(v) for v in decoded["feedback"])
         extra["feedback"] = dict(zip(family.feedback_terms, gains, strict=True))

@@ -5,7 +5,7 @@ import warp as wp
 
 from agile_newton.course import GAP_SIZE, HURDLE_HEIGHT, HURDLE_THICKNESS
 from agile_newton.env import MentorEnv
-from agile_newton.feet import FOOT_CONTACT_CLEARANCE, foot_contacts, surface_height
+from agile_newton.feet import FOOT_CONTACT_CLEARANCE, far_side_contacts, foot_contacts, surface_height
 from agile_newton.task import make_task
 
 RADIUS = torch.full((4,), 0.02)
@@ -76,3 +76,37 @@ def test_a_foot_on_the_hurdle_is_no_flight_of_the_env():
     assert not env._in_flight().any()  # the front foot stands on the hurdle's top; the others hang
     place_front_foot(HURDLE_CENTRE + HURDLE_THICKNESS, HURDLE_HEIGHT + 0.5 * FOOT_CONTACT_CLEARANCE)
     assert env._in_flight().all()  # beside the hurdle it is over the open gap
+
+
+def test_far_side_contacts_are_the_ground_past_the_far_edge_only():
+    rest = 0.02 + 0.5 * FOOT_CONTACT_CLEARANCE
+    far = GAP_START + GAP_SIZE["gap"]
+    feet = torch.tensor(
+        [
+            (1.0, 0.0, rest),  # the ground before the gap
+            (far + 0.1, 0.0, rest),  # the ground past it
+            (far + 0.1, 0.0, rest + FOOT_CONTACT_CLEARANCE),  # past it, in the air
+            (far - 0.1, 0.0, rest),  # over the gap
+        ]
+    )
+    touching = far_side_contacts(feet, RADIUS, gap_start=GAP_START, gap_size=GAP_SIZE["gap"])
+    assert touching.tolist() == [False, True, False, False]
+
+
+def test_far_side_touch_of_the_env_is_a_front_foot_on_the_far_side():
+    env = MentorEnv(1)
+    env.reset(seed=0)
+    body_q = env._body_q[:, : env.sim.bodies_per_env]
+    far = float(env._gap_start[0] + env._gap_size[0])
+    assert not env.far_side_touch().any()  # at the start, before the gap
+
+    def place_front_feet(x: float) -> None:  # the foremost front toe at x, the lowest one resting
+        front = env.toe_positions()[0, :2]
+        body_q[..., 0] += x - front[:, 0].max()
+        body_q[..., 2] += env.toe_radius[0] + 0.5 * FOOT_CONTACT_CLEARANCE - front[:, 2].min()
+
+    place_front_feet(far - 0.01)  # over the gap, at ground height
+    assert not env.far_side_touch().any()
+    place_front_feet(far + 0.05)
+    assert env.far_side_touch().all()
+    assert (env.toe_positions()[0, 2:, 0] < far).all()  # the rear feet are not past the edge

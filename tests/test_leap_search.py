@@ -17,6 +17,7 @@ from agile_newton.leap_program import (
     LeapController,
     LeapFamily,
     with_attitude_feedback,
+    with_landing_reset,
     with_phase_sync,
 )
 from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
@@ -295,6 +296,47 @@ def test_controller_reset_of_some_envs_starts_only_their_episodes_again():
     assert control.step_count == 1 and control.program_time()[1] == pytest.approx(0.0)
 
 
+def test_landing_reset_sets_the_phase_once_at_the_first_far_side_touch_after_the_trigger():
+    family, theta = with_attitude_feedback(*with_phase_sync(LeapFamily(knot_count=1), np.zeros(11 + 2), 1.0))
+    theta[family.feedback_index :] = 0.5
+    landing_family, landed = with_landing_reset(family, theta, 4.0)
+    assert landing_family.dim == family.dim + 1
+    layout = landing_family.layout()
+    assert layout.index("trigger_phase") + 1 == layout.index("landing_phase") == landing_family.landing_index
+    decoded = landing_family.decode(landed)
+    assert decoded["landing_phase"] == pytest.approx(4.0) and decoded["trigger_phase"] == pytest.approx(1.0)
+    assert decoded["feedback"] == pytest.approx(family.decode(theta)["feedback"])  # the gains stay
+    again_family, again = with_landing_reset(landing_family, landed, 2.0)
+    assert again_family == landing_family
+    assert again_family.decode(again)["landing_phase"] == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="landing phase"):
+        with_landing_reset(family, theta, -0.1)
+
+    plain = dataclasses.replace(LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5)), landing_reset=True)
+    programs = np.zeros((3, plain.dim))
+    programs[:, plain.landing_index] = 4.0 / math.pi - 1.0
+    control = LeapController(plain, BASE, programs, dt=DT, device=torch.device("cpu"))
+    edge, phase = torch.full((3,), 2.0), torch.full((3,), 0.25)
+    with pytest.raises(ValueError, match="far-side touch"):
+        control.observe(torch.zeros(3), edge, phase=phase)
+
+    def step(x, touch) -> torch.Tensor:
+        control.observe(torch.tensor(x), edge, phase=phase, far_side=torch.tensor(touch))
+        moved = phase.clone()
+        control.reset_landing_phase(moved)
+        return moved
+
+    # a touch before the trigger, or in the step that fires it, is no landing
+    assert step([1.0, 1.0, 1.0], [True, True, True]).tolist() == [0.25] * 3
+    assert step([1.6, 1.6, 1.0], [True, True, True]).tolist() == [0.25] * 3
+    assert step([1.7, 1.7, 1.0], [True, False, True]).tolist() == pytest.approx([4.0, 0.25, 0.25])
+    assert control.landed.tolist() == [True, False, False]
+    assert control.landed_phase[0] == pytest.approx(0.25) and control.landed_phase[1:].isnan().all()
+    assert step([1.8, 1.8, 1.0], [True, True, False]).tolist() == pytest.approx([0.25, 4.0, 0.25])  # once
+    control.reset(torch.tensor([True, False, False]))
+    assert control.landed.tolist() == [False, True, False] and control.landed_phase[0].isnan()
+
+
 def test_phase_spread_is_zero_for_one_phase_and_large_for_a_cycle():
     one = leap_search.phase_spread(np.full(5, 6.2))
     assert one["trigger_phase_spread"] == pytest.approx(0.0, abs=1e-6)
@@ -340,6 +382,7 @@ def test_a_gap_start_range_draws_each_generations_starts_uniformly():
         (["--evaluate", "/nonexistent/best.json"], "cannot read"),
         (["--course", "hurdle", "--gap-sizes", "0.08"], "wider than its 0.1 m hurdle"),
         (["--sync-phase", "7"], "--sync-phase must be in"),
+        (["--landing-phase", "-1"], "--landing-phase must be in"),
         (["--sync-max-offset", "-1"], "--sync-max-offset must be non-negative"),
         (["--feedback-terms", "pitch_knee_p"], "--feedback-terms: unknown"),
         (["--hurdle-height", "0.1"], "--hurdle-height needs --course hurdle"),
@@ -473,7 +516,7 @@ def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
 
 
 @pytest.mark.slow
-def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
+def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path, monkeypatch):
     """``PMTGConfig.leap`` in the env gives, at zero action, the steps of the controller driven by hand."""
     from agile_newton.env import OBS_LAYOUT, MentorEnv
     from agile_newton.task import make_task
@@ -483,11 +526,13 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
         trigger_distance=(1.98, 1.98),
         knot_spacing=(0.05, 0.05),
         phase_sync=True,
+        landing_reset=True,
         attitude_feedback=True,
     )
     theta = np.zeros(family.dim)
     theta[len(HEADER_LAYOUT) + KNOT_LAYOUT.index("height")] = 0.8  # knot 0 raises the walking height
     theta[family.sync_index] = 0.3  # trigger phase
+    theta[family.landing_index] = -0.6  # landing phase
     theta[family.feedback_index :] = np.linspace(-0.3, 0.3, len(FEEDBACK_LAYOUT))
     gait = PMTGConfig(leg_offsets=(0.0, 0.0, 0.5, 0.5), gait=tuple(0.2 * np.sin(np.arange(GAIT_DIM))))
     prior = leap_search.LeapPrior(family=family, theta=tuple(theta))
@@ -503,6 +548,8 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
         frequency_range=gait.frequency,
     )
     gap_start = torch.as_tensor(wp.to_torch(by_hand.course.gap_start))
+    for env in (by_prior, by_hand):  # a front toe on the far side in every step: a landing after the trigger
+        monkeypatch.setattr(env, "far_side_touch", lambda: torch.ones(2, dtype=torch.bool))
     by_prior.reset(seed=3)
     by_hand.reset(seed=3)
     zero = torch.zeros(2, by_prior.action_dim)
@@ -514,8 +561,13 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
         fed |= bool(feedback.abs().max() > 1e-3)
         _, _, hand_terminated, hand_truncated, hand = by_hand.step(zero + feedback)
         control.observe(
-            hand["trunk_x"], gap_start, phase=by_hand.pmtg.phase, velocity=hand["forward_velocity"]
+            hand["trunk_x"],
+            gap_start,
+            phase=by_hand.pmtg.phase,
+            velocity=hand["forward_velocity"],
+            far_side=by_hand.far_side_touch(),
         )
+        control.reset_landing_phase(by_hand.pmtg.phase)
         control.reset(hand_terminated | hand_truncated)  # the env's reset episodes
         _, _, _, _, info = by_prior.step(zero)
         assert torch.equal(info["trunk_x"], hand["trunk_x"])
@@ -528,6 +580,7 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path):
         by_prior.leap.trigger_step, control.trigger_step
     )
     assert torch.equal(by_prior.pmtg.gait, by_hand.pmtg.gait)
+    assert by_prior.leap.landed.all() and torch.equal(by_prior.leap.landed_phase, control.landed_phase)
 
 
 def test_prior_config_takes_the_files_gait_ranges_and_program(tmp_path):
@@ -599,6 +652,29 @@ def test_attitude_feedback_moves_the_runs_and_zero_gains_do_not():
     strong[fed_family.feedback_index :] = 1.0
     fed = run(fed_family, np.stack([zero_gains, strong]))
     assert np.array_equal(fed[0], plain[0]) and not np.allclose(fed[1], plain[0])
+
+
+def test_landing_reset_moves_the_runs_and_records_the_landing(monkeypatch):
+    from agile_newton.pmtg import PMTGConfig
+
+    args = leap_search.Args(seconds=0.5, gap_starts=(2.0,))
+    family = LeapFamily(knot_count=1, trigger_distance=(1.95, 1.95))
+    layout = leap_search.layouts((2.0,), (0.9,), 2)
+    gait = PMTGConfig(gait=tuple(BASE * 0.1))
+
+    def run(run_family, programs) -> dict:
+        runner = leap_search.LeapRunner(len(programs) * 2, args, gait, run_family)
+        # a front toe on the far side in every step: the landing is the first step after the trigger
+        touch = torch.ones(runner.env.num_envs, dtype=torch.bool)
+        monkeypatch.setattr(runner.env, "far_side_touch", lambda: touch)
+        return runner.run(programs, layout, np.random.default_rng(0), seed=0)
+
+    plain = run(family, np.zeros((1, family.dim)))
+    reset_family, reset = with_landing_reset(family, np.zeros(family.dim), 3.0)
+    moved = run(reset_family, reset[None])
+    assert plain["triggered"].all() and np.isfinite(plain["landing_phase"]).all()  # recorded without a reset
+    assert np.array_equal(moved["landing_phase"], plain["landing_phase"])  # the phase before the reset
+    assert not np.allclose(moved["max_x"], plain["max_x"])
 
 
 def test_score_success_runs_the_search_episodes_on_and_gives_the_bonus_for_the_track_end():

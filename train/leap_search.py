@@ -63,6 +63,7 @@ from agile_newton.leap_program import (
     describe,
     with_attitude_feedback,
     with_frequency_scale,
+    with_landing_reset,
     with_phase_sync,
 )
 from agile_newton.pmtg import PMTGConfig
@@ -111,6 +112,11 @@ class Args:
     """Turn the phase sync (:attr:`agile_newton.leap_program.LeapFamily.phase_sync`) on, at this
     trigger phase [rad, 0-2 pi]: of the first generation's centre (the ``--start`` program, or the
     plain gait), or of the ``--evaluate`` program."""
+    landing_phase: float | None = None
+    """Turn the landing reset (:attr:`agile_newton.leap_program.LeapFamily.landing_reset`) on, at this
+    landing phase [rad, 0-2 pi]: of the first generation's centre (the ``--start`` program, or the
+    plain gait), or of the ``--evaluate`` program. At its landing (a front toe on the ground past the
+    far edge) the gait phase is set to it."""
     attitude_feedback: bool = False
     """Turn the attitude feedback (:attr:`agile_newton.leap_program.LeapFamily.attitude_feedback`)
     on, with zero gains, in the first generation's centre (the ``--start`` program, or the plain
@@ -244,8 +250,10 @@ class Args:
             raise ValueError(f"--sync-max-offset must be non-negative, got {self.sync_max_offset}")
         if self.sync_bias is not None and not math.isfinite(self.sync_bias):
             raise ValueError(f"--sync-bias must be finite, got {self.sync_bias}")
-        if self.sync_phase is not None and not 0.0 <= self.sync_phase <= 2.0 * math.pi:
-            raise ValueError(f"--sync-phase must be in [0, 2 pi] rad, got {self.sync_phase}")
+        for name in ("sync_phase", "landing_phase"):
+            phase = getattr(self, name)
+            if phase is not None and not 0.0 <= phase <= 2.0 * math.pi:
+                raise ValueError(f"--{name.replace('_', '-')} must be in [0, 2 pi] rad, got {phase}")
         if not (math.isfinite(self.action_noise) and self.action_noise >= 0.0):
             raise ValueError(f"--action-noise must be a finite std >= 0, got {self.action_noise}")
         lo, hi = self.perturbation.friction
@@ -368,6 +376,8 @@ class LeapRunner:
             ``fell_into_gap``, ``overflow`` (ended by a solver buffer overflow), ``max_x`` [m] past
             the far edge, ``edge_speed`` and ``peak_speed`` [m/s], ``longest_flight`` [s],
             ``triggered``, ``trigger_phase`` (the gait phase at the trigger [rad], NaN untriggered),
+            ``landing_phase`` (the gait phase at the landing, a front toe on the ground past the far
+            edge after the trigger, before a landing reset [rad]; NaN where it did not land),
             ``fall_roll`` and ``fall_pitch`` (the trunk's in the last observation of a fall [rad],
             pitch positive nose down; NaN without a fall);
             with ``episode`` also ``motors``, the motor figures of all the envs
@@ -422,7 +432,10 @@ class LeapRunner:
             if self.edge is not None:
                 self.edge.update(self._pose, self._depth)
                 edge = self.edge.edge
-            control.observe(x, edge, phase=env.pmtg.phase, velocity=info["forward_velocity"])
+            far_side = env.far_side_touch() & alive
+            velocity = info["forward_velocity"]
+            control.observe(x, edge, phase=env.pmtg.phase, velocity=velocity, far_side=far_side)
+            control.reset_landing_phase(env.pmtg.phase)
             if motors is not None:
                 window = (program_time >= 0.0) & (program_time <= control.duration)
                 motors.add(alive, window, self._torque, self._demand, self._speed)
@@ -469,6 +482,7 @@ class LeapRunner:
             "longest_flight": flight,
             "triggered": control.trigger_step >= 0,
             "trigger_phase": control.fired_phase,
+            "landing_phase": control.landed_phase,
             "fall_roll": fall_attitude[:, 0],
             "fall_pitch": fall_attitude[:, 1],
         }
@@ -725,10 +739,15 @@ def phase_spread(phases: np.ndarray) -> dict:
     return {"trigger_phase_mean": float(np.angle(z) % (2.0 * math.pi)), "trigger_phase_spread": spread}
 
 
-def _with_sync_options(args: Args, family: LeapFamily, theta: np.ndarray) -> tuple[LeapFamily, np.ndarray]:
-    """``family`` and program ``theta`` with ``--sync-phase``, ``--sync-max-offset`` and ``--sync-bias``."""
+def _with_phase_options(args: Args, family: LeapFamily, theta: np.ndarray) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` and program ``theta`` with the sync options and ``--landing-phase``.
+
+    The sync options: ``--sync-phase``, ``--sync-max-offset`` and ``--sync-bias``.
+    """
     if args.sync_phase is not None:
         family, theta = with_phase_sync(family, theta, args.sync_phase)
+    if args.landing_phase is not None:
+        family, theta = with_landing_reset(family, theta, args.landing_phase)
     if args.sync_max_offset is not None:
         family = dataclasses.replace(family, sync_max_offset=args.sync_max_offset)
     if args.sync_bias is not None:
@@ -747,7 +766,7 @@ def search(args: Args) -> dict:
         gait, family, mean, _ = load_leap(args.start)
     gait, mean = _with_range_options(args, gait, family, mean)
     mean = np.zeros(family.dim) if mean is None else mean
-    family, mean = _with_sync_options(args, family, mean)
+    family, mean = _with_phase_options(args, family, mean)
     std = np.full(family.dim, args.init_std)
     if args.attitude_feedback:
         family, mean = with_attitude_feedback(family, mean, args.feedback_terms)
@@ -826,7 +845,7 @@ class Evaluation:
     """The episodes of ``--evaluate``, ready to run: the program as it runs and its world.
 
     Attributes:
-        args: The options, with the program's family (sync options applied).
+        args: The options, with the program's family (phase options applied).
         gait: The gait, with the range options applied.
         theta: The program ``(dim,)``.
         layout: The gap layout of each episode, ``(starts, 2)``: ``(start, size)`` [m].
@@ -849,12 +868,12 @@ class Evaluation:
 def prepare_evaluation(args: Args) -> Evaluation:
     """The episodes of ``--evaluate``, not yet run.
 
-    The program file ``args.evaluate`` with the range and sync options applied, over
+    The program file ``args.evaluate`` with the range and phase options applied, over
     ``args.evaluation_starts`` perturbed starts.
     """
     gait, family, theta, _ = load_leap(args.evaluate)
     gait, theta = _with_range_options(args, gait, family, theta)
-    family, theta = _with_sync_options(args, family, theta)
+    family, theta = _with_phase_options(args, family, theta)
     args = dataclasses.replace(args, family=family)
     args.validate()
     layout = _layouts(args, args.evaluation_starts, np.random.default_rng([args.seed, 1]), evaluation=True)
@@ -865,7 +884,7 @@ def evaluate(args: Args) -> dict:
     """Run the program file ``args.evaluate`` over ``args.evaluation_starts`` perturbed starts.
 
     The result is itself a program file of the program as it ran (its ``"pmtg"``, ``"leap"`` and
-    options), with ``--frequency`` and the sync options applied: ``--evaluate``, ``--start`` and
+    options), with ``--frequency`` and the phase options applied: ``--evaluate``, ``--start`` and
     :func:`prior_config` take it as they take a search's ``best.json``.
     """
     start = time.perf_counter()
@@ -876,10 +895,11 @@ def evaluate(args: Args) -> dict:
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
     by_start = ("cleared", "success", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed")
-    by_start += ("longest_flight", "trigger_phase", "fall_roll", "fall_pitch")
+    by_start += ("longest_flight", "trigger_phase", "landing_phase", "fall_roll", "fall_pitch")
     return {
         "program": str(args.evaluate),
         "sync_trigger_phase": program.get("trigger_phase"),
+        "landing_reset_phase": program.get("landing_phase"),
         "course": args.course,
         "gap_start": args.gap_start if args.gap_start_range is None else None,
         "gap_start_range": args.gap_start_range,
