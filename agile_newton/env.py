@@ -36,7 +36,7 @@ import warp as wp
 
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .edge_sensing import LidarEdge
-from .feet import far_side_contacts, foot_contacts
+from .feet import far_side_contacts, foot_contacts, surface_height
 from .leap_program import LeapController
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .pmtg import ACTION_DIM, ACTION_LAYOUT, PMTG, TG_STATE_DIM, PMTGConfig
@@ -340,6 +340,21 @@ class MentorEnv:
             feet, self.toe_radius[:2], gap_start=self._gap_start[:, None], gap_size=self._gap_size[:, None]
         )
         return touching.any(dim=1)
+
+    def hurdle_touch(self) -> torch.Tensor:
+        """``(E,)`` bool: a toe touches the hurdle's top; never on the gap course.
+
+        A toe in contact (:func:`~agile_newton.feet.foot_contacts`) where the surface below it is the
+        hurdle's.
+        """
+        feet = self.toe_positions()
+        shape = dict(
+            gap_start=self._gap_start[:, None],
+            gap_size=self._gap_size[:, None],
+            hurdle_height=self._hurdle_height[:, None],
+        )
+        on_top = foot_contacts(feet, self.toe_radius, **shape) & (surface_height(feet[..., 0], **shape) > 0.0)
+        return on_top.any(dim=1)
 
     def _in_flight(self) -> torch.Tensor:
         """``(E,)`` bool: no toe sphere touches the course (:func:`~agile_newton.feet.foot_contacts`)."""

@@ -61,7 +61,7 @@ def test_toe_positions_are_in_leg_order_about_the_trunk():
     torch.testing.assert_close(env.toe_radius, RADIUS)
 
 
-def test_a_foot_on_the_hurdle_is_no_flight_of_the_env():
+def test_a_foot_on_the_hurdle_is_no_flight_of_the_env_and_a_hurdle_touch():
     env = MentorEnv(1, task=make_task("1", "hurdle"))
     env.reset(seed=0)
     body_q = env._body_q[:, : env.sim.bodies_per_env]
@@ -72,10 +72,13 @@ def test_a_foot_on_the_hurdle_is_no_flight_of_the_env():
         body_q[..., 0] += x - feet[front, 0]
         body_q[..., 2] += bottom + env.toe_radius[front] - feet[front, 2]
 
+    assert not env.hurdle_touch().any()
     place_front_foot(HURDLE_CENTRE, HURDLE_HEIGHT + 0.5 * FOOT_CONTACT_CLEARANCE)
     assert not env._in_flight().any()  # the front foot stands on the hurdle's top; the others hang
+    assert env.hurdle_touch().all()
     place_front_foot(HURDLE_CENTRE + HURDLE_THICKNESS, HURDLE_HEIGHT + 0.5 * FOOT_CONTACT_CLEARANCE)
     assert env._in_flight().all()  # beside the hurdle it is over the open gap
+    assert not env.hurdle_touch().any()
 
 
 def test_far_side_contacts_are_the_ground_past_the_far_edge_only():

@@ -386,6 +386,7 @@ def test_a_gap_start_range_draws_each_generations_starts_uniformly():
         (["--sync-max-offset", "-1"], "--sync-max-offset must be non-negative"),
         (["--feedback-terms", "pitch_knee_p"], "--feedback-terms: unknown"),
         (["--hurdle-height", "0.1"], "--hurdle-height needs --course hurdle"),
+        (["--hurdle-touch-cost", "0.5"], "--hurdle-touch-cost needs --course hurdle"),
         (["--course", "hurdle", "--gap-sizes", "0.45", "--hurdle-height", "0"], "positive height"),
     ],
 )
@@ -675,6 +676,25 @@ def test_landing_reset_moves_the_runs_and_records_the_landing(monkeypatch):
     assert plain["triggered"].all() and np.isfinite(plain["landing_phase"]).all()  # recorded without a reset
     assert np.array_equal(moved["landing_phase"], plain["landing_phase"])  # the phase before the reset
     assert not np.allclose(moved["max_x"], plain["max_x"])
+
+
+def test_hurdle_touch_cost_lowers_the_score_of_the_episodes_that_touched(monkeypatch):
+    from agile_newton.pmtg import PMTGConfig
+
+    family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
+    layout = leap_search.layouts((2.0,), (0.45,), 2)
+    gait = PMTGConfig(gait=tuple(BASE * 0.1))
+
+    def run(cost: float) -> dict:
+        args = leap_search.Args(seconds=0.2, gap_starts=(2.0,), course="hurdle", hurdle_touch_cost=cost)
+        runner = leap_search.LeapRunner(2, args, gait, family)
+        touch = torch.tensor([True, False])  # env 0 touches the hurdle's top in every step
+        monkeypatch.setattr(runner.env, "hurdle_touch", lambda: touch)
+        return runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
+
+    free, costly = run(0.0), run(0.3)
+    assert costly["touched_hurdle"].tolist() == [[True, False]]
+    assert costly["score"] == pytest.approx(free["score"] - [[0.3, 0.0]])
 
 
 def test_score_success_runs_the_search_episodes_on_and_gives_the_bonus_for_the_track_end():

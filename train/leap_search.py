@@ -178,6 +178,9 @@ class Args:
     program that clears the gap and then slows down earns no bonus."""
     fall_cost: float = 0.5
     """Score a fall costs [m]."""
+    hurdle_touch_cost: float = 0.0
+    """Score it costs [m] that a toe touched the hurdle's top in the episode (``--course hurdle``):
+    a search that asks the crossing to clear the hurdle, not to step on it."""
     final_candidates: int = 8
     """Best distinct programs run again at the end, from ``population * starts / final_candidates``
     starts each."""
@@ -217,7 +220,7 @@ class Args:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be in (0, {EPISODE_SECONDS:g}], got {getattr(self, name)}")
         stds = ("init_std", "feedback_init_std", "min_std")
-        for name in (*stds, "settle_seconds", "clear_bonus", "fall_cost"):
+        for name in (*stds, "settle_seconds", "clear_bonus", "fall_cost", "hurdle_touch_cost"):
             if not getattr(self, name) >= 0.0:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be non-negative, got {getattr(self, name)}")
@@ -238,6 +241,8 @@ class Args:
                         f"gap size {g_s:g} m: the hurdle course needs a gap wider than its "
                         f"{HURDLE_THICKNESS:g} m hurdle"
                     )
+        if self.hurdle_touch_cost > 0.0 and self.course != "hurdle":
+            raise ValueError("--hurdle-touch-cost needs --course hurdle")
         if self.hurdle_height is not None:
             if self.course != "hurdle":
                 raise ValueError("--hurdle-height needs --course hurdle")
@@ -373,7 +378,8 @@ class LeapRunner:
         Returns:
             ``(K, starts)`` arrays: ``score``, ``cleared``, ``success`` (the track end reached
             upright within the episode, as ``train.eval`` counts it), ``crossed``, ``fell``,
-            ``fell_into_gap``, ``overflow`` (ended by a solver buffer overflow), ``max_x`` [m] past
+            ``fell_into_gap``, ``touched_hurdle`` (a toe on the hurdle's top), ``overflow`` (ended by a
+            solver buffer overflow), ``max_x`` [m] past
             the far edge, ``edge_speed`` and ``peak_speed`` [m/s], ``longest_flight`` [s],
             ``triggered``, ``trigger_phase`` (the gait phase at the trigger [rad], NaN untriggered),
             ``landing_phase`` (the gait phase at the landing, a front toe on the ground past the far
@@ -407,7 +413,9 @@ class LeapRunner:
         n = env.num_envs
         alive = torch.ones(n, dtype=torch.bool, device=dev)
         zeros = torch.zeros(n, device=dev)
-        fell, fell_in, overflow, success = (torch.zeros(n, dtype=torch.bool, device=dev) for _ in range(4))
+        fell, fell_in, overflow, success, touched = (
+            torch.zeros(n, dtype=torch.bool, device=dev) for _ in range(5)
+        )
         env_cleared = torch.zeros(n, dtype=torch.bool, device=dev)
         max_x = torch.full((n,), -math.inf, device=dev)
         edge_speed = torch.full((n,), math.nan, device=dev)
@@ -433,6 +441,7 @@ class LeapRunner:
                 self.edge.update(self._pose, self._depth)
                 edge = self.edge.edge
             far_side = env.far_side_touch() & alive
+            touched |= env.hurdle_touch() & alive
             velocity = info["forward_velocity"]
             control.observe(x, edge, phase=env.pmtg.phase, velocity=velocity, far_side=far_side)
             control.reset_landing_phase(env.pmtg.phase)
@@ -467,6 +476,7 @@ class LeapRunner:
             beyond.clamp(max=CLEAR_MARGIN)
             + args.clear_bonus * (success if args.score_success else cleared).float()
             - args.fall_cost * (fell | overflow).float()
+            - args.hurdle_touch_cost * touched.float()
         )
         out = {
             "score": score,
@@ -475,6 +485,7 @@ class LeapRunner:
             "crossed": max_x >= far,
             "fell": fell,
             "fell_into_gap": fell_in,
+            "touched_hurdle": touched,
             "overflow": overflow,
             "max_x": beyond,
             "edge_speed": edge_speed,
@@ -709,6 +720,7 @@ def _summary(result: dict, index: int) -> dict:
         "crossed_rate": float(result["crossed"][index].mean()),
         "fell_rate": float(result["fell"][index].mean()),
         "fell_into_gap_rate": float(result["fell_into_gap"][index].mean()),
+        "touched_hurdle_rate": float(result["touched_hurdle"][index].mean()),
         "fell_forward_rate": float((over & (pitch > roll)).mean()),
         "fell_sideways_rate": float((over & (roll >= np.abs(pitch))).mean()),
         "overflow_rate": float(result["overflow"][index].mean()),
@@ -894,8 +906,8 @@ def evaluate(args: Args) -> dict:
     r = episodes.run()
     actuator = runner.env.sim.drive.actuator
     program = describe(family, theta)
-    by_start = ("cleared", "success", "crossed", "fell", "fell_into_gap", "max_x", "edge_speed")
-    by_start += ("longest_flight", "trigger_phase", "landing_phase", "fall_roll", "fall_pitch")
+    by_start = ("cleared", "success", "crossed", "fell", "fell_into_gap", "touched_hurdle", "max_x")
+    by_start += ("edge_speed", "longest_flight", "trigger_phase", "landing_phase", "fall_roll", "fall_pitch")
     return {
         "program": str(args.evaluate),
         "sync_trigger_phase": program.get("trigger_phase"),
