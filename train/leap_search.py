@@ -14,7 +14,8 @@ friction coefficient) over the gap layouts of ``--gap-starts`` x ``--gap-sizes``
 the starts), all in one batched :class:`~agile_newton.env.MentorEnv`. A start scores how far
 its trunk got past the far edge (at most :data:`~agile_newton.task.CLEAR_MARGIN`), plus
 ``--clear-bonus`` when it cleared the gap (trunk ``CLEAR_MARGIN`` past the far edge and upright
-``--settle-seconds`` later), minus ``--fall-cost`` when it fell (into the gap, or over). A
+``--settle-seconds`` later), minus ``--fall-cost`` when it fell (into the gap, or over), and on
+the hurdle course minus ``--hurdle-touch-cost`` when a toe touched the hurdle's top. A
 program's fitness is its mean score over the starts. The cross-entropy method keeps the
 ``--elite-fraction`` best and draws the next generation from their mean and std; the best
 program so far, by its mean fitness over every generation that ran it

@@ -14,27 +14,26 @@ ITERATIONS=${ITERATIONS:-38}
 STAGE=${STAGE:-1}
 # the program file's gait, PMTG ranges and program as --pmtg flags
 read -r PMTG < <(python - "$PROGRAM" "$ARM" <<'PY'
+import dataclasses
 import sys
 from train.leap_search import prior_config
 c = prior_config(sys.argv[1])
-f = c.leap.family
 flags = [
     "--pmtg.leg-offsets", *map(str, c.leg_offsets), "--pmtg.residual", str(c.residual),
     "--pmtg.height", *map(str, c.height), "--pmtg.frequency", *map(str, c.frequency),
     "--pmtg.gait", *map(repr, c.gait),
 ]
+def family_flags(family):  # every field of the program's family as a flag
+    flags = []
+    for field in dataclasses.fields(family):
+        name, value = field.name.replace("_", "-"), getattr(family, field.name)
+        if isinstance(value, bool):
+            flags.append(f"--pmtg.leap.family.{'' if value else 'no-'}{name}")
+        else:
+            flags += [f"--pmtg.leap.family.{name}", *map(str, value if isinstance(value, tuple) else (value,))]
+    return flags
 prior = [
-    "--pmtg.leap.theta", *map(repr, c.leap.theta),
-    "--pmtg.leap.family.knot-count", str(f.knot_count),
-    "--pmtg.leap.family.trigger-distance", *map(str, f.trigger_distance),
-    "--pmtg.leap.family.knot-spacing", *map(str, f.knot_spacing),
-    "--pmtg.leap.family.approach-scale", str(f.approach_scale),
-    "--pmtg.leap.family.knot-scale", str(f.knot_scale),
-    "--pmtg.leap.family." + ("phase-sync" if f.phase_sync else "no-phase-sync"),
-    "--pmtg.leap.family.sync-max-offset", str(f.sync_max_offset),
-    "--pmtg.leap.family." + ("attitude-feedback" if f.attitude_feedback else "no-attitude-feedback"),
-    "--pmtg.leap.family.feedback-scale", *map(str, f.feedback_scale),
-    "--pmtg.leap.family.feedback-terms", *f.feedback_terms,
+    "--pmtg.leap.theta", *map(repr, c.leap.theta), *family_flags(c.leap.family),
     "--pmtg.leap." + ("lidar-edge" if c.leap.lidar_edge else "no-lidar-edge"),
 ]
 print(" ".join(flags + prior * (sys.argv[2] == "prior")))

@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# The landing reset on the hurdle's best program (results/hurdle_height/climb_seed46), on the LiDAR's
+# edge over random hurdle positions U(2, 3) m, unperturbed starts:
+#   bash results/hurdle_jump/run.sh grid      # the landing phase over a grid, evaluation seed 1
+#   bash results/hurdle_jump/run.sh evaluate  # the chosen phase and the program without it, seed 0
+#   bash results/hurdle_jump/run.sh search    # searched on from the program with the reset [SEED=N]
+#   bash results/hurdle_jump/run.sh ranked    # the same at twice the starts per program, half the programs
+#   bash results/hurdle_jump/run.sh touch     # search's, with a cost for a toe on the hurdle's top
+#   bash results/hurdle_jump/run.sh stages    # the paper's stages over the program with the reset [SEED=N]
+#   bash results/hurdle_jump/run.sh longer    # ... their stage 3 run on to 120 iterations
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+OUT=results/hurdle_jump
+PROGRAM=results/hurdle_height/climb_seed46/best.json
+PHASE=4.5  # between the grid's two best, 4.4 and 4.65 rad
+UNPERT="--perturbation.joint-noise 0 --perturbation.push-speed 0 --perturbation.yaw-rate 0 --perturbation.friction 0.5 0.5"
+EVAL="--course hurdle --gap-size 0.45 --gap-start-range 2.0 3.0 --lidar-edge $UNPERT --evaluation-starts 100"
+SEARCH="--course hurdle --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 --gap-start-range 2.0 3.0 \
+    --lidar-edge $UNPERT --init-std 0.05 --final-candidates 4 --score-success"
+case "$1" in
+grid)
+    mkdir -p $OUT/grid
+    for phase in none 3.9 4.15 4.4 4.65 4.9 5.15 5.4 5.65 5.9; do
+        reset=""
+        [ "$phase" != none ] && reset="--landing-phase $phase"
+        python -m train.leap_search --evaluate $PROGRAM $EVAL --seed 1 $reset --json $OUT/grid/eval_$phase.json
+    done
+    ;;
+evaluate)
+    for noise in 0 0.01; do
+        suffix=""
+        [ "$noise" != 0 ] && suffix="_noise"
+        python -m train.leap_search --evaluate $PROGRAM $EVAL --landing-phase $PHASE --action-noise $noise \
+            --json $OUT/eval_reset$suffix.json
+        python -m train.leap_search --evaluate $PROGRAM $EVAL --action-noise $noise --json $OUT/eval_plain$suffix.json
+    done
+    ;;
+search)
+    python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
+        --seed ${SEED:-46} --out $OUT/search_reset${SEED:+_seed$SEED}
+    ;;
+ranked)
+    python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 16 --starts 32 \
+        --elite-fraction 0.25 --generations 10 --seed ${SEED:-47} --out $OUT/search_ranked${SEED:+_seed$SEED}
+    ;;
+touch)
+    python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
+        --hurdle-touch-cost 0.3 --seed ${SEED:-46} --out $OUT/search_touch${SEED:+_seed$SEED}
+    ;;
+stages)
+    DIR=results/paper_hurdle/landing_reset${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
+        bash results/paper_05_gx_more/run.sh 3
+    ;;
+longer)  # from a copy of stages' training state
+    DIR=results/paper_hurdle/landing_reset_longer COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
+        STAGE3_ITERATIONS=120 bash results/paper_05_gx_more/run.sh 3
+    ;;
+*) echo "usage: $0 grid|evaluate|search|ranked|touch|stages|longer" >&2; exit 2 ;;
+esac
