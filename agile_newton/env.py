@@ -73,18 +73,16 @@ def _column_slices(columns: tuple[tuple[str, int], ...]) -> dict[str, slice]:
     return {name: slice(int(end) - width, int(end)) for (name, width), end in zip(columns, ends, strict=True)}
 
 
-_REPLAY = _column_slices(
-    (
-        ("q", BASE_COORD_COUNT + MOTOR_COUNT),
-        ("qd", BASE_COORD_COUNT - 1 + MOTOR_COUNT),
-        ("current", MOTOR_COUNT),
-        ("phase", 1),
-        ("prev_action", ACTION_DIM),
-        ("episode_step", 1),
-        ("edge", 1),
-        ("run_up", LeapController.RUN_UP_WIDTH),
-    )
-)
+_REPLAY = _column_slices((
+    ("q", BASE_COORD_COUNT + MOTOR_COUNT),
+    ("qd", BASE_COORD_COUNT - 1 + MOTOR_COUNT),
+    ("current", MOTOR_COUNT),
+    ("phase", 1),
+    ("prev_action", ACTION_DIM),
+    ("episode_step", 1),
+    ("edge", 1),
+    ("run_up", LeapController.RUN_UP_WIDTH),
+))
 """Columns of a stored state (``TaskConfig.replay_starts``): joint coordinates (the trunk's x
 relative to the near edge), joint velocities, motor currents, PMTG phase, previous action, episode
 step, and with a leap program the LiDAR edge (relative to the near edge) and the program's run-up."""
