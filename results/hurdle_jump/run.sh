@@ -2,10 +2,14 @@
 # The landing reset on the hurdle's best program (results/hurdle_height/climb_seed46), on the LiDAR's
 # edge over random hurdle positions U(2, 3) m, unperturbed starts:
 #   bash results/hurdle_jump/run.sh grid      # the landing phase over a grid, evaluation seed 1
+#   bash results/hurdle_jump/run.sh grid_noise  # ... near the best, under action noise 0.01
+#   bash results/hurdle_jump/run.sh grid_0.9  # the reset on the 0.9 m gap's program, evaluation seed 1
 #   bash results/hurdle_jump/run.sh evaluate  # the chosen phase and the program without it, seed 0
 #   bash results/hurdle_jump/run.sh search    # searched on from the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh ranked    # the same at twice the starts per program, half the programs
 #   bash results/hurdle_jump/run.sh touch     # search's, with a cost for a toe on the hurdle's top
+#   bash results/hurdle_jump/run.sh wide      # search's at an initial std of 0.15
+#   bash results/hurdle_jump/run.sh noisy     # search's under action noise 0.01 (a policy's exploration)
 #   bash results/hurdle_jump/run.sh stages    # the paper's stages over the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh longer    # ... their stage 3 run on to 120 iterations
 set -euo pipefail
@@ -24,6 +28,25 @@ grid)
         reset=""
         [ "$phase" != none ] && reset="--landing-phase $phase"
         python -m train.leap_search --evaluate $PROGRAM $EVAL --seed 1 $reset --json $OUT/grid/eval_$phase.json
+    done
+    ;;
+grid_noise)
+    mkdir -p $OUT/grid_noise
+    for phase in none 4.15 4.4 4.65 4.9 5.15; do
+        reset=""
+        [ "$phase" != none ] && reset="--landing-phase $phase"
+        python -m train.leap_search --evaluate $PROGRAM $EVAL --seed 1 $reset --action-noise 0.01 \
+            --json $OUT/grid_noise/eval_$phase.json
+    done
+    ;;
+grid_0.9)
+    mkdir -p $OUT/grid_0.9
+    for phase in none 0.0 1.05 2.1 3.14 4.19 5.24; do
+        reset=""
+        [ "$phase" != none ] && reset="--landing-phase $phase"
+        python -m train.leap_search --evaluate results/score_success/search_0.9_success/best.json --gap-size 0.9 \
+            --gap-start-range 2.0 3.0 --lidar-edge $UNPERT --evaluation-starts 100 --seed 1 $reset \
+            --json $OUT/grid_0.9/eval_$phase.json
     done
     ;;
 evaluate)
@@ -47,6 +70,14 @@ touch)
     python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
         --hurdle-touch-cost 0.3 --seed ${SEED:-46} --out $OUT/search_touch${SEED:+_seed$SEED}
     ;;
+wide)
+    python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
+        --init-std 0.15 --seed ${SEED:-46} --out $OUT/search_wide${SEED:+_seed$SEED}
+    ;;
+noisy)
+    python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
+        --action-noise 0.01 --seed ${SEED:-46} --out $OUT/search_noisy${SEED:+_seed$SEED}
+    ;;
 stages)
     DIR=results/paper_hurdle/landing_reset${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         bash results/paper_05_gx_more/run.sh 3
@@ -55,5 +86,5 @@ longer)  # from a copy of stages' training state
     DIR=results/paper_hurdle/landing_reset_longer COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         STAGE3_ITERATIONS=120 bash results/paper_05_gx_more/run.sh 3
     ;;
-*) echo "usage: $0 grid|evaluate|search|ranked|touch|stages|longer" >&2; exit 2 ;;
+*) echo "usage: $0 grid|grid_noise|grid_0.9|evaluate|search|ranked|touch|wide|noisy|stages|longer" >&2; exit 2 ;;
 esac
