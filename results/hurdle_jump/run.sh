@@ -5,6 +5,7 @@
 #   bash results/hurdle_jump/run.sh grid_noise  # ... near the best, under action noise 0.01
 #   bash results/hurdle_jump/run.sh grid_0.9  # the reset on the 0.9 m gap's program, evaluation seed 1
 #   bash results/hurdle_jump/run.sh evaluate  # the chosen phase and the program without it, seed 0
+#   bash results/hurdle_jump/run.sh sync      # the reset program's phase sync narrower, wider or biased, seed 0
 #   bash results/hurdle_jump/run.sh search    # searched on from the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh ranked    # the same at twice the starts per program, half the programs
 #   bash results/hurdle_jump/run.sh touch     # search's, with a cost for a toe on the hurdle's top
@@ -12,6 +13,7 @@
 #   bash results/hurdle_jump/run.sh noisy     # search's under action noise 0.01 (a policy's exploration)
 #   bash results/hurdle_jump/run.sh stages    # the paper's stages over the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh longer    # ... their stage 3 run on to 120 iterations
+#   bash results/hurdle_jump/run.sh stages_wide  # the same stages over wide's program [SEED=N]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 OUT=results/hurdle_jump
@@ -49,6 +51,17 @@ grid_0.9)
             --json $OUT/grid_0.9/eval_$phase.json
     done
     ;;
+sync)
+    mkdir -p $OUT/sync
+    for offset in 0.5 1.0 2.0 2.5; do
+        python -m train.leap_search --evaluate $OUT/eval_reset.json $EVAL --seed 0 --sync-max-offset $offset \
+            --json $OUT/sync/eval_max_offset_$offset.json
+    done
+    for bias in -0.5 0.5; do
+        python -m train.leap_search --evaluate $OUT/eval_reset.json $EVAL --seed 0 --sync-bias $bias \
+            --json $OUT/sync/eval_bias_$bias.json
+    done
+    ;;
 evaluate)
     for noise in 0 0.01; do
         suffix=""
@@ -82,9 +95,13 @@ stages)
     DIR=results/paper_hurdle/landing_reset${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         bash results/paper_05_gx_more/run.sh 3
     ;;
+stages_wide)
+    DIR=results/paper_hurdle/search_wide${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/search_wide/best.json \
+        bash results/paper_05_gx_more/run.sh 3
+    ;;
 longer)  # from a copy of stages' training state
     DIR=results/paper_hurdle/landing_reset_longer COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         STAGE3_ITERATIONS=120 bash results/paper_05_gx_more/run.sh 3
     ;;
-*) echo "usage: $0 grid|grid_noise|grid_0.9|evaluate|search|ranked|touch|wide|noisy|stages|longer" >&2; exit 2 ;;
+*) echo "usage: $0 grid|grid_noise|grid_0.9|sync|evaluate|search|ranked|touch|wide|noisy|stages|stages_wide|longer" >&2; exit 2 ;;
 esac
