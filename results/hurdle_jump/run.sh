@@ -6,6 +6,7 @@
 #   bash results/hurdle_jump/run.sh grid_0.9  # the reset on the 0.9 m gap's program, evaluation seed 1
 #   bash results/hurdle_jump/run.sh evaluate  # the chosen phase and the program without it, seed 0
 #   bash results/hurdle_jump/run.sh sync      # the reset program's phase sync narrower, wider or biased, seed 0
+#   bash results/hurdle_jump/run.sh chaos     # the reset program over hurdle positions 2 cm, 0.2 mm and 0 apart
 #   bash results/hurdle_jump/run.sh search    # searched on from the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh ranked    # the same at twice the starts per program, half the programs
 #   bash results/hurdle_jump/run.sh touch     # search's, with a cost for a toe on the hurdle's top
@@ -62,6 +63,16 @@ sync)
             --json $OUT/sync/eval_bias_$bias.json
     done
     ;;
+chaos)
+    mkdir -p $OUT/chaos
+    ALONG="--course hurdle --gap-size 0.45 $UNPERT --evaluation-starts 100 --seed 0"
+    run() { python -m train.leap_search --evaluate $OUT/eval_reset.json $ALONG "$@"; }
+    run --lidar-edge --gap-start-range 2.5 2.52 --json $OUT/chaos/eval_lidar_2cm.json
+    run --lidar-edge --gap-start-range 2.5 2.5002 --json $OUT/chaos/eval_lidar_0.2mm.json
+    run --lidar-edge --gap-start-range 2.5 2.5 --json $OUT/chaos/eval_lidar_same.json
+    run --gap-start-range 2.5 2.5002 --json $OUT/chaos/eval_course_0.2mm.json
+    run --gap-start-range 2.0 3.0 --json $OUT/chaos/eval_course.json
+    ;;
 evaluate)
     for noise in 0 0.01; do
         suffix=""
@@ -103,5 +114,5 @@ longer)  # from a copy of stages' training state
     DIR=results/paper_hurdle/landing_reset_longer COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         STAGE3_ITERATIONS=120 bash results/paper_05_gx_more/run.sh 3
     ;;
-*) echo "usage: $0 grid|grid_noise|grid_0.9|sync|evaluate|search|ranked|touch|wide|noisy|stages|stages_wide|longer" >&2; exit 2 ;;
+*) echo "usage: $0 grid|grid_noise|grid_0.9|sync|chaos|evaluate|search|ranked|touch|wide|noisy|stages|stages_wide|longer" >&2; exit 2 ;;
 esac
