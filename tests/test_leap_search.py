@@ -387,6 +387,8 @@ def test_a_gap_start_range_draws_each_generations_starts_uniformly():
         (["--feedback-terms", "pitch_knee_p"], "--feedback-terms: unknown"),
         (["--hurdle-height", "0.1"], "--hurdle-height needs --course hurdle"),
         (["--hurdle-touch-cost", "0.5"], "--hurdle-touch-cost needs --course hurdle"),
+        (["--searched", "knot9_height"], "--searched: unknown ['knot9_height']"),
+        (["--searched"], "--searched needs the name of at least one number"),
         (["--course", "hurdle", "--gap-sizes", "0.45", "--hurdle-height", "0"], "positive height"),
     ],
 )
@@ -697,6 +699,46 @@ def test_hurdle_touch_cost_lowers_the_score_of_the_episodes_that_touched(monkeyp
     assert costly["score"] == pytest.approx(free["score"] - [[0.3, 0.0]])
 
 
+class _SumRunner:
+    """A stand-in for :class:`train.leap_search.LeapRunner`: a program scores the sum of its numbers."""
+
+    def __init__(self, num_envs, args, gait, family):
+        self.env_steps = 0
+        self.programs = []
+
+    def run(self, programs, layout, rng, *, seed, episode=False):
+        self.programs.append(programs.copy())
+        shape = (len(programs), len(layout))
+        flag, nan = np.zeros(shape, dtype=bool), np.full(shape, math.nan)
+        score = np.repeat(programs.sum(1, keepdims=True), len(layout), axis=1)
+        flags = ("cleared", "success", "crossed", "fell", "fell_into_gap", "touched_hurdle", "overflow")
+        out = {key: flag for key in (*flags, "triggered")} | {"score": score, "max_x": score}
+        keys = ("edge_speed", "peak_speed", "longest_flight", "trigger_phase", "fall_roll", "fall_pitch")
+        return out | {key: nan for key in keys}
+
+
+def test_searched_numbers_are_the_only_ones_the_search_moves(monkeypatch, tmp_path):
+    runners = []
+
+    def runner(*args):
+        runners.append(_SumRunner(*args))
+        return runners[-1]
+
+    monkeypatch.setattr(leap_search, "LeapRunner", runner)
+    searched = ("knot_spacing", "knot0_height")
+    args = leap_search.Args(
+        out=tmp_path, population=8, starts=2, generations=3, final_candidates=2, searched=searched
+    )
+    best = leap_search.search(args)
+    layout = best["leap"]["layout"]
+    moved = np.isin(layout, searched)
+    programs = np.concatenate(runners[0].programs)
+    assert np.all(programs[:, ~moved] == 0.0)  # the start's values, the plain gait's zeros
+    assert np.all(programs[:, moved].std(0) > 0.0)
+    theta = np.array(best["leap"]["theta"])
+    assert np.all(theta[~moved] == 0.0) and np.all(theta[moved] > 0.0)  # the sum pulled them up
+
+
 def test_score_success_runs_the_search_episodes_on_and_gives_the_bonus_for_the_track_end():
     from agile_newton.pmtg import PMTGConfig
 
@@ -771,8 +813,10 @@ def test_summary_sorts_the_falls_over_by_the_trunks_attitude():
         result[key] = np.zeros((1, 4))
     result["longest_flight"] = np.zeros((1, 4))
     result["trigger_phase"] = np.full((1, 4), nan)
+    result["touched_hurdle"] = np.array([[True, False, False, True]])
     summary = leap_search._summary(result, 0)
     assert summary["fell_rate"] == 0.75 and summary["fell_into_gap_rate"] == 0.25
+    assert summary["touched_hurdle_rate"] == 0.5
     assert summary["fell_forward_rate"] == 0.25 and summary["fell_sideways_rate"] == 0.25
 
 

@@ -17,7 +17,8 @@ its trunk got past the far edge (at most :data:`~agile_newton.task.CLEAR_MARGIN`
 ``--settle-seconds`` later), minus ``--fall-cost`` when it fell (into the gap, or over), and on
 the hurdle course minus ``--hurdle-touch-cost`` when a toe touched the hurdle's top. A
 program's fitness is its mean score over the starts. The cross-entropy method keeps the
-``--elite-fraction`` best and draws the next generation from their mean and std; the best
+``--elite-fraction`` best and draws the next generation from their mean and std (of the numbers
+``--searched`` names, or of all; the others stay as the start has them); the best
 program so far, by its mean fitness over every generation that ran it
 (:class:`~train.gait_search.ProgramArchive`), is carried over unchanged and scored again. At the
 end the ``--final-candidates`` best distinct programs run again from ``population * starts /
@@ -165,6 +166,10 @@ class Args:
     """Initial std of every number of the search distribution (programs are clipped to [-1, 1])."""
     min_std: float = 0.05
     """Floor of the search distribution's std."""
+    searched: tuple[str, ...] | None = None
+    """Names of the program's numbers the search varies (of its family's layout, as ``best.json``'s
+    ``leap.layout`` lists them, after the phase and feedback options); the others keep the values of
+    the first generation's centre. Default: all of them."""
     seconds: float = 3.6
     """Longest run of a search episode from rest [s]."""
     settle_seconds: float = 1.0
@@ -768,6 +773,23 @@ def _with_phase_options(args: Args, family: LeapFamily, theta: np.ndarray) -> tu
     return family, theta
 
 
+def _searched(args: Args, family: LeapFamily) -> np.ndarray:
+    """Which of ``family``'s numbers the search varies (``--searched``), ``(dim,)`` bool.
+
+    Raises:
+        ValueError: ``--searched`` names none, or a number the family's programs do not have.
+    """
+    layout = family.layout()
+    if args.searched is None:
+        return np.ones(len(layout), dtype=bool)
+    unknown = sorted(set(args.searched) - set(layout))
+    if not args.searched:
+        raise ValueError("--searched needs the name of at least one number")
+    if unknown:
+        raise ValueError(f"--searched: unknown {unknown}; the program's numbers are {layout}")
+    return np.isin(layout, args.searched)
+
+
 def search(args: Args) -> dict:
     """Run the search; the result (also written to ``args.out``)."""
     args.validate()
@@ -784,6 +806,8 @@ def search(args: Args) -> dict:
     if args.attitude_feedback:
         family, mean = with_attitude_feedback(family, mean, args.feedback_terms)
         std = np.append(std, np.full(family.dim - len(std), args.feedback_init_std))
+    searched = _searched(args, family)
+    std = np.where(searched, std, 0.0)
     runner = LeapRunner(args.population * args.starts, args, gait, family)
     rng = np.random.default_rng(args.seed)
     elite_count = max(1, round(args.elite_fraction * args.population))
@@ -801,12 +825,11 @@ def search(args: Args) -> dict:
         fitness = result["score"].mean(1)
         order = np.argsort(-fitness)
         elite = programs[order[:elite_count]]
-        mean, std = elite.mean(0), np.maximum(elite.std(0), args.min_std)
+        mean, std = elite.mean(0), np.where(searched, np.maximum(elite.std(0), args.min_std), 0.0)
         for i in {0, *order[:elite_count].tolist()}:  # the carried program is scored again each time
             archive.add(fitness[i], programs[i])
-        row = _fitness_row(
-            generation, runner, time.perf_counter() - start, result, fitness, order, elite_count, std
-        )
+        wall = time.perf_counter() - start
+        row = _fitness_row(generation, runner, wall, result, fitness, order, elite_count, std[searched])
         rows.append(row)
         bar.set_postfix(best=f"{row['best_fitness']:.2f}", cleared=f"{row['best_cleared']:.0%}")
         tqdm.write(
