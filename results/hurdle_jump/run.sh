@@ -12,9 +12,12 @@
 #   bash results/hurdle_jump/run.sh touch     # search's, with a cost for a toe on the hurdle's top
 #   bash results/hurdle_jump/run.sh wide      # search's at an initial std of 0.15
 #   bash results/hurdle_jump/run.sh noisy     # search's under action noise 0.01 (a policy's exploration)
+#   bash results/hurdle_jump/run.sh closed    # search's over the closed-loop numbers only [STD=0.05]
+#   bash results/hurdle_jump/run.sh closed_more  # closed's at std 0.15 searched on from its best, seed 47
 #   bash results/hurdle_jump/run.sh stages    # the paper's stages over the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh longer    # ... their stage 3 run on to 120 iterations
 #   bash results/hurdle_jump/run.sh stages_wide  # the same stages over wide's program [SEED=N]
+#   bash results/hurdle_jump/run.sh stages_closed  # ... over closed's program at std 0.15 [SEED=N]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 OUT=results/hurdle_jump
@@ -24,6 +27,15 @@ UNPERT="--perturbation.joint-noise 0 --perturbation.push-speed 0 --perturbation.
 EVAL="--course hurdle --gap-size 0.45 --gap-start-range 2.0 3.0 --lidar-edge $UNPERT --evaluation-starts 100"
 SEARCH="--course hurdle --gap-sizes 0.45 --gap-size 0.45 --fall-cost 0.1 --gap-start-range 2.0 3.0 \
     --lidar-edge $UNPERT --init-std 0.05 --final-candidates 4 --score-success"
+# search's over the closed-loop numbers only: the feedback gains and the two phases; the knots, the
+# trigger and the run-up kept. closed_search START STD SEED OUT
+closed_search() {
+    local feedback="roll_abduction_p roll_abduction_d roll_knee_p roll_knee_d pitch_front_hip_p pitch_front_hip_d
+        pitch_rear_hip_p pitch_rear_hip_d pitch_front_knee_p pitch_front_knee_d pitch_rear_knee_p
+        pitch_rear_knee_d roll_hip_p roll_hip_d"
+    python -m train.leap_search --start $1 $SEARCH --population 32 --starts 16 --generations 8 --init-std $2 \
+        --searched $feedback trigger_phase landing_phase --seed $3 --out $4
+}
 case "$1" in
 grid)
     mkdir -p $OUT/grid
@@ -98,6 +110,12 @@ wide)
     python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
         --init-std 0.15 --seed ${SEED:-46} --out $OUT/search_wide${SEED:+_seed$SEED}
     ;;
+closed)
+    closed_search $OUT/eval_reset.json ${STD:-0.05} ${SEED:-46} $OUT/search_closed${STD:+_std$STD}${SEED:+_seed$SEED}
+    ;;
+closed_more)
+    closed_search $OUT/search_closed_std0.15/best.json 0.15 ${SEED:-47} $OUT/search_closed_more${SEED:+_seed$SEED}
+    ;;
 noisy)
     python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
         --action-noise 0.01 --seed ${SEED:-46} --out $OUT/search_noisy${SEED:+_seed$SEED}
@@ -105,6 +123,10 @@ noisy)
 stages)
     DIR=results/paper_hurdle/landing_reset${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         bash results/paper_05_gx_more/run.sh 3
+    ;;
+stages_closed)
+    DIR=results/paper_hurdle/search_closed${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 \
+        PROGRAM=$OUT/search_closed_std0.15/best.json bash results/paper_05_gx_more/run.sh 3
     ;;
 stages_wide)
     DIR=results/paper_hurdle/search_wide${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/search_wide/best.json \
@@ -114,5 +136,5 @@ longer)  # from a copy of stages' training state
     DIR=results/paper_hurdle/landing_reset_longer COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         STAGE3_ITERATIONS=120 bash results/paper_05_gx_more/run.sh 3
     ;;
-*) echo "usage: $0 grid|grid_noise|grid_0.9|sync|chaos|evaluate|search|ranked|touch|wide|noisy|stages|stages_wide|longer" >&2; exit 2 ;;
+*) echo "usage: $0 grid|grid_noise|grid_0.9|sync|chaos|evaluate|search|ranked|touch|wide|noisy|closed|closed_more|stages|stages_closed|stages_wide|longer" >&2; exit 2 ;;
 esac
