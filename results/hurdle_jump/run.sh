@@ -13,11 +13,11 @@
 #   bash results/hurdle_jump/run.sh wide      # search's at an initial std of 0.15
 #   bash results/hurdle_jump/run.sh noisy     # search's under action noise 0.01 (a policy's exploration)
 #   bash results/hurdle_jump/run.sh closed    # search's over the closed-loop numbers only [STD=0.05]
-#   bash results/hurdle_jump/run.sh closed_more  # closed's at std 0.15 searched on from its best, seed 47
+#   bash results/hurdle_jump/run.sh closed_more  # closed's at std 0.15 searched on from its best [FROM, INTO, SEED]
 #   bash results/hurdle_jump/run.sh stages    # the paper's stages over the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh longer    # ... their stage 3 run on to 120 iterations
 #   bash results/hurdle_jump/run.sh stages_wide  # the same stages over wide's program [SEED=N]
-#   bash results/hurdle_jump/run.sh stages_closed  # ... over closed's program at std 0.15 [SEED=N]
+#   bash results/hurdle_jump/run.sh stages_closed  # ... over closed's program at std 0.15 [SEED, FROM]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 OUT=results/hurdle_jump
@@ -113,8 +113,8 @@ wide)
 closed)
     closed_search $OUT/eval_reset.json ${STD:-0.05} ${SEED:-46} $OUT/search_closed${STD:+_std$STD}${SEED:+_seed$SEED}
     ;;
-closed_more)
-    closed_search $OUT/search_closed_std0.15/best.json 0.15 ${SEED:-47} $OUT/search_closed_more${SEED:+_seed$SEED}
+closed_more)  # FROM and INTO: the search's start and its directory under $OUT
+    closed_search $OUT/${FROM:-search_closed_std0.15}/best.json 0.15 ${SEED:-47} $OUT/${INTO:-search_closed_more}
     ;;
 noisy)
     python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
@@ -124,9 +124,10 @@ stages)
     DIR=results/paper_hurdle/landing_reset${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         bash results/paper_05_gx_more/run.sh 3
     ;;
-stages_closed)
-    DIR=results/paper_hurdle/search_closed${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 \
-        PROGRAM=$OUT/search_closed_std0.15/best.json bash results/paper_05_gx_more/run.sh 3
+stages_closed)  # FROM: the program's search directory under $OUT, and the stages' under paper_hurdle
+    FROM=${FROM:-search_closed_std0.15}
+    DIR=results/paper_hurdle/${FROM/#search_closed_std0.15/search_closed}${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 \
+        PROGRAM=$OUT/$FROM/best.json bash results/paper_05_gx_more/run.sh 3
     ;;
 stages_wide)
     DIR=results/paper_hurdle/search_wide${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/search_wide/best.json \
