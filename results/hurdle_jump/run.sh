@@ -17,7 +17,7 @@
 #   bash results/hurdle_jump/run.sh stages    # the paper's stages over the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh longer    # ... their stage 3 run on to 120 iterations
 #   bash results/hurdle_jump/run.sh stages_wide  # the same stages over wide's program [SEED=N]
-#   bash results/hurdle_jump/run.sh stages_closed  # ... over closed's program at std 0.15 [SEED, FROM]
+#   bash results/hurdle_jump/run.sh stages_closed  # ... over closed's program at std 0.15 [SEED, FROM, DIR]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 OUT=results/hurdle_jump
@@ -124,10 +124,10 @@ stages)
     DIR=results/paper_hurdle/landing_reset${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         bash results/paper_05_gx_more/run.sh 3
     ;;
-stages_closed)  # FROM: the program's search directory under $OUT, and the stages' under paper_hurdle
+stages_closed)  # FROM: the program's search directory under $OUT, and the stages' under paper_hurdle; DIR
     FROM=${FROM:-search_closed_std0.15}
-    DIR=results/paper_hurdle/${FROM/#search_closed_std0.15/search_closed}${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 \
-        PROGRAM=$OUT/$FROM/best.json bash results/paper_05_gx_more/run.sh 3
+    DIR=${DIR:-results/paper_hurdle/${FROM/#search_closed_std0.15/search_closed}${SEED:+_seed$SEED}} COURSE=hurdle \
+        GAP=0.45 PROGRAM=$OUT/$FROM/best.json bash results/paper_05_gx_more/run.sh 3
     ;;
 stages_wide)
     DIR=results/paper_hurdle/search_wide${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/search_wide/best.json \

@@ -5,7 +5,7 @@
 # (PMTGConfig.leap.lidar_edge, from the file). As results/paper_05_gx_more/run.sh runs them: stage 1
 # two iterations from the program alone to pick the mentor, stages 2 and 3 at action std 0.01,
 # learning rate from 1e-5, 40 iterations each. Each resumes where it stopped.
-#   bash results/paper_hurdle/run_stages.sh
-cd "$(dirname "$0")/../.."
-DIR=results/paper_hurdle COURSE=hurdle GAP=0.45 PROGRAM=${PROGRAM:-results/hurdle_gx/feedback_lidar/best.json} \
+#   bash results/paper_hurdle/first/run_stages.sh
+cd "$(dirname "$0")/../../.."
+DIR=results/paper_hurdle/first COURSE=hurdle GAP=0.45 PROGRAM=${PROGRAM:-results/hurdle_gx/feedback_lidar/best.json} \
   bash results/paper_05_gx_more/run.sh 3
