@@ -782,9 +782,9 @@ def _searched(args: Args, family: LeapFamily) -> np.ndarray:
     layout = family.layout()
     if args.searched is None:
         return np.ones(len(layout), dtype=bool)
-    unknown = sorted(set(args.searched) - set(layout))
     if not args.searched:
         raise ValueError("--searched needs the name of at least one number")
+    unknown = sorted(set(args.searched) - set(layout))
     if unknown:
         raise ValueError(f"--searched: unknown {unknown}; the program's numbers are {layout}")
     return np.isin(layout, args.searched)
