@@ -14,6 +14,7 @@
 #   bash results/hurdle_jump/run.sh noisy     # search's under action noise 0.01 (a policy's exploration)
 #   bash results/hurdle_jump/run.sh closed    # search's over the closed-loop numbers only [STD=0.05]
 #   bash results/hurdle_jump/run.sh closed_more  # closed's at std 0.15 searched on from its best [FROM, INTO, SEED]
+#   bash results/hurdle_jump/run.sh confirm   # the reset program and the closed ones over 300 positions, seed 1
 #   bash results/hurdle_jump/run.sh stages    # the paper's stages over the program with the reset [SEED=N]
 #   bash results/hurdle_jump/run.sh longer    # ... their stage 3 run on to 120 iterations
 #   bash results/hurdle_jump/run.sh stages_wide  # the same stages over wide's program [SEED=N]
@@ -116,6 +117,15 @@ closed)
 closed_more)  # FROM and INTO: the search's start and its directory under $OUT
     closed_search $OUT/${FROM:-search_closed_std0.15}/best.json 0.15 ${SEED:-47} $OUT/${INTO:-search_closed_more}
     ;;
+confirm)
+    mkdir -p $OUT/confirm
+    for name in reset search_closed_std0.15 search_closed_more search_closed_more2; do
+        program=$OUT/$name/best.json
+        [ $name = reset ] && program=$OUT/eval_reset.json
+        python -m train.leap_search --evaluate $program ${EVAL/--evaluation-starts 100/--evaluation-starts 300} \
+            --seed 1 --json $OUT/confirm/eval_$name.json
+    done
+    ;;
 noisy)
     python -m train.leap_search --start $OUT/eval_reset.json $SEARCH --population 32 --starts 16 --generations 8 \
         --action-noise 0.01 --seed ${SEED:-46} --out $OUT/search_noisy${SEED:+_seed$SEED}
@@ -137,5 +147,5 @@ longer)  # from a copy of stages' training state
     DIR=results/paper_hurdle/landing_reset_longer COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
         STAGE3_ITERATIONS=120 bash results/paper_05_gx_more/run.sh 3
     ;;
-*) echo "usage: $0 grid|grid_noise|grid_0.9|sync|chaos|evaluate|search|ranked|touch|wide|noisy|closed|closed_more|stages|stages_closed|stages_wide|longer" >&2; exit 2 ;;
+*) echo "usage: $0 grid|grid_noise|grid_0.9|sync|chaos|evaluate|search|ranked|touch|wide|noisy|closed|closed_more|confirm|stages|stages_closed|stages_wide|longer" >&2; exit 2 ;;
 esac
