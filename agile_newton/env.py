@@ -216,18 +216,19 @@ class MentorEnv:
         self.leap_edge: LidarEdge | None = None
         """The near edge located with the LiDAR, for :attr:`leap` (with a leap program, in a task
         that drops the mentor out or a program that reads only the LiDAR's edge)."""
+        self._leap_reads_lidar = False
         if pmtg_config.leap.theta:
-            self.leap = LeapController(
-                pmtg_config.leap.family,
-                pmtg_config.gait,
-                np.tile(pmtg_config.leap.theta, (num_envs, 1)),
-                dt=self.dt,
-                device=self.device,
-                frequency_range=pmtg_config.frequency,
+            self.use_leap(
+                LeapController(
+                    pmtg_config.leap.family,
+                    pmtg_config.gait,
+                    np.tile(pmtg_config.leap.theta, (num_envs, 1)),
+                    dt=self.dt,
+                    device=self.device,
+                    frequency_range=pmtg_config.frequency,
+                ),
+                lidar_edge=pmtg_config.leap.lidar_edge,
             )
-            ever_dropped = task.dropout.start > 0.0 or task.dropout.end > 0.0
-            if ever_dropped or pmtg_config.leap.lidar_edge:
-                self.leap_edge = LidarEdge(self.lidar, num_envs, device=self.device)
         self.progress = 0.0
         self.total_env_steps = 0
         """Env steps simulated since construction (``num_envs`` per :meth:`step`)."""
@@ -291,6 +292,32 @@ class MentorEnv:
         self._goal_dummy = torch.tensor(GOAL_DUMMY, device=dev)
 
     # ------------------------------------------------------------------ configuration
+    def use_leap(self, controller: LeapController | None, *, lidar_edge: bool = False) -> None:
+        """Run ``controller``'s programs in every step from now on (``None``: no leap program).
+
+        The step hands its leap work to the controller (:meth:`LeapController.act` before the
+        physics, :meth:`LeapController.sense` after it), and each reset restarts the programs of the
+        envs it resets.
+
+        Args:
+            controller: One program per env (``controller.trigger_step`` of length ``num_envs``).
+            lidar_edge: The programs read the near edge only from the LiDAR
+                (:class:`~agile_newton.edge_sensing.LidarEdge`); otherwise from the course where the
+                mentor is observed and from the LiDAR where it is dropped out.
+        """
+        if controller is not None and controller.trigger_step.shape != (self.num_envs,):
+            raise ValueError(
+                f"a leap controller of {controller.trigger_step.shape[0]} envs for {self.num_envs} envs"
+            )
+        self.leap = controller
+        self._leap_reads_lidar = lidar_edge
+        ever_dropped = self.task.dropout.start > 0.0 or self.task.dropout.end > 0.0
+        needs_edge = controller is not None and (ever_dropped or lidar_edge)
+        if needs_edge and self.leap_edge is None:
+            self.leap_edge = LidarEdge(self.lidar, self.num_envs, device=self.device)
+        elif not needs_edge:
+            self.leap_edge = None
+
     def set_mentors(self, mentors) -> None:
         """Set the mentor of every group, ``(P, 5)`` or ``(5,)`` for all groups."""
         m = torch.as_tensor(np.array(mentors, dtype=np.float32), device=self.device)  # a copy: ours, writable
@@ -498,9 +525,7 @@ class MentorEnv:
         dropped = self._draw_dropout()
         executed = action
         if self.leap is not None:
-            self.pmtg.set_gait(self.leap.gait())
-            fed = self.leap.add_feedback(action, self.obs[:, slice(*OBS_LAYOUT["imu"])])
-            executed = fed.clamp(-1.0, 1.0)  # an action's range, as a search runs it
+            executed = self.leap.act(self.pmtg, action, self.obs[:, slice(*OBS_LAYOUT["imu"])])
         self.pmtg.step(executed, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()
@@ -509,16 +534,13 @@ class MentorEnv:
 
         trunk = self._trunk()
         if self.leap is not None:
-            edge = self._gap_start
-            if self.pmtg.config.leap.lidar_edge:
-                edge = self.leap_edge.edge
-            elif self.leap_edge is not None:
-                edge = torch.where(dropped, self.leap_edge.edge, edge)
-            far_side = self.far_side_touch() if self.leap.landing_phase is not None else None
-            self.leap.observe(
-                trunk.x, edge, phase=self.pmtg.phase, velocity=trunk.forward_velocity, far_side=far_side
+            self.leap.sense(
+                trunk.x,
+                self._leap_edge_reading(dropped),
+                phase=self.pmtg.phase,
+                velocity=trunk.forward_velocity,
+                far_side=self.far_side_touch(),
             )
-            self.leap.reset_landing_phase(self.pmtg.phase)
         reward, reached = self._compute_reward(trunk)
         ending = self._check_termination(trunk)
         self.episode_return += reward
@@ -543,6 +565,15 @@ class MentorEnv:
         return self.obs, reward, ending.terminated, ending.truncated, info
 
     # ------------------------------------------------------------------ parts of a step
+    def _leap_edge_reading(self, dropped: torch.Tensor) -> torch.Tensor:
+        """The near edge the leap programs read this step [m], ``(E,)``: the LiDAR's where the mentor
+        is dropped out (everywhere, for programs that read only the LiDAR), the course's elsewhere."""
+        if self._leap_reads_lidar:
+            return self.leap_edge.edge
+        if self.leap_edge is not None:
+            return torch.where(dropped, self.leap_edge.edge, self._gap_start)
+        return self._gap_start
+
     def _episode_info(self, trunk: _Trunk, cleared: torch.Tensor, longest_flight: torch.Tensor) -> dict:
         """The step info's figures of the episodes (copies: the auto-reset does not change them)."""
         return {

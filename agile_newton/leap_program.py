@@ -64,11 +64,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from .action_layout import GAIT_DIM, GAIT_LAYOUT, TG_ACTION_DIM
+
+if TYPE_CHECKING:
+    from .pmtg import PMTG
 
 KNOT_LAYOUT: tuple[str, ...] = (
     "frequency",
@@ -545,6 +549,38 @@ class LeapController:
         if velocity is not None:
             self._speed += SPEED_SMOOTHING * (torch.nan_to_num(velocity) - self._speed)
         self._to_trigger = gap_start - self.trigger_distance - trunk_x
+
+    def act(self, pmtg: PMTG, action: torch.Tensor, imu: torch.Tensor) -> torch.Tensor:
+        """A leap step's first half, before the physics: the action the PMTG executes.
+
+        Sets ``pmtg``'s gait program to the next step's (:meth:`gait`) and returns ``action``
+        ``(E, ACTION_DIM)`` plus the attitude feedback from ``imu`` (:meth:`add_feedback`), clipped to
+        an action's range [-1, 1].
+        """
+        pmtg.set_gait(self.gait())
+        return self.add_feedback(action, imu).clamp(-1.0, 1.0)
+
+    def sense(
+        self,
+        trunk_x: torch.Tensor,
+        edge: torch.Tensor,
+        *,
+        phase: torch.Tensor,
+        velocity: torch.Tensor,
+        far_side: torch.Tensor,
+    ) -> None:
+        """A leap step's second half, after the physics: :meth:`observe`, then the landing reset.
+
+        Args:
+            trunk_x: Trunk x after the step [m], ``(E,)``.
+            edge: Near edge the programs read [m], ``(E,)``.
+            phase: The PMTG's gait phase [rad], ``(E,)``, set in place to the landing phase where a
+                landing was made (:meth:`reset_landing_phase`).
+            velocity: Trunk forward velocity [m/s], ``(E,)``.
+            far_side: Whether a front toe touches the ground past the far edge, ``(E,)`` bool.
+        """
+        self.observe(trunk_x, edge, phase=phase, velocity=velocity, far_side=far_side)
+        self.reset_landing_phase(phase)
 
     def reset_landing_phase(self, phase: torch.Tensor) -> None:
         """Set the PMTG's ``phase`` (``(E,)`` [rad], in place) to the landing phase where a landing was made.

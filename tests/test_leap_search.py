@@ -320,10 +320,9 @@ def test_landing_reset_sets_the_phase_once_at_the_first_far_side_touch_after_the
     with pytest.raises(ValueError, match="far-side touch"):
         control.observe(torch.zeros(3), edge, phase=phase)
 
-    def step(x, touch) -> torch.Tensor:
-        control.observe(torch.tensor(x), edge, phase=phase, far_side=torch.tensor(touch))
+    def step(x, touch) -> torch.Tensor:  # the leap step's second half, as env, search and teacher run it
         moved = phase.clone()
-        control.reset_landing_phase(moved)
+        control.sense(torch.tensor(x), edge, phase=moved, velocity=torch.zeros(3), far_side=torch.tensor(touch))
         return moved
 
     # a touch before the trigger, or in the step that fires it, is no landing
@@ -559,18 +558,16 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path, monkeyp
     imu = slice(*OBS_LAYOUT["imu"])
     moved = fed = False
     for _ in range(60):
-        by_hand.pmtg.set_gait(control.gait())
-        feedback = control.feedback(by_hand.obs[:, imu])
-        fed |= bool(feedback.abs().max() > 1e-3)
-        _, _, hand_terminated, hand_truncated, hand = by_hand.step(zero + feedback)
-        control.observe(
+        executed = control.act(by_hand.pmtg, zero, by_hand.obs[:, imu])
+        fed |= bool(executed.abs().max() > 1e-3)
+        _, _, hand_terminated, hand_truncated, hand = by_hand.step(executed)
+        control.sense(
             hand["trunk_x"],
             gap_start,
             phase=by_hand.pmtg.phase,
             velocity=hand["forward_velocity"],
             far_side=by_hand.far_side_touch(),
         )
-        control.reset_landing_phase(by_hand.pmtg.phase)
         control.reset(hand_terminated | hand_truncated)  # the env's reset episodes
         _, _, _, _, info = by_prior.step(zero)
         assert torch.equal(info["trunk_x"], hand["trunk_x"])
@@ -793,10 +790,12 @@ def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
     runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
     # from the start at x = 0 the forward rays already cross the surface over both holes, a ray
     # spacing or so beyond the edge (they come within 2 cm as the robot runs nearer)
-    seen = runner.edge.edge - torch.tensor([2.0, 2.3])
+    seen = runner.env.leap_edge.edge - torch.tensor([2.0, 2.3])
     assert (seen >= 0.0).all() and (seen < 0.3).all(), seen
     course_edge = dataclasses.replace(args, lidar_edge=False)
-    assert leap_search.LeapRunner(2, course_edge, PMTGConfig(), family).edge is None
+    by_course = leap_search.LeapRunner(2, course_edge, PMTGConfig(gait=tuple(BASE * 0.1)), family)
+    by_course.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
+    assert by_course.env.leap is not None and by_course.env.leap_edge is None
 
 
 def test_summary_sorts_the_falls_over_by_the_trunks_attitude():

@@ -55,7 +55,6 @@ import warp as wp
 from tqdm import tqdm
 
 from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
-from agile_newton.edge_sensing import LidarEdge
 from agile_newton.leap_program import (
     FEEDBACK_LAYOUT,
     FEEDBACK_TERMS,
@@ -342,10 +341,6 @@ class LeapRunner:
         self._demand = wp.to_torch(sim.drive.tau_demand)
         self._speed = wp.to_torch(sim.drive.speed)
         self._zero = torch.zeros(num_envs, self.env.action_dim, device=self.env.device)
-        self.edge = LidarEdge(self.env.lidar, num_envs, device=self.env.device) if args.lidar_edge else None
-        """The near edge seen with the LiDAR (``--lidar-edge``), or ``None``: the course's."""
-        self._pose = wp.to_torch(sim.joint_q)[:, :7]
-        self._depth = wp.to_torch(self.env.lidar.depth)
         self._imu = slice(*OBS_LAYOUT["imu"])
 
     def _lay_out(self, gap_start: torch.Tensor, gap_size: torch.Tensor) -> None:
@@ -410,11 +405,12 @@ class LeapRunner:
             device=dev,
             frequency_range=self.gait.frequency,
         )
+        env.use_leap(control, lidar_edge=args.lidar_edge)
         self.starts.draw(rng)
         env.reset(seed=seed)
         self._lay_out(gap_start, gap_size)
-        if self.edge is not None:
-            self.edge.reset()  # the reset's scans saw the layout before this one
+        if env.leap_edge is not None:
+            env.leap_edge.reset()  # the reset's scans saw the layout before this one
         before = env.total_env_steps
         n = env.num_envs
         alive = torch.ones(n, dtype=torch.bool, device=dev)
@@ -433,24 +429,16 @@ class LeapRunner:
         seconds = args.evaluation_seconds if to_end else args.seconds
         horizon = max(1, round(seconds / env.dt))
         noise = torch.Generator(device=dev).manual_seed(seed) if args.action_noise > 0.0 else None
+        first = _FirstProgram(n, dev)  # an auto-reset restarts an env's program: keep the first's
         for _ in range(horizon):
+            first.keep(control, alive)
             program_time = control.program_time()
-            env.pmtg.set_gait(control.gait())
             action = self._zero
             if noise is not None:
                 action = args.action_noise * torch.randn(action.shape, generator=noise, device=dev)
-            action = control.add_feedback(action, env.obs[:, self._imu])
             _, _, terminated, truncated, info = env.step(action)
             x = info["trunk_x"]
-            edge = gap_start
-            if self.edge is not None:
-                self.edge.update(self._pose, self._depth)
-                edge = self.edge.edge
-            far_side = env.far_side_touch() & alive
             touched |= env.hurdle_touch() & alive
-            velocity = info["forward_velocity"]
-            control.observe(x, edge, phase=env.pmtg.phase, velocity=velocity, far_side=far_side)
-            control.reset_landing_phase(env.pmtg.phase)
             if motors is not None:
                 window = (program_time >= 0.0) & (program_time <= control.duration)
                 motors.add(alive, window, self._torque, self._demand, self._speed)
@@ -472,6 +460,7 @@ class LeapRunner:
             settled = torch.where(alive & (max_x >= far + CLEAR_MARGIN), settled + 1.0, settled)
             if not alive.any() or (not to_end and bool(((~alive) | (settled >= settle_steps)).all())):
                 break
+        first.keep(control, alive)
         self.env_steps += env.total_env_steps - before
         past = max_x >= far + CLEAR_MARGIN
         # an ended episode has the env's verdict; one still running has cleared once it got past the
@@ -497,9 +486,9 @@ class LeapRunner:
             "edge_speed": edge_speed,
             "peak_speed": peak_speed,
             "longest_flight": flight,
-            "triggered": control.trigger_step >= 0,
-            "trigger_phase": control.fired_phase,
-            "landing_phase": control.landed_phase,
+            "triggered": first.triggered,
+            "trigger_phase": first.trigger_phase,
+            "landing_phase": first.landing_phase,
             "fall_roll": fall_attitude[:, 0],
             "fall_pitch": fall_attitude[:, 1],
         }
@@ -507,6 +496,21 @@ class LeapRunner:
         if motors is not None:
             result["motors"] = motors.summary()
         return result
+
+
+class _FirstProgram:
+    """What each env's program did in its first episode: triggered, and the phases at the trigger and landing."""
+
+    def __init__(self, num_envs: int, device: torch.device):
+        self.triggered = torch.zeros(num_envs, dtype=torch.bool, device=device)
+        self.trigger_phase = torch.full((num_envs,), math.nan, device=device)
+        self.landing_phase = torch.full((num_envs,), math.nan, device=device)
+
+    def keep(self, control: LeapController, alive: torch.Tensor) -> None:
+        """Take ``control``'s figures of the envs still in their first episode (``alive``)."""
+        self.triggered = torch.where(alive, control.trigger_step >= 0, self.triggered)
+        self.trigger_phase = torch.where(alive, control.fired_phase, self.trigger_phase)
+        self.landing_phase = torch.where(alive, control.landed_phase, self.landing_phase)
 
 
 class _MotorTally:

@@ -159,8 +159,12 @@ def record(args: TeachArgs) -> dict:
         columns["reward"].append(reward.clone())
         columns["terminated"].append(terminated.clone())
         columns["truncated"].append(truncated.clone())
-        control.observe(
-            info["trunk_x"], gap_start, phase=env.pmtg.phase, velocity=info["forward_velocity"]
+        control.sense(
+            info["trunk_x"],
+            gap_start,
+            phase=env.pmtg.phase,
+            velocity=info["forward_velocity"],
+            far_side=env.far_side_touch(),
         )
         control.reset(done)  # the env's reset episodes
     data = {key: torch.stack(values) for key, values in columns.items()}
