@@ -1,0 +1,85 @@
+"""The declared plan: steps in order, outputs passed on, repeats to a goal, skips and resumes."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from train import plan
+from train.jump_tasks import TASKS
+from train.plan import Output, Repeat, Step
+
+TOOL = str(Path(__file__).with_name("plan_tool.py"))
+
+
+def _step(name, *args, **kw) -> Step:
+    return Step(name=name, tool="plan_tool", args=("--out", "{out}", *args), **kw)
+
+
+def _calls(run_dir: Path, name: str) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / name / "calls.txt").read_text().splitlines()]
+
+
+@pytest.fixture(autouse=True)
+def _tool_as_a_script(monkeypatch):
+    """Run the stand-in tool as a script (``python -m plan_tool`` from the tests' folder)."""
+    monkeypatch.setenv("PYTHONPATH", str(Path(TOOL).parent))
+
+
+def test_steps_pass_outputs_on_repeat_to_their_goal_and_skip_when_finished(tmp_path):
+    steps = [
+        _step("a"),
+        _step("b", "--start", Output("a"), "--seed", "7", repeat=Repeat(rate="success_rate", goal=0.8, most=4)),
+        _step("c", "--start", Output("b")),
+    ]
+    record = plan.run_plan(steps, tmp_path, header={"task": "t"})
+    # a 0.3; b 0.6, b_2 0.9 (the goal reached: no b_3); c from b's last run, 1.2
+    assert list(record["steps"]) == ["a", "b", "b_2", "c"]
+    assert record["steps"]["b_2"]["success_rate"] == pytest.approx(0.9)
+    assert record["steps"]["c"]["success_rate"] == pytest.approx(1.2)
+    assert record["steps"]["c"]["env_steps"] == 100
+    second = _calls(tmp_path, "b_2")
+    assert second == [{"resume": False, "seed": 8, "start": str(tmp_path / "b" / "best.json")}]
+    assert _calls(tmp_path, "c")[0]["start"] == str(tmp_path / "b_2" / "best.json")
+    assert json.loads((tmp_path / "plan.json").read_text())["steps"] == record["steps"]
+
+    again = plan.run_plan(steps, tmp_path, header={"task": "t"})  # everything finished: nothing runs
+    assert again["steps"] == record["steps"]
+    assert len(_calls(tmp_path, "a")) == 1 and len(_calls(tmp_path, "c")) == 1
+    with pytest.raises(RuntimeError, match="holds the run of"):
+        plan.run_plan(steps, tmp_path, header={"task": "other"})
+
+
+def test_a_failed_step_stops_the_plan_and_resumes_on_the_next_run(tmp_path):
+    steps = [_step("a"), _step("b", "--fail-once"), _step("c")]
+    with pytest.raises(RuntimeError, match="step b failed"):
+        plan.run_plan(steps, tmp_path)
+    assert not (tmp_path / "c").exists()
+    record = plan.run_plan(steps, tmp_path)
+    assert [c["resume"] for c in _calls(tmp_path, "b")] == [False, True]
+    assert list(record["steps"]) == ["a", "b", "c"] and len(_calls(tmp_path, "a")) == 1
+
+
+def test_a_plan_refuses_unknown_outputs_and_stop_points(tmp_path):
+    with pytest.raises(ValueError, match="has not run before it"):
+        plan.run_plan([_step("a", "--start", Output("b")), _step("b")], tmp_path)
+    with pytest.raises(ValueError, match="no step 'x'"):
+        plan.run_plan([_step("a")], tmp_path, stop_after="x")
+    record = plan.run_plan([_step("a"), _step("b")], tmp_path / "run", stop_after="a")
+    assert list(record["steps"]) == ["a"]
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsys, tmp_path):
+    steps = TASKS[name].plan(seed=5)
+    names = [s.name for s in steps]
+    assert names[0] == "gait" and names[-5:] == ["stage_1", "stage_2", "stage_3", "eval", "analysis"]
+    assert len(set(names)) == len(names)
+    by_name = {s.name: s for s in steps}
+    assert Output("leap_closed") in by_name["stage_1"].args
+    plan.run_plan(steps, tmp_path / "run", dry_run=True)  # resolves every output, writes nothing
+    assert not (tmp_path / "run").exists()
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("python -m train.gait_search") and "--seed 5000" in lines[0]
+    assert all(sys.executable not in line for line in lines)

@@ -1,0 +1,68 @@
+"""The whole method in one command: from nothing to an evaluated stage 3, for a registered task.
+
+Example::
+
+    python -m train.jump --task gap --seed 3 --run-dir results/jump/gap_seed3
+    python -m train.jump --task hurdle --seed 4 --run-dir results/jump/hurdle_seed4
+    python -m train.jump --task gap --seed 3 --dry-run          # print the steps' commands
+
+The task (:data:`train.jump_tasks.TASKS`: ``gap``, ``hurdle``) declares the plan: the gait search,
+the leap searches in order, stages 1-3 over the last program, the evaluation and the analysis
+(:mod:`train.jump_tasks`). Each step writes ``RUN_DIR/<step>/`` (the stages ``RUN_DIR/stage_<s>/``);
+run again, the command skips the steps that finished, resumes the one that was cut short and runs
+the rest (:func:`train.plan.run_plan`), and at the end prints every step's env steps, wall time
+and rates, which ``RUN_DIR/plan.json`` records.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from agile_newton.task import CourseName
+from train.errors import exit_on_error
+from train.jump_tasks import TASKS
+from train.plan import run_plan
+
+TaskName = Literal["gap", "hurdle"]
+
+
+@dataclasses.dataclass(kw_only=True)
+class JumpArgs:
+    """Options of the whole method."""
+
+    task: TaskName = "gap"
+    """Registered task (:data:`train.jump_tasks.TASKS`)."""
+    seed: int = 0
+    """Seed of the run; every step's seed is derived from it."""
+    run_dir: Path | None = None
+    """Run directory (default: runs/jump/<task>_seed<seed>)."""
+    gap_size: float | None = None
+    """Gap size [m] instead of the task's (0.9 m; the hurdle course's gap around its hurdle 0.45 m)."""
+    course: CourseName | None = None
+    """Course instead of the task's."""
+    dry_run: bool = False
+    """Print the steps' commands and run nothing."""
+    stop_after: str | None = None
+    """End after this step (e.g. ``gait``); run again without it to go on."""
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command line: run, or resume, a task's plan in a run directory."""
+    args = tyro.cli(JumpArgs, args=argv, description=__doc__.split("\n\n")[0])
+    if sorted(TASKS) != sorted(TaskName.__args__):
+        raise AssertionError(f"--task choices {TaskName.__args__} do not match the registry {sorted(TASKS)}")
+    task = TASKS[args.task]
+    run_dir = args.run_dir or Path("runs/jump") / f"{args.task}_seed{args.seed}"
+    header = {"task": args.task, "seed": args.seed, "gap_size": args.gap_size, "course": args.course}
+    with exit_on_error(catch=(ValueError, RuntimeError)):
+        steps = task.plan(seed=args.seed, gap_size=args.gap_size, course=args.course)
+        run_plan(steps, run_dir, header=header, dry_run=args.dry_run, stop_after=args.stop_after)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

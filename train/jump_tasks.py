@@ -1,0 +1,208 @@
+"""The jump tasks, registered by name: each one's plan from nothing to an evaluated stage 3.
+
+A :class:`JumpTask` holds what differs between obstacles (the course, the gap, the run-up's
+curriculum of gap sizes and the program family's options); :meth:`JumpTask.plan` turns it, with
+a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.jump`` runs:
+
+1. ``gait``: the open-loop gait search from the zero program (:mod:`train.gait_search`);
+2. ``leap_<g>``: leap searches (:mod:`train.leap_search`) over the task's gap sizes in turn, each
+   from the last one's program, from fixed gap starts, with the phase sync in the wide frequency
+   range, each repeated until it clears enough of its starts;
+3. ``leap_gx``: random gap starts, the LiDAR's edge and the attitude feedback added;
+4. ``leap_success``: scored on the task's success (the track end in time) instead of the clear;
+5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases);
+6. ``stage_1`` .. ``stage_3``: the paper's stages over the program (:mod:`train.stage`);
+7. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`);
+8. ``analysis``: :mod:`train.analyze`'s paths and motors.
+
+Every search draws its starts' friction from ``floor_friction`` (the floors a result has to
+hold on), and the settings are those that the hand-steered chains of ``results/`` found, written
+once here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from agile_newton.leap_program import FEEDBACK_TERMS
+from agile_newton.task import CourseName
+from train.plan import Output, Repeat, Step
+
+FLOOR_FRICTION = (0.4, 1.0)
+"""Friction coefficients [-] the searches' starts draw from (uniformly)."""
+WIDE_FREQUENCY = (1.5, 6.0)
+"""PMTG frequency range [Hz] of the leap searches: room above the gait for the run-up and the sync."""
+SYNC_PHASE = 3.9
+"""Trigger phase [rad] the phase sync starts at (then searched)."""
+LANDING_PHASE = 1.0
+"""Landing phase [rad] the landing reset starts at (then searched)."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class JumpTask:
+    """An obstacle and the settings of its plan.
+
+    Attributes:
+        name: Registered name (``--task``).
+        course: ``gap`` or ``hurdle`` (the hurdle at the centre of the gap).
+        gap_size: The task's gap [m] (the hurdle course's gap around its hurdle).
+        run_up_gaps: Gap sizes of the fixed-start leap searches, in order [m]; the last is
+            ``gap_size``.
+        landing_reset: Programs reset the gait phase at the landing.
+        fall_cost: A fall's score cost in the searches [m].
+        stage3_iterations: Stage 3's PPO iterations.
+    """
+
+    name: str
+    course: CourseName
+    gap_size: float
+    run_up_gaps: tuple[float, ...]
+    landing_reset: bool = False
+    fall_cost: float = 0.5
+    stage3_iterations: int = 80
+
+    def plan(self, *, seed: int, gap_size: float | None = None, course: CourseName | None = None) -> list[Step]:
+        """The task's steps at ``seed`` (each tool's seed derived from it), for another gap or course if given."""
+        task = self
+        if gap_size is not None or course is not None:
+            size = self.gap_size if gap_size is None else gap_size
+            gaps = tuple(g for g in self.run_up_gaps if g < size) + (size,)
+            task = dataclasses.replace(self, gap_size=size, run_up_gaps=gaps, course=course or self.course)
+        base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
+        return [
+            _gait_step(base),
+            *task._leap_steps(base),
+            *task._stage_steps(seed),
+            *task._evaluation_steps(seed),
+        ]
+
+    def _search(self, seed: int, *options: str | Output) -> tuple[str | Output, ...]:
+        g = f"{self.gap_size:g}"
+        return (
+            "--out", "{out}", "--course", self.course, "--gap-size", g, "--fall-cost", f"{self.fall_cost:g}",
+            "--frequency", *map(str, WIDE_FREQUENCY), "--perturbation.friction", *map(str, FLOOR_FRICTION),
+            "--seed", str(seed), *options,
+        )  # fmt: skip
+
+    def _leap_steps(self, seed: int) -> list[Step]:
+        steps = []
+        start: tuple[str | Output, ...] = ("--gait", Output("gait"), "--sync-phase", str(SYNC_PHASE))
+        if self.landing_reset:
+            start += ("--landing-phase", str(LANDING_PHASE))
+        for i, g in enumerate(self.run_up_gaps):
+            first = i == 0
+            sizes = (f"{g:g}",) if first else (f"{self.run_up_gaps[i - 1]:g}", f"{g:g}")
+            name = f"leap_{g:g}"
+            options = (
+                *start, "--gap-sizes", *sizes, "--population", "48", "--starts", "4" if first else "8",
+                "--generations", "12", "--init-std", "0.5" if first else "0.2",
+            )  # fmt: skip
+            if first:
+                options += ("--seconds", "2.6", "--settle-seconds", "0.3")
+            steps.append(
+                Step(
+                    name=name,
+                    tool="train.leap_search",
+                    args=self._search(seed + 10 + i, *options),
+                    repeat=Repeat(rate="cleared_rate", goal=0.5, most=2),
+                )
+            )
+            start = ("--start", Output(name))
+        random_starts = ("--gap-sizes", f"{self.gap_size:g}", "--gap-start-range", "2.0", "3.0", "--lidar-edge")
+        wide = ("--population", "32", "--starts", "16", "--final-candidates", "4")
+        closed = ("trigger_phase", *(("landing_phase",) if self.landing_reset else ()), *FEEDBACK_TERMS)
+        steps += [
+            Step(
+                name="leap_gx",
+                tool="train.leap_search",
+                args=self._search(
+                    seed + 30, *start, *random_starts, *wide, "--generations", "12", "--init-std", "0.1",
+                    "--attitude-feedback", "--feedback-terms", *FEEDBACK_TERMS, "--feedback-init-std", "0.3",
+                ),
+            ),
+            Step(
+                name="leap_success",
+                tool="train.leap_search",
+                args=self._search(
+                    seed + 40, "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "10",
+                    "--init-std", "0.05", "--score-success",
+                ),
+                repeat=Repeat(rate="success_rate", goal=0.8, most=2),
+            ),
+            Step(
+                name="leap_closed",
+                tool="train.leap_search",
+                args=self._search(
+                    seed + 50, "--start", Output("leap_success"), *random_starts, *wide, "--generations", "10",
+                    "--init-std", "0.15", "--score-success", "--searched", *closed,
+                ),
+            ),
+        ]  # fmt: skip
+        return steps
+
+    def _stage_steps(self, seed: int) -> list[Step]:
+        common = (
+            "--run-dir", "{run_dir}", "--leap-program", Output("leap_closed"), "--course", self.course,
+            "--gap-size", f"{self.gap_size:g}", "--num-envs", "512", "--population", "4",
+            "--eval-envs-per-member", "16", "--mentor-ranges.m1", "0.3", "0.7", "--mentor-ranges.m2", "0.25", "0.35",
+            "--mentor-ranges.m3", "0.1", "0.3", "--mentor-ranges.m4", "0.0", "0.1", "--mentor-ranges.m5", "0.1", "0.15",
+            "--search.ranking", "cleared", "--ppo.init-noise-std", "0.01", "--ppo.learning-rate", "1e-5",
+            "--seed", str(seed),
+        )  # fmt: skip
+        stages = (("1", 2, ("--ppo.policy-output-gain", "0")), ("2", 40, ()), ("3", self.stage3_iterations, ()))
+        return [
+            Step(
+                name=f"stage_{s}",
+                tool="train.stage",
+                args=(*common, "--stage", s, "--iterations", str(iterations), *extra),
+                result="summary.json",
+            )
+            for s, iterations, extra in stages
+        ]
+
+    def _evaluation_steps(self, seed: int) -> list[Step]:
+        return [
+            Step(
+                name="eval",
+                tool="train.eval",
+                args=(
+                    "--checkpoint", "{run_dir}", "--stage", "3", "--gap-size", f"{self.gap_size:g}",
+                    "--episodes", "100", "--json", "{out}/eval_stage_3.json",
+                ),
+                result="eval_stage_3.json",
+                resumable=False,
+            ),
+            Step(
+                name="analysis",
+                tool="train.analyze",
+                args=("--checkpoint", "{run_dir}", "--stage", "3", "--out-dir", "{out}"),
+                result="summary.json",
+                resumable=False,
+            ),
+        ]  # fmt: skip
+
+
+def _gait_step(seed: int) -> Step:
+    return Step(
+        name="gait",
+        tool="train.gait_search",
+        args=("--out", "{out}", "--seed", str(seed), "--perturbation.friction", *map(str, FLOOR_FRICTION)),
+    )
+
+
+TASKS: dict[str, JumpTask] = {}
+"""The registered tasks by name."""
+
+
+def register(task: JumpTask) -> JumpTask:
+    """Register ``task`` under its name (a name registered twice is an error)."""
+    if task.name in TASKS:
+        raise ValueError(f"a jump task named {task.name!r} is registered already")
+    TASKS[task.name] = task
+    return task
+
+
+register(JumpTask(name="gap", course="gap", gap_size=0.9, run_up_gaps=(0.7, 0.9)))
+register(
+    JumpTask(name="hurdle", course="hurdle", gap_size=0.45, run_up_gaps=(0.45,), landing_reset=True, fall_cost=0.1)
+)

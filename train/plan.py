@@ -1,0 +1,227 @@
+"""A declared training plan: a typed list of tool calls, each writing its own subfolder of a run directory.
+
+A :class:`Step` is one command-line tool of ``train/`` (``train.gait_search``, ``train.leap_search``,
+``train.stage``, ``train.eval``, ``train.analyze``) with its options, in which :class:`Output`
+stands for a file an earlier step wrote. :func:`run_plan` runs the steps in order, each as
+``python -m TOOL ARGS`` in a process of its own, and records each finished one in
+``RUN_DIR/plan.json`` with its env steps, wall time and the rates it reached: a finished step is
+skipped, one cut short is run again with ``--resume`` (every tool of a plan continues from its
+own saved state), and the end prints the table of every step.
+
+A :class:`Step` with ``repeat`` runs again from its own result until a rate reaches its goal
+(``Repeat.rate`` >= ``Repeat.goal``) or it has run ``Repeat.most`` times; each repeat is a step of
+its own (``NAME``, ``NAME_2``, ...), and later steps' :class:`Output` of ``NAME`` take the last.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from train import checkpoint as ckpt
+
+PLAN_FILE = "plan.json"
+"""The record of a run directory's finished steps."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Output:
+    """A file written by the earlier step ``step``, relative to that step's folder (``"."``: the folder)."""
+
+    step: str
+    file: str = "best.json"
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Repeat:
+    """Run a step again, from its own result, until ``rate`` of its result reaches ``goal``."""
+
+    rate: str
+    """Key of the step's figures (:func:`figures`) that decides, e.g. ``success_rate``."""
+    goal: float
+    """Rate at which the step is done [0-1]."""
+    most: int
+    """Most runs of the step, the first included."""
+    start_option: str = "--start"
+    """The option by which a repeat starts from the run before it."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Step:
+    """One tool call of a plan.
+
+    Attributes:
+        name: The step's name, and the folder it writes under the run directory.
+        tool: The module run as ``python -m TOOL``.
+        args: Its options; an :class:`Output` becomes the path of an earlier step's file,
+            ``"{out}"`` the step's folder and ``"{run_dir}"`` the run directory.
+        result: The file, relative to the step's folder, whose figures the table reports.
+        repeat: Run the step again from its own result until a rate reaches a goal.
+        resumable: The tool continues a cut run with ``--resume``; otherwise it runs again.
+    """
+
+    name: str
+    tool: str
+    args: tuple[str | Output, ...]
+    result: str = "best.json"
+    repeat: Repeat | None = None
+    resumable: bool = True
+
+
+def _resolve(arg: str | Output, out: Path, outputs: dict[str, Path]) -> str:
+    if isinstance(arg, Output):
+        if arg.step not in outputs:
+            raise ValueError(f"an option names the output of step {arg.step!r}, which has not run before it")
+        return str(outputs[arg.step] / arg.file)
+    return arg.replace("{out}", str(out)).replace("{run_dir}", str(out.parent))
+
+
+def command(step: Step, run_dir: Path, outputs: dict[str, Path], *, name: str | None = None) -> list[str]:
+    """The command line of ``step`` (as the step ``name``, default its own) in ``run_dir``."""
+    out = run_dir / (name or step.name)
+    return [sys.executable, "-m", step.tool, *(_resolve(a, out, outputs) for a in step.args)]
+
+
+def figures(path: Path) -> dict:
+    """The env steps, wall time and rates of a step's result file (a JSON of one of the tools)."""
+    data = json.loads(path.read_text())
+    keep = {"env_steps", "wall_s"}
+    rates = {k: v for k, v in data.items() if k.endswith("_rate") and isinstance(v, int | float)}
+    return {**{k: data[k] for k in keep if k in data}, **rates}
+
+
+def _load_record(run_dir: Path) -> dict:
+    path = run_dir / PLAN_FILE
+    return json.loads(path.read_text()) if path.exists() else {"steps": {}}
+
+
+def _repeats(step: Step) -> list[str]:
+    count = step.repeat.most if step.repeat is not None else 1
+    return [step.name if i == 0 else f"{step.name}_{i + 1}" for i in range(count)]
+
+
+def run_plan(
+    steps: Sequence[Step],
+    run_dir: Path,
+    *,
+    header: dict | None = None,
+    dry_run: bool = False,
+    stop_after: str | None = None,
+) -> dict:
+    """Run the ``steps`` in ``run_dir`` in order: finished ones skipped, a cut one resumed.
+
+    Args:
+        steps: The plan.
+        run_dir: The run directory; each step writes ``RUN_DIR/<name>/``.
+        header: Plain data recorded in ``plan.json`` (the task and seed); a run directory whose
+            record holds another header is refused.
+        dry_run: Print the commands instead of running them.
+        stop_after: End the run after the step of this name (and its repeats).
+
+    Returns:
+        The record: ``header`` and, per finished step, its command and figures.
+
+    Raises:
+        ValueError: A step names the output of one that does not run before it, or two steps share
+            a name.
+        RuntimeError: ``run_dir`` holds the run of another header, or a step's tool failed.
+    """
+    names = [name for step in steps for name in _repeats(step)]
+    if len(set(names)) != len(names):
+        raise ValueError(f"the plan's step names repeat: {names}")
+    if stop_after is not None and stop_after not in {step.name for step in steps}:
+        raise ValueError(f"no step {stop_after!r} to stop after; the steps are {[s.name for s in steps]}")
+    if not dry_run:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    record = _load_record(run_dir)
+    if header is not None and record.get("header", header) != header:
+        raise RuntimeError(
+            f"{run_dir} holds the run of {record['header']}, not of {header}: choose another run directory"
+        )
+    record["header"] = header
+    outputs: dict[str, Path] = {}
+    for step in steps:
+        previous: str | None = None
+        for count, name in enumerate(_repeats(step)):
+            args = step.args
+            if previous is not None:  # a repeat starts from the run before it
+                args = _restart(step, previous, count)
+            call = dataclasses.replace(step, args=args)
+            cmd = command(call, run_dir, outputs, name=name)
+            out = run_dir / name
+            done = record["steps"].get(name)
+            if done is None and not dry_run:
+                if out.exists() and step.resumable:
+                    cmd.append("--resume")
+                out.mkdir(parents=True, exist_ok=True)
+                print(f"[plan] {name}: {' '.join(cmd[1:])}", flush=True)
+                started = time.perf_counter()
+                rc = subprocess.call(cmd, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                if rc != 0:
+                    raise RuntimeError(f"step {name} failed (exit code {rc}); run the plan again to resume it")
+                done = {
+                    "command": " ".join(["python", *cmd[1:]]),
+                    "wall_s": time.perf_counter() - started,
+                    **{k: v for k, v in figures(out / step.result).items() if k != "wall_s"},
+                }
+                record["steps"][name] = done
+                ckpt.save_json(record, run_dir / PLAN_FILE)
+            elif dry_run:
+                print(" ".join(["python", *cmd[1:]]))
+            else:
+                print(f"[plan] {name}: finished before, skipped", flush=True)
+            outputs[step.name] = out
+            outputs[name] = out
+            previous = name
+            if dry_run or step.repeat is None:
+                continue
+            rate = done.get(step.repeat.rate, math.nan)
+            if rate >= step.repeat.goal:
+                break
+        if step.name == stop_after:
+            break
+    if not dry_run:
+        print(table(record), flush=True)
+    return record
+
+
+def _restart(step: Step, previous: str, count: int) -> tuple[str | Output, ...]:
+    """``step``'s options for its ``count``-th repeat: started from ``previous``, at another seed.
+
+    The start option takes ``previous``'s result (added if the step has none), and ``--seed``, if
+    the step has one, grows by ``count``.
+    """
+    option = step.repeat.start_option
+    args = list(step.args)
+    new = Output(previous, step.result)
+    if option in args:
+        args[args.index(option) + 1] = new
+    else:
+        args += [option, new]
+    if "--seed" in args:
+        at = args.index("--seed") + 1
+        args[at] = str(int(args[at]) + count)
+    return tuple(args)
+
+
+def table(record: dict) -> str:
+    """The table of a record's finished steps: env steps, wall time and the rates they reached."""
+    rows = record["steps"]
+    rates = ("success_rate", "cleared_rate", "crossed_rate", "cleared_gap_rate", "eval_success_rate")
+    lines = [f"{'step':<22} {'env steps':>12} {'wall [min]':>10}  rates"]
+    total_steps = total_wall = 0.0
+    for name, row in rows.items():
+        steps = row.get("env_steps", 0) or 0
+        total_steps += steps
+        total_wall += row["wall_s"]
+        shown = "  ".join(f"{k.removesuffix('_rate')} {row[k]:.0%}" for k in rates if k in row)
+        lines.append(f"{name:<22} {steps:>12,} {row['wall_s'] / 60:>10.1f}  {shown}")
+    lines.append(f"{'all':<22} {int(total_steps):>12,} {total_wall / 60:>10.1f}")
+    return "\n".join(lines)
