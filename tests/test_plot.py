@@ -112,3 +112,20 @@ def test_metrics_of_older_versions_are_read_under_the_names_of_now():
     metrics = plot.read_metrics(old)
     assert "mentor_target_rate" in metrics.columns and "checkpoint_rate" not in metrics.columns
     assert np.isfinite(metrics.columns["mentor_target_rate"]).any()
+
+
+def test_the_seeds_figure_bands_the_seeds_population_means(run_dir, tmp_path):
+    other = tmp_path / "seed1"
+    write_stage(other, "1", population=4, iterations=6, steps_per_iteration=4 * 96, eval_every=2, start=10.0)
+    write_stage(other, "baseline", population=2, iterations=12, steps_per_iteration=2 * 96, eval_every=4)
+    runs = [plot.read_run(run_dir), plot.read_run(other)]
+    first, second = (run["1"].curve("train_return") for run in runs)
+    curve = plot.seed_curve([first, second])
+    # members 0-3 of seed 0 return it + p (mean it + 1.5), of seed 1 10 + it + p (mean 11.5 + it)
+    assert np.array_equal(curve.steps, first.steps)
+    assert curve.low == pytest.approx(first.mean) and curve.high == pytest.approx(second.mean)
+    assert curve.mean == pytest.approx(first.mean + 5.0)
+    assert plot.seed_curve([]).steps.size == 0
+    plot.main([str(run_dir), "--replicates", str(other), "--out", str(tmp_path / "figs")])
+    for name in ("seeds_returns.png", "seeds_success.png"):
+        assert (tmp_path / "figs" / name).read_bytes().startswith(PNG_SIGNATURE)

@@ -17,6 +17,11 @@ writes into ``RUN_DIR/plots/`` (or ``--out``):
 * ``learning.png`` (runs whose ``metrics.csv`` has them): the learner's figures of every
   iteration (:data:`train.worker.LEARNING_METRICS`), one line per member.
 
+With ``--replicates`` (the same run at other seeds) it also writes the paper's learning-curve
+figure, ``seeds_returns.png`` and ``seeds_success.png``: every stage's population mean against env
+steps per member, its mean over the seeds with a band from the lowest to the highest seed, the
+baseline beside it.
+
 The x axis is env steps per member, the stages one after another; each stage shows the mean over
 its population with a band from the worst to the best member. The baseline starts at zero on the
 same axis.
@@ -393,7 +398,72 @@ def plot_learning(stages: dict[str, StageMetrics], *, path: Path) -> Path | None
     return path
 
 
-def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
+def seed_curve(curves: list[Curve]) -> Curve:
+    """The curve over seeds: each seed's population mean, taken at the first seed's env steps.
+
+    The other seeds' means are interpolated linearly in env steps (each seed's own points span
+    the same stage); the result's mean, low and high are the mean, the least and the most over the
+    seeds. Seeds that measured nothing are left out.
+    """
+    curves = [c for c in curves if c.steps.size]
+    if not curves:
+        return Curve(*(np.empty(0) for _ in range(4)))
+    steps = curves[0].steps
+    values = np.stack([np.interp(steps, c.steps, c.mean) for c in curves])
+    return Curve(steps=steps, mean=values.mean(0), low=values.min(0), high=values.max(0))
+
+
+def plot_seeds(
+    runs: list[dict[str, StageMetrics]],
+    metric: str,
+    *,
+    ylabel: str,
+    path: Path,
+    ylim: tuple[float, float] | None = None,
+) -> Path:
+    """Write the paper's figure of ``metric`` over seeds: training (top), evaluation (bottom).
+
+    Args:
+        runs: Each seed's metrics by stage name (:func:`read_run`); the stages of the first run
+            are drawn, each with the seeds that have it.
+        metric: ``"return"`` or ``"success"``.
+        ylabel: Label of the y axes.
+        path: PNG file to write.
+        ylim: Limits of the y axes (default: fitted to the data).
+
+    Returns:
+        ``path``.
+    """
+    fig = Figure(figsize=(8.0, 6.5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    offsets = [_stage_offsets(run) for run in runs]
+    for ax, split, title in zip(axes, ("train", "eval"), ("Train", "Eval"), strict=True):
+        for stage in runs[0]:
+            label, color = STYLE[stage]
+            curves = [
+                run[stage].curve(f"{split}_{metric}", offset=offset[stage])
+                for run, offset in zip(runs, offsets, strict=True)
+                if stage in run
+            ]
+            _draw(ax, seed_curve(curves), color, f"{label} ({len(curves)} seeds)", dashed=split == "train")
+        for stage in STAGE_ORDER[1:]:
+            if stage in offsets[0]:
+                ax.axvline(offsets[0][stage], color="black", linestyle=":", linewidth=0.8)
+        ax.set_title(f"{title}: mean over the seeds, band from the lowest to the highest")
+        ax.set_ylabel(ylabel)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+    axes[-1].set_xlabel("env steps per member")
+    axes[-1].set_xlim(left=0.0)
+    axes[-1].xaxis.set_major_formatter(EngFormatter(sep=" "))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def plot_run(run_dir: Path, out: Path | None = None, *, replicates: tuple[Path, ...] = ()) -> list[Path]:
     """Write the learning-curve figures of a run directory.
 
     The figures are ``returns.png``, ``success.png`` and, where measured, ``diagnostics.png`` and
@@ -402,6 +472,8 @@ def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
     Args:
         run_dir: Directory with ``stage_<s>/metrics.csv`` files.
         out: Output directory (default ``run_dir / "plots"``).
+        replicates: Run directories of the same run at other seeds: also draw the figures over
+            the seeds (:func:`plot_seeds`).
 
     Returns:
         The PNG files written.
@@ -419,6 +491,12 @@ def plot_run(run_dir: Path, out: Path | None = None) -> list[Path]:
         plot_diagnostics(stages, path=out / "diagnostics.png"),
         plot_learning(stages, path=out / "learning.png"),
     )
+    if replicates:
+        runs = [stages, *(read_run(path) for path in replicates)]
+        paths += [
+            plot_seeds(runs, "return", ylabel="return", path=out / "seeds_returns.png"),
+            plot_seeds(runs, "success", ylabel="success rate", path=out / "seeds_success.png", ylim=(-0.05, 1.05)),
+        ]
     return [*paths, *(path for path in optional if path is not None)]
 
 
@@ -430,13 +508,16 @@ class PlotArgs:
     """Run directory with stage_<s>/metrics.csv files."""
     out: Path | None = None
     """Output directory (default: RUN_DIR/plots)."""
+    replicates: tuple[Path, ...] = ()
+    """Run directories of the same run at other seeds: also draw the paper's figure over the seeds
+    (seeds_returns.png, seeds_success.png)."""
 
 
 def main(argv: list[str] | None = None) -> None:
     """Command line: draw the learning curves of a run directory and print the files written."""
     args = tyro.cli(PlotArgs, args=argv, description=__doc__.split("\n\n")[0])
     with exit_on_error(catch=INPUT_ERRORS):
-        paths = plot_run(args.run_dir, args.out)
+        paths = plot_run(args.run_dir, args.out, replicates=args.replicates)
     for path in paths:
         print(path)
 
