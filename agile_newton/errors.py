@@ -6,7 +6,7 @@ anything else keeps its traceback.
 
 from __future__ import annotations
 
-__all__ = ["OptionError", "UserError"]
+__all__ = ["CheckpointError", "OptionError", "UserError"]
 
 
 class UserError(Exception):
@@ -15,3 +15,7 @@ class UserError(Exception):
 
 class OptionError(UserError, ValueError):
     """An option (or a combination of options) that cannot work; the message names the option."""
+
+
+class CheckpointError(UserError, ValueError):
+    """A checkpoint, stage result or program file is missing, unreadable, unsafe or unusable."""

@@ -5,7 +5,7 @@ with its gap moved to the end of the track (:data:`GAP_START`, :data:`GAP_SIZE`)
 5.9 m are flat. :func:`speeds` runs one deterministic episode per env from rest at x = 0 and
 measures its mean speed (where the trunk got to, over the time it took; an episode that reaches
 5.9 m ends there), its peak speed (trunk x over :data:`PEAK_WINDOW_S` windows) and how it
-ended. ``benchmarks.top_speed`` measures trained policies with it, ``train.gait_search``
+ended. ``benchmarks.top_speed`` measures trained policies with it, the gait search
 open-loop gait programs.
 """
 

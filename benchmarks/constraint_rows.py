@@ -256,9 +256,9 @@ def run_mode(args: Args, termination: str) -> dict:
     """Run one termination mode; the per-kind tables of rows, contacts and far-wall hits."""
     from agile_newton.env import MentorEnv
     from agile_newton.pmtg import ACTION_DIM
+    from agile_newton.search.program_file import load_program
     from agile_newton.sim import SimConfig
     from agile_newton.task import UniformCurriculum, fixed, make_task
-    from train.gait_search import load_program
 
     task = dataclasses.replace(
         make_task("1"), gap_size=UniformCurriculum(low=args.gap_size, high=fixed(args.gap_size))

@@ -104,8 +104,8 @@ def time_state(args: Args, state: State, names: list[str]) -> dict:
     import torch
 
     from agile_newton.env import MentorEnv
+    from agile_newton.search.program_file import load_program
     from agile_newton.task import make_task
-    from train.gait_search import load_program
 
     pmtg = load_program(args.gait)
     envs = {

@@ -5,7 +5,7 @@ paper's robot peaked at 3.2 m/s; ``python -m benchmarks.pmtg_sweep --motion leap
 from the 1 m/s trot falls 0.4 m short). This measures whether running speed itself is learned
 here, and how fast, apart from the gap: the baseline task (no mentor; the reward is the progress
 toward the track end, as in the paper) with its gap moved to the end of the track
-(:mod:`train.flat_track`), so the first 5.9 m are flat, trained with PPO (the paper's
+(:mod:`agile_newton.flat_track`), so the first 5.9 m are flat, trained with PPO (the paper's
 networks, the project's defaults but ``--init-noise-std``), ``--population`` members of
 ``--envs-per-member`` envs in one process.
 
@@ -50,9 +50,9 @@ import numpy as np
 import torch
 import tyro
 
+from agile_newton.flat_track import flat_task, speeds
 from agile_newton.learn import PPOConfig
 from agile_newton.pmtg import PMTGConfig
-from train.flat_track import flat_task, speeds
 from train.worker import LEARNING_METRICS
 
 

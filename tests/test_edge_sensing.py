@@ -72,8 +72,8 @@ def test_without_the_mentor_the_program_fires_where_the_course_edge_fires_it():
     distance from the gap within the estimate's error and a step's travel, as it does on the course's
     edge (stage 2, the same gap starts)."""
     from agile_newton.env import MentorEnv
+    from agile_newton.search.program_file import prior_config
     from agile_newton.task import make_task
-    from train.leap_search import prior_config
 
     config = prior_config(PROGRAM)
     for stage in ("2", "3"):
@@ -107,8 +107,8 @@ def test_a_program_on_the_lidar_edge_fires_with_the_mentor_where_it_fires_withou
     import dataclasses
 
     from agile_newton.env import MentorEnv
+    from agile_newton.search.program_file import prior_config
     from agile_newton.task import make_task
-    from train.leap_search import prior_config
 
     course_edge = prior_config(PROGRAM)
     lidar_edge = dataclasses.replace(course_edge, leap=dataclasses.replace(course_edge.leap, lidar_edge=True))

@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from agile_newton.env import ACTION_DIM, MentorEnv
-from train.flat_track import GAP_START, flat_task, speeds
+from agile_newton.flat_track import GAP_START, flat_task, speeds
 
 
 def fixed_action(action: torch.Tensor):

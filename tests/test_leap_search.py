@@ -16,11 +16,15 @@ from agile_newton.leap_program import (
     KNOT_LAYOUT,
     LeapController,
     LeapFamily,
+    LeapPrior,
     with_attitude_feedback,
     with_landing_reset,
     with_phase_sync,
 )
 from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
+from agile_newton.search.algorithm import ProgramArchive
+from agile_newton.search.leap_runner import LeapRunner, layouts, phase_spread, summary
+from agile_newton.search.program_file import prior_config, with_ranges
 from agile_newton.task import CLEAR_MARGIN
 from train import leap_search
 
@@ -155,7 +159,7 @@ def test_phase_sync_brings_every_start_to_the_trigger_point_at_the_trigger_phase
     start_phases = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
     plain, _ = _phases_at_trigger(family, theta, start_phases)
     # timed on the distance alone, the phase at the trigger is the start's phase moved on
-    assert leap_search.phase_spread(plain)["trigger_phase_spread"] > 1.5
+    assert phase_spread(plain)["trigger_phase_spread"] > 1.5
     synced_family, synced = with_phase_sync(family, theta, 1.0)
     assert synced_family.dim == family.dim + 1 and synced_family.layout()[-1] == "trigger_phase"
     assert synced_family.decode(synced)["trigger_phase"] == pytest.approx(1.0)
@@ -221,7 +225,7 @@ def test_a_wider_frequency_range_gives_the_sync_room_above_a_fast_gait_and_keeps
     # where the old range clipped the program (knot 0), the wider one lets it through
     assert hz.max() == pytest.approx(4.5) and wide_hz.max() > 4.8 and narrow_hz.max() <= 4.5 + 1e-4
     with pytest.raises(ValueError, match="must hold the gait's frequency"):
-        leap_search.with_ranges(fast, residual=None, height=None, frequency=(1.5, 4.0))
+        with_ranges(fast, residual=None, height=None, frequency=(1.5, 4.0))
 
 
 def test_attitude_feedback_offsets_the_named_residuals_by_its_gains():
@@ -337,20 +341,20 @@ def test_landing_reset_sets_the_phase_once_at_the_first_far_side_touch_after_the
 
 
 def test_phase_spread_is_zero_for_one_phase_and_large_for_a_cycle():
-    one = leap_search.phase_spread(np.full(5, 6.2))
+    one = phase_spread(np.full(5, 6.2))
     assert one["trigger_phase_spread"] == pytest.approx(0.0, abs=1e-6)
     assert one["trigger_phase_mean"] == pytest.approx(6.2)
-    wrapped = leap_search.phase_spread(np.array([0.1, 2 * np.pi - 0.1]))
+    wrapped = phase_spread(np.array([0.1, 2 * np.pi - 0.1]))
     assert wrapped["trigger_phase_mean"] == pytest.approx(0.0, abs=1e-9) or wrapped[
         "trigger_phase_mean"
     ] == pytest.approx(2 * np.pi)
     assert wrapped["trigger_phase_spread"] == pytest.approx(0.1, rel=0.01)
-    assert leap_search.phase_spread(np.linspace(0, 2 * np.pi, 12, endpoint=False))["trigger_phase_spread"] > 3
-    assert np.isnan(leap_search.phase_spread(np.array([]))["trigger_phase_spread"])
+    assert phase_spread(np.linspace(0, 2 * np.pi, 12, endpoint=False))["trigger_phase_spread"] > 3
+    assert np.isnan(phase_spread(np.array([]))["trigger_phase_spread"])
 
 
 def test_layouts_cycle_over_gap_starts_and_sizes():
-    grid = leap_search.layouts((2.0, 2.5), (0.5, 0.9), 6)
+    grid = layouts((2.0, 2.5), (0.5, 0.9), 6)
     assert grid.tolist() == [[2.0, 0.5], [2.5, 0.5], [2.0, 0.9], [2.5, 0.9], [2.0, 0.5], [2.5, 0.5]]
 
 
@@ -452,7 +456,7 @@ def test_search_writes_a_program_that_evaluate_runs(tmp_path, capsys):
     assert result["starts"] == 3 and result["gap_size"] == 0.7
     # the report is a program file of the program as it ran: in the wider range, run the same again
     assert result["pmtg"]["frequency"] == [1.5, 6.0]
-    assert leap_search.prior_config(report).frequency == (1.5, 6.0)
+    assert prior_config(report).frequency == (1.5, 6.0)
     again = tmp_path / "again.json"
     argv = [*common, "--evaluate", str(report), "--gap-size", "0.7", "--evaluation-starts", "3"]
     leap_search.main([*argv, "--evaluation-seconds", "0.3", "--json", str(again)])
@@ -504,7 +508,7 @@ def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
     from agile_newton.pmtg import PMTG, PMTGConfig
 
     gait = PMTGConfig(leg_offsets=(0.0, 0.0, 0.5, 0.5), gait=tuple(BASE * 0.4))  # no residual sum clipped
-    wide = leap_search.with_ranges(gait, residual=0.6, height=(-0.5, 0.5))
+    wide = with_ranges(gait, residual=0.6, height=(-0.5, 0.5))
     assert wide.residual == 0.6 and wide.height == (-0.5, 0.5)
     targets = []
     for config in (gait, wide):
@@ -514,7 +518,7 @@ def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
         targets.append(out.clone())
     assert torch.allclose(targets[0], targets[1], atol=1e-5)
     with pytest.raises(ValueError, match="at least"):
-        leap_search.with_ranges(gait, residual=0.2, height=None)
+        with_ranges(gait, residual=0.2, height=None)
 
 
 @pytest.mark.slow
@@ -537,7 +541,7 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path, monkeyp
     theta[family.landing_index] = -0.6  # landing phase
     theta[family.feedback_index :] = np.linspace(-0.3, 0.3, len(FEEDBACK_LAYOUT))
     gait = PMTGConfig(leg_offsets=(0.0, 0.0, 0.5, 0.5), gait=tuple(0.2 * np.sin(np.arange(GAIT_DIM))))
-    prior = leap_search.LeapPrior(family=family, theta=tuple(theta))
+    prior = LeapPrior(family=family, theta=tuple(theta))
     task = make_task("1")
     by_prior = MentorEnv(2, task=task, seed=3, pmtg_config=dataclasses.replace(gait, leap=prior))
     by_hand = MentorEnv(2, task=task, seed=3, pmtg_config=gait)
@@ -601,18 +605,18 @@ def test_prior_config_takes_the_files_gait_ranges_and_program(tmp_path):
             }
         )
     )
-    config = leap_search.prior_config(path)
+    config = prior_config(path)
     assert config.residual == 0.6 and config.height == (-0.4, 0.5) and config.frequency == (1.5, 6.0)
     assert config.leg_offsets == (0, 0, 0.5, 0.5) and config.gait == pytest.approx(tuple(BASE))
     assert config.leap.family == family and config.leap.theta == pytest.approx(tuple(theta))
     assert not config.leap.lidar_edge
     searched = json.loads(path.read_text()) | {"search": {"lidar_edge": True}}
     path.write_text(json.dumps(searched))
-    assert leap_search.prior_config(path).leap.lidar_edge  # searched on the LiDAR's edge, run on it
+    assert prior_config(path).leap.lidar_edge  # searched on the LiDAR's edge, run on it
     with pytest.raises(ValueError, match="runs over a gait"):
         PMTGConfig(leap=config.leap)
     with pytest.raises(ValueError, match="in \\[-1, 1\\]"):
-        leap_search.LeapPrior(family=family, theta=(2.0,) * family.dim)
+        LeapPrior(family=family, theta=(2.0,) * family.dim)
 
 
 def test_action_noise_moves_the_runs_and_repeats_with_the_seed():
@@ -620,11 +624,11 @@ def test_action_noise_moves_the_runs_and_repeats_with_the_seed():
 
     args = leap_search.Args(seconds=0.3, gap_starts=(2.0,))
     family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
-    runner = leap_search.LeapRunner(2, args, PMTGConfig(gait=tuple(BASE * 0.1)), family)
+    runner = LeapRunner(2, args, PMTGConfig(gait=tuple(BASE * 0.1)), family)
 
     def run(noise: float, seed: int) -> np.ndarray:
         runner.args = dataclasses.replace(args, action_noise=noise)
-        layout = leap_search.layouts((2.0,), (0.9,), 2)
+        layout = layouts((2.0,), (0.9,), 2)
         return runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=seed)["max_x"]
 
     plain = run(0.0, 0)
@@ -640,11 +644,11 @@ def test_attitude_feedback_moves_the_runs_and_zero_gains_do_not():
     args = leap_search.Args(seconds=0.3, gap_starts=(2.0,))
     family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
     fed_family, zero_gains = with_attitude_feedback(family, np.zeros(family.dim))
-    layout = leap_search.layouts((2.0,), (0.9,), 2)
+    layout = layouts((2.0,), (0.9,), 2)
     gait = PMTGConfig(gait=tuple(BASE * 0.1))
 
     def run(run_family, programs) -> np.ndarray:
-        runner = leap_search.LeapRunner(len(programs) * 2, args, gait, run_family)
+        runner = LeapRunner(len(programs) * 2, args, gait, run_family)
         return runner.run(programs, layout, np.random.default_rng(0), seed=0)["max_x"]
 
     plain = run(family, np.zeros((2, family.dim)))  # the same world and draws as below
@@ -659,11 +663,11 @@ def test_landing_reset_moves_the_runs_and_records_the_landing(monkeypatch):
 
     args = leap_search.Args(seconds=0.5, gap_starts=(2.0,))
     family = LeapFamily(knot_count=1, trigger_distance=(1.95, 1.95))
-    layout = leap_search.layouts((2.0,), (0.9,), 2)
+    layout = layouts((2.0,), (0.9,), 2)
     gait = PMTGConfig(gait=tuple(BASE * 0.1))
 
     def run(run_family, programs) -> dict:
-        runner = leap_search.LeapRunner(len(programs) * 2, args, gait, run_family)
+        runner = LeapRunner(len(programs) * 2, args, gait, run_family)
         # a front toe on the far side in every step: the landing is the first step after the trigger
         touch = torch.ones(runner.env.num_envs, dtype=torch.bool)
         monkeypatch.setattr(runner.env, "far_side_touch", lambda: touch)
@@ -681,12 +685,12 @@ def test_hurdle_touch_cost_lowers_the_score_of_the_episodes_that_touched(monkeyp
     from agile_newton.pmtg import PMTGConfig
 
     family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
-    layout = leap_search.layouts((2.0,), (0.45,), 2)
+    layout = layouts((2.0,), (0.45,), 2)
     gait = PMTGConfig(gait=tuple(BASE * 0.1))
 
     def run(cost: float) -> dict:
         args = leap_search.Args(seconds=0.2, gap_starts=(2.0,), course="hurdle", hurdle_touch_cost=cost)
-        runner = leap_search.LeapRunner(2, args, gait, family)
+        runner = LeapRunner(2, args, gait, family)
         touch = torch.tensor([True, False])  # env 0 touches the hurdle's top in every step
         monkeypatch.setattr(runner.env, "hurdle_touch", lambda: touch)
         return runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
@@ -697,7 +701,7 @@ def test_hurdle_touch_cost_lowers_the_score_of_the_episodes_that_touched(monkeyp
 
 
 class _SumRunner:
-    """A stand-in for :class:`train.leap_search.LeapRunner`: a program scores the sum of its numbers."""
+    """A stand-in for the :class:`~agile_newton.search.leap_runner.LeapRunner`: a program scores its sum."""
 
     def __init__(self, num_envs, args, gait, family):
         self.env_steps = 0
@@ -741,11 +745,11 @@ def test_score_success_runs_the_search_episodes_on_and_gives_the_bonus_for_the_t
 
     args = leap_search.Args(seconds=0.05, evaluation_seconds=0.2, gap_starts=(2.0,), clear_bonus=5.0)
     family, gait = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5)), PMTGConfig(gait=tuple(BASE * 0.1))
-    layout = leap_search.layouts((2.0,), (0.9,), 2)
+    layout = layouts((2.0,), (0.9,), 2)
     steps = {}
     for score_success in (False, True):
         run_args = dataclasses.replace(args, score_success=score_success)
-        runner = leap_search.LeapRunner(2, run_args, gait, family)
+        runner = LeapRunner(2, run_args, gait, family)
         r = runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
         steps[score_success] = runner.env_steps
         bonus = r["success"] if score_success else r["cleared"]
@@ -761,13 +765,13 @@ def test_hurdle_height_lays_out_every_worlds_hurdle_at_it():
     from agile_newton.pmtg import PMTGConfig
 
     family, gait = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5)), PMTGConfig(gait=tuple(BASE * 0.1))
-    layout = leap_search.layouts((2.0,), (0.45,), 2)
+    layout = layouts((2.0,), (0.45,), 2)
     tops = {}
     for height in (None, 0.07):
         args = leap_search.Args(
             seconds=0.02, course="hurdle", gap_starts=(2.0,), gap_sizes=(0.45,), hurdle_height=height
         )
-        runner = leap_search.LeapRunner(2, args, gait, family)
+        runner = LeapRunner(2, args, gait, family)
         runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
         course = runner.env.course
         hurdle = course.roles.index("hurdle")
@@ -785,7 +789,7 @@ def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
 
     args = leap_search.Args(seconds=0.05, lidar_edge=True, gap_starts=(2.0,))
     family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
-    runner = leap_search.LeapRunner(2, args, PMTGConfig(gait=tuple(BASE * 0.1)), family)
+    runner = LeapRunner(2, args, PMTGConfig(gait=tuple(BASE * 0.1)), family)
     layout = np.array([[2.0, 0.9], [2.3, 0.9]])
     runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
     # from the start at x = 0 the forward rays already cross the surface over both holes, a ray
@@ -793,7 +797,7 @@ def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
     seen = runner.env.leap_edge.edge - torch.tensor([2.0, 2.3])
     assert (seen >= 0.0).all() and (seen < 0.3).all(), seen
     course_edge = dataclasses.replace(args, lidar_edge=False)
-    by_course = leap_search.LeapRunner(2, course_edge, PMTGConfig(gait=tuple(BASE * 0.1)), family)
+    by_course = LeapRunner(2, course_edge, PMTGConfig(gait=tuple(BASE * 0.1)), family)
     by_course.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
     assert by_course.env.leap is not None and by_course.env.leap_edge is None
 
@@ -813,15 +817,13 @@ def test_summary_sorts_the_falls_over_by_the_trunks_attitude():
     result["longest_flight"] = np.zeros((1, 4))
     result["trigger_phase"] = np.full((1, 4), nan)
     result["touched_hurdle"] = np.array([[True, False, False, True]])
-    summary = leap_search._summary(result, 0)
-    assert summary["fell_rate"] == 0.75 and summary["fell_into_gap_rate"] == 0.25
-    assert summary["touched_hurdle_rate"] == 0.5
-    assert summary["fell_forward_rate"] == 0.25 and summary["fell_sideways_rate"] == 0.25
+    rates = summary(result, 0)
+    assert rates["fell_rate"] == 0.75 and rates["fell_into_gap_rate"] == 0.25
+    assert rates["touched_hurdle_rate"] == 0.5
+    assert rates["fell_forward_rate"] == 0.25 and rates["fell_sideways_rate"] == 0.25
 
 
 def test_archive_ranks_a_rescored_program_by_its_mean_fitness():
-    from train.gait_search import ProgramArchive
-
     archive = ProgramArchive()
     lucky, steady = np.full(3, 0.5), np.full(3, -0.5)
     archive.add(2.0, lucky)

@@ -54,6 +54,7 @@ __all__ = [
     "remove_temporaries",
     "save",
     "save_json",
+    "save_text",
     "write_failure",
     "writing",
 ]
@@ -275,6 +276,12 @@ def save_json(obj: Any, path: str | Path) -> None:
     """Write ``obj`` as indented JSON atomically."""
     with interrupts_held():
         _atomic_write(Path(path), lambda f: f.write((json.dumps(obj, indent=2, default=str) + "\n").encode()))
+
+
+def save_text(text: str, path: str | Path) -> None:
+    """Write ``text`` (a CSV table, say) to ``path`` atomically."""
+    with interrupts_held():
+        _atomic_write(Path(path), lambda f: f.write(text.encode()))
 
 
 def load(path: str | Path, *, what: str = "checkpoint") -> Any:

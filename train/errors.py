@@ -17,7 +17,7 @@ from collections.abc import Iterator
 
 from tqdm import tqdm
 
-from agile_newton.errors import UserError
+from agile_newton.errors import CheckpointError, UserError
 
 INPUT_ERRORS: tuple[type[Exception], ...] = (ValueError, OSError)
 """What the tools that run a stage result report as one line: a ``ValueError`` (a
@@ -25,8 +25,19 @@ INPUT_ERRORS: tuple[type[Exception], ...] = (ValueError, OSError)
 ``OSError`` (a file that cannot be read or written)."""
 
 
-class CheckpointError(UserError, ValueError):
-    """A checkpoint or stage result is missing, unreadable, unsafe or unusable."""
+__all__ = [
+    "INPUT_ERRORS",
+    "CheckpointError",
+    "OutputError",
+    "RunLockedError",
+    "RunStopped",
+    "TrainingError",
+    "UserError",
+    "WorkerLostError",
+    "close_progress_bars",
+    "exit_on_error",
+    "resume_hint",
+]
 
 
 class OutputError(UserError, OSError):

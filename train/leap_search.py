@@ -9,24 +9,28 @@ residuals) through the last strides, the flight and the landing. No policy and n
 but the trigger.
 
 Each generation, ``--population`` programs run from rest, each from ``--starts`` perturbed
-starts (:class:`train.gait_search.StartPerturbation`: joint-angle noise, a push, a yaw rate, a
-friction coefficient) over the gap layouts of ``--gap-starts`` x ``--gap-sizes`` (cycled over
-the starts), all in one batched :class:`~agile_newton.env.MentorEnv`. A start scores how far
+starts (:class:`agile_newton.search.starts.StartPerturbation`: joint-angle noise, a push, a yaw
+rate, a friction coefficient) over the gap layouts of ``--gap-starts`` x ``--gap-sizes`` (cycled
+over the starts), all in one batched :class:`~agile_newton.env.MentorEnv`
+(:class:`agile_newton.search.leap_runner.LeapRunner`). A start scores how far
 its trunk got past the far edge (at most :data:`~agile_newton.task.CLEAR_MARGIN`), plus
 ``--clear-bonus`` when it cleared the gap (trunk ``CLEAR_MARGIN`` past the far edge and upright
 ``--settle-seconds`` later), minus ``--fall-cost`` when it fell (into the gap, or over), and on
 the hurdle course minus ``--hurdle-touch-cost`` when a toe touched the hurdle's top. A
-program's fitness is its mean score over the starts. The cross-entropy method keeps the
-``--elite-fraction`` best and draws the next generation from their mean and std (of the numbers
-``--searched`` names, or of all; the others stay as the start has them); the best
-program so far, by its mean fitness over every generation that ran it
-(:class:`~train.gait_search.ProgramArchive`), is carried over unchanged and scored again. At the
+program's fitness is its mean score over the starts. The cross-entropy method
+(:mod:`agile_newton.search.cem`; ``--algorithm cma`` for CMA-ES) keeps the ``--elite-fraction``
+best and draws the next generation from their mean and std (of the numbers ``--searched`` names,
+or of all; the others stay as the start has them); the best program so far, by its mean fitness
+over every generation that ran it (:class:`~agile_newton.search.algorithm.ProgramArchive`), is
+carried over unchanged and scored again. The search's state is saved after every generation
+(:mod:`train.search_state`) and ``--resume`` goes on from it. At the
 end the ``--final-candidates`` best distinct programs run again from ``population * starts /
 final_candidates`` new starts each, and the best by that run is written to ``OUT/best.json``
 (program, decoded knots, PMTG settings, the options, env steps, wall time) beside
 ``OUT/generations.csv``::
 
-    python -m train.leap_search --gap-sizes 0.7 --out results/leap_search
+    python -m train.leap_search --gap-sizes 0.7 --out runs/leap_search
+    python -m train.leap_search --gap-sizes 0.7 --out runs/leap_search --resume   # after a stop
     python -m train.leap_search --evaluate results/leap_search/best.json --gap-size 0.9 --json eval.json
     python -m train.leap_search --course hurdle --gap-sizes 0.45 --gap-size 0.45 --out runs/hurdle
 
@@ -40,13 +44,12 @@ over the episode and over the program's window.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
 import math
 import sys
 import time
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -55,12 +58,11 @@ import warp as wp
 from tqdm import tqdm
 
 from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
+from agile_newton.errors import UserError
 from agile_newton.leap_program import (
     FEEDBACK_LAYOUT,
     FEEDBACK_TERMS,
-    LeapController,
     LeapFamily,
-    LeapPrior,
     describe,
     with_attitude_feedback,
     with_frequency_scale,
@@ -68,15 +70,26 @@ from agile_newton.leap_program import (
     with_phase_sync,
 )
 from agile_newton.pmtg import PMTGConfig
-from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
+from agile_newton.search.algorithm import ALGORITHMS, SearchAlgorithm, make_algorithm
+from agile_newton.search.leap_runner import EPISODE_SECONDS, LeapRunner, layouts, phase_spread, summary
+from agile_newton.search.program_file import (
+    leap_data,
+    load_leap,
+    load_program,
+    pmtg_data,
+    prior_config,
+    with_ranges,
+)
+from agile_newton.search.starts import StartPerturbation
+from agile_newton.task import CLEAR_MARGIN, CourseName
 from train import checkpoint as ckpt
-from train import gait_search
+from train import search_state
 from train.errors import INPUT_ERRORS, OutputError, exit_on_error
-from train.gait_search import PerturbedStarts, ProgramArchive, StartPerturbation
 
-EPISODE_SECONDS = 4.0
-"""Length of an evaluation episode, the task's time limit [s]."""
-JOINT_TYPES = ("abduction", "hip", "knee")
+__all__ = [  # the library's names the other tools and tests import from here too
+    "Args", "Evaluation", "LeapRunner", "evaluate", "layouts", "load_leap", "main", "phase_spread",
+    "prepare_evaluation", "prior_config", "search", "with_ranges",
+]
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -84,7 +97,14 @@ class Args:
     """Options of the leap search."""
 
     out: Path = Path("runs/leap_search")
-    """Directory of ``best.json`` and ``generations.csv``."""
+    """Directory of ``best.json``, ``generations.csv`` and the search's state
+    (``search_state.json``); one that holds a search already is refused without ``--resume``."""
+    resume: bool = False
+    """Go on with the search saved in ``--out`` (the same options) from its last finished
+    generation; on a finished search, report its result and run nothing."""
+    algorithm: Literal["cem", "cma"] = "cem"
+    """Search algorithm: ``cem``, the cross-entropy method, or ``cma``, CMA-ES (the ``cma``
+    library; its own population is ``--population`` - 1 beside the carried program)."""
     evaluate: Path | None = None
     """Evaluate this program file (a ``best.json``) instead of searching."""
     json: Path | None = None
@@ -269,6 +289,10 @@ class Args:
         lo, hi = self.perturbation.friction
         if not 0.0 < lo <= hi:
             raise ValueError(f"--perturbation.friction must be 0 < low <= high, got {lo} {hi}")
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"--algorithm must be one of {list(ALGORITHMS)}, got {self.algorithm!r}")
+        if self.algorithm == "cma" and self.population < 3:
+            raise ValueError(f"--algorithm cma needs a --population of at least 3, got {self.population}")
 
 
 def _check_layout(gap_start: float, gap_size: float, family: LeapFamily) -> None:
@@ -283,12 +307,6 @@ def _check_layout(gap_start: float, gap_size: float, family: LeapFamily) -> None
             f"a gap at {gap_start:g} m is nearer the start than the largest trigger distance "
             f"({family.trigger_distance[1]:g} m)"
         )
-
-
-def layouts(gap_starts, gap_sizes, count: int) -> np.ndarray:
-    """``count`` gap layouts ``(count, 2)``: ``(start, size)`` over ``gap_starts x gap_sizes``, cycled."""
-    grid = [(g_x, g_s) for g_s in gap_sizes for g_x in gap_starts]
-    return np.asarray([grid[i % len(grid)] for i in range(count)], dtype=np.float64)
 
 
 def _layouts(args: Args, count: int, rng: np.random.Generator, *, evaluation: bool = False) -> np.ndarray:
@@ -306,330 +324,6 @@ def _layouts(args: Args, count: int, rng: np.random.Generator, *, evaluation: bo
     return np.stack((rng.uniform(lo, hi, count), sizes), axis=1)
 
 
-class LeapRunner:
-    """Runs leap programs open loop from perturbed starts on gap layouts, in one batched world.
-
-    The world is a :class:`~agile_newton.env.MentorEnv` of the stage-1 task on ``args.course``;
-    each env's gap is laid out after every reset, and each start is perturbed as
-    :class:`~train.gait_search.StartPerturbation` describes.
-
-    Args:
-        num_envs: Envs of the world (programs x starts per call).
-        args: Options (perturbation, scoring, device, seed).
-        gait: The gait program the leap programs modulate (leg offsets and ``gait``).
-        family: The program family.
-    """
-
-    def __init__(self, num_envs: int, args: Args, gait: PMTGConfig, family: LeapFamily):
-        from agile_newton.env import OBS_LAYOUT, MentorEnv
-
-        task = dataclasses.replace(make_task("1", args.course), episode_seconds=EPISODE_SECONDS)
-        self.env = MentorEnv(
-            num_envs,
-            task=dataclasses.replace(task, gap_size=UniformCurriculum(low=0.9, high=fixed(0.9))),
-            device=args.device,
-            seed=args.seed,
-            pmtg_config=dataclasses.replace(gait, gait=()),
-        )
-        self.args = args
-        self.gait = gait
-        self.family = family
-        self.env_steps = 0
-        sim = self.env.sim
-        self.starts = PerturbedStarts(self.env, args.perturbation)
-        self._torque = wp.to_torch(sim.drive.torque)
-        self._demand = wp.to_torch(sim.drive.tau_demand)
-        self._speed = wp.to_torch(sim.drive.speed)
-        self._zero = torch.zeros(num_envs, self.env.action_dim, device=self.env.device)
-        self._imu = slice(*OBS_LAYOUT["imu"])
-
-    def _lay_out(self, gap_start: torch.Tensor, gap_size: torch.Tensor) -> None:
-        course = self.env.course
-        course.apply_and_notify(
-            self.env.sim.solver,
-            wp.from_torch(gap_start),
-            wp.from_torch(gap_size),
-            hurdle_height=self.args.hurdle_height,
-            validate=False,
-        )
-
-    @torch.no_grad()
-    def run(
-        self,
-        programs: np.ndarray,
-        layout: np.ndarray,
-        rng: np.random.Generator,
-        *,
-        seed: int,
-        episode: bool = False,
-    ) -> dict[str, np.ndarray]:
-        """Run ``programs`` ``(K, dim)``, each from ``len(layout)`` new perturbed starts.
-
-        Args:
-            programs: Leap programs in [-1, 1].
-            layout: Gap ``(start, size)`` [m] of each start, ``(starts, 2)``; ``num_envs`` must be
-                ``K * starts``.
-            rng: Draws the perturbed starts.
-            seed: Seed of the env's reset.
-            episode: Run evaluation episodes (to a fall, the track end or the time limit, at most
-                ``--evaluation-seconds``) and record the motors; otherwise search episodes (to a
-                fall or ``--settle-seconds`` past the clearing line, at most ``--seconds``; with
-                ``--score-success`` as evaluation episodes, without the motors).
-
-        Returns:
-            ``(K, starts)`` arrays: ``score``, ``cleared``, ``success`` (the track end reached
-            upright within the episode, as ``train.eval`` counts it), ``crossed``, ``fell``,
-            ``fell_into_gap``, ``touched_hurdle`` (a toe on the hurdle's top), ``overflow`` (ended by a
-            solver buffer overflow), ``max_x`` [m] past
-            the far edge, ``edge_speed`` and ``peak_speed`` [m/s], ``longest_flight`` [s],
-            ``triggered``, ``trigger_phase`` (the gait phase at the trigger [rad], NaN untriggered),
-            ``landing_phase`` (the gait phase at the landing, a front toe on the ground past the far
-            edge after the trigger, before a landing reset [rad]; NaN where it did not land),
-            ``fall_roll`` and ``fall_pitch`` (the trunk's in the last observation of a fall [rad],
-            pitch positive nose down; NaN without a fall);
-            with ``episode`` also ``motors``, the motor figures of all the envs
-            (:meth:`_MotorTally.summary`).
-        """
-        env, args, k, starts = self.env, self.args, len(programs), len(layout)
-        if k * starts != env.num_envs:
-            raise ValueError(f"{k} programs x {starts} starts do not fill {env.num_envs} envs")
-        dev = env.device
-        gap_start = torch.as_tensor(np.tile(layout[:, 0], k), dtype=torch.float32, device=dev)
-        gap_size = torch.as_tensor(np.tile(layout[:, 1], k), dtype=torch.float32, device=dev)
-        far = gap_start + gap_size
-        control = LeapController(
-            self.family,
-            self.gait.gait,
-            np.repeat(programs, starts, axis=0),
-            dt=env.dt,
-            device=dev,
-            frequency_range=self.gait.frequency,
-        )
-        env.use_leap(control, lidar_edge=args.lidar_edge)
-        self.starts.draw(rng)
-        env.reset(seed=seed)
-        self._lay_out(gap_start, gap_size)
-        if env.leap_edge is not None:
-            env.leap_edge.reset()  # the reset's scans saw the layout before this one
-        before = env.total_env_steps
-        n = env.num_envs
-        alive = torch.ones(n, dtype=torch.bool, device=dev)
-        zeros = torch.zeros(n, device=dev)
-        fell, fell_in, overflow, success, touched = (
-            torch.zeros(n, dtype=torch.bool, device=dev) for _ in range(5)
-        )
-        env_cleared = torch.zeros(n, dtype=torch.bool, device=dev)
-        max_x = torch.full((n,), -math.inf, device=dev)
-        edge_speed = torch.full((n,), math.nan, device=dev)
-        peak_speed, flight, settled = zeros.clone(), zeros.clone(), zeros.clone()
-        fall_attitude = torch.full((n, 2), math.nan, device=dev)  # roll, pitch at the fall
-        motors = _MotorTally(env.sim.drive.actuator, dev) if episode else None
-        settle_steps = round(args.settle_seconds / env.dt)
-        to_end = episode or args.score_success  # run on to a fall, the track end or the time limit
-        seconds = args.evaluation_seconds if to_end else args.seconds
-        horizon = max(1, round(seconds / env.dt))
-        noise = torch.Generator(device=dev).manual_seed(seed) if args.action_noise > 0.0 else None
-        first = _FirstProgram(n, dev)  # an auto-reset restarts an env's program: keep the first's
-        for _ in range(horizon):
-            first.keep(control, alive)
-            program_time = control.program_time()
-            action = self._zero
-            if noise is not None:
-                action = args.action_noise * torch.randn(action.shape, generator=noise, device=dev)
-            _, _, terminated, truncated, info = env.step(action)
-            x = info["trunk_x"]
-            touched |= env.hurdle_touch() & alive
-            if motors is not None:
-                window = (program_time >= 0.0) & (program_time <= control.duration)
-                motors.add(alive, window, self._torque, self._demand, self._speed)
-            done = alive & (terminated | truncated)
-            max_x = torch.where(alive, torch.maximum(max_x, x), max_x)
-            edge_speed = torch.where(alive, info["edge_speed"], edge_speed)
-            peak_speed = torch.where(alive, torch.maximum(peak_speed, info["forward_velocity"]), peak_speed)
-            flight = torch.where(alive, info["longest_flight"], flight)
-            over = info.get("overflow", torch.zeros_like(done))
-            fall = info["fell_over"] | info["fell_into_gap"] | info["nonfinite"]
-            fell |= done & fall & ~over
-            attitude = info["final_obs"][:, self._imu][:, :2]
-            fall_attitude = torch.where((done & fall & ~over)[:, None], attitude, fall_attitude)
-            fell_in |= done & info["fell_into_gap"] & ~over
-            overflow |= done & over
-            env_cleared |= done & info["cleared_gap"]
-            success |= done & info["success"]
-            alive &= ~done
-            settled = torch.where(alive & (max_x >= far + CLEAR_MARGIN), settled + 1.0, settled)
-            if not alive.any() or (not to_end and bool(((~alive) | (settled >= settle_steps)).all())):
-                break
-        first.keep(control, alive)
-        self.env_steps += env.total_env_steps - before
-        past = max_x >= far + CLEAR_MARGIN
-        # an ended episode has the env's verdict; one still running has cleared once it got past the
-        # line (and, in a search, stayed upright --settle-seconds after)
-        cleared = env_cleared | (alive & past & (settled >= (0 if to_end else settle_steps)))
-        beyond = max_x - far
-        score = (
-            beyond.clamp(max=CLEAR_MARGIN)
-            + args.clear_bonus * (success if args.score_success else cleared).float()
-            - args.fall_cost * (fell | overflow).float()
-            - args.hurdle_touch_cost * touched.float()
-        )
-        out = {
-            "score": score,
-            "cleared": cleared,
-            "success": success,
-            "crossed": max_x >= far,
-            "fell": fell,
-            "fell_into_gap": fell_in,
-            "touched_hurdle": touched,
-            "overflow": overflow,
-            "max_x": beyond,
-            "edge_speed": edge_speed,
-            "peak_speed": peak_speed,
-            "longest_flight": flight,
-            "triggered": first.triggered,
-            "trigger_phase": first.trigger_phase,
-            "landing_phase": first.landing_phase,
-            "fall_roll": fall_attitude[:, 0],
-            "fall_pitch": fall_attitude[:, 1],
-        }
-        result = {key: v.cpu().numpy().reshape(k, starts) for key, v in out.items()}
-        if motors is not None:
-            result["motors"] = motors.summary()
-        return result
-
-
-class _FirstProgram:
-    """What each env's program did in its first episode: triggered, and the phases at the trigger and landing."""
-
-    def __init__(self, num_envs: int, device: torch.device):
-        self.triggered = torch.zeros(num_envs, dtype=torch.bool, device=device)
-        self.trigger_phase = torch.full((num_envs,), math.nan, device=device)
-        self.landing_phase = torch.full((num_envs,), math.nan, device=device)
-
-    def keep(self, control: LeapController, alive: torch.Tensor) -> None:
-        """Take ``control``'s figures of the envs still in their first episode (``alive``)."""
-        self.triggered = torch.where(alive, control.trigger_step >= 0, self.triggered)
-        self.trigger_phase = torch.where(alive, control.fired_phase, self.trigger_phase)
-        self.landing_phase = torch.where(alive, control.landed_phase, self.landing_phase)
-
-
-class _MotorTally:
-    """Motor figures of the envs' first episodes, per joint type, sampled once per policy step.
-
-    Rows: the whole episode, and the program's window (program time 0 to its end).
-    """
-
-    def __init__(self, actuator, device: torch.device):
-        self.actuator = actuator
-        self.samples, self.saturated, self.fast, self.torque, self.speed = (
-            torch.zeros(2, 3, device=device) for _ in range(5)
-        )
-
-    def add(self, alive, window, torque, demand, speed) -> None:
-        """Count one step of the ``alive`` envs (and of those in their ``window``)."""
-        a = self.actuator
-        w = speed.abs()
-        scale = ((a.zero_torque_speed - w) / (a.zero_torque_speed - a.rated_speed)).clamp(0.0, 1.0)
-        available = a.torque_constant * a.current_limit * scale
-        for row, mask in enumerate((alive, alive & window)):
-            m = mask[:, None].expand(-1, 12).reshape(-1, 4, 3)
-            self.samples[row] += m.sum((0, 1))
-            self.saturated[row] += (m & (demand.abs() >= 0.99 * available).view(-1, 4, 3)).sum((0, 1))
-            self.fast[row] += (m & (w > a.rated_speed).view(-1, 4, 3)).sum((0, 1))
-            zero = torch.zeros_like(w).view(-1, 4, 3)
-            self.torque[row] = torch.maximum(
-                self.torque[row], torch.where(m, torque.abs().view(-1, 4, 3), zero).amax((0, 1))
-            )
-            self.speed[row] = torch.maximum(
-                self.speed[row], torch.where(m, w.view(-1, 4, 3), zero).amax((0, 1))
-            )
-
-    def summary(self) -> dict:
-        """The figures per row and joint type.
-
-        ``saturated_share`` (the PD asked for at least the torque the motor gives at its speed),
-        ``over_rated_speed_share`` (faster than the rated speed), ``max_torque`` [N m] and
-        ``max_speed`` [rad/s].
-        """
-        n = self.samples.clamp(min=1.0)
-        return {
-            row: {
-                joint: {
-                    "saturated_share": float(self.saturated[r, j] / n[r, j]),
-                    "over_rated_speed_share": float(self.fast[r, j] / n[r, j]),
-                    "max_torque": float(self.torque[r, j]),
-                    "max_speed": float(self.speed[r, j]),
-                }
-                for j, joint in enumerate(JOINT_TYPES)
-            }
-            for r, row in enumerate(("episode", "program_window"))
-        }
-
-
-def with_ranges(
-    gait: PMTGConfig,
-    *,
-    residual: float | None,
-    height: tuple[float, float] | None,
-    frequency: tuple[float, float] | None = None,
-) -> PMTGConfig:
-    """``gait`` with other PMTG ranges and its program moved so that its joint targets stay the same.
-
-    The residual numbers scale by ``old / new`` residual, the height and the frequency numbers map
-    the same height and frequency into the new ranges; the program's other numbers keep their
-    values. The targets stay the same wherever the gait's residual sums ``c + a cos + b sin`` were
-    within [-1, 1]; where the old range clipped them, the wider one lets more through.
-
-    Raises:
-        ValueError: A range does not hold the gait's value (the numbers would leave [-1, 1]).
-    """
-    program = np.asarray(gait.gait, dtype=np.float64)
-    changes = {}
-    if frequency is not None:
-        (lo, hi), (new_lo, new_hi) = gait.frequency, frequency
-        f = lo + 0.5 * (program[0] + 1.0) * (hi - lo)
-        if not new_lo <= f <= new_hi or not 0.0 < new_lo < new_hi:
-            raise ValueError(
-                f"--frequency must hold the gait's frequency {f:.3f} Hz, got {new_lo:g} {new_hi:g}"
-            )
-        program[0] = 2.0 * (f - new_lo) / (new_hi - new_lo) - 1.0
-        changes["frequency"] = (float(new_lo), float(new_hi))
-    if residual is not None:
-        if not residual >= gait.residual:
-            raise ValueError(
-                f"--residual must be at least the gait's {gait.residual:g} rad, got {residual:g}"
-            )
-        program[3:] *= gait.residual / residual
-        changes["residual"] = residual
-    if height is not None:
-        (lo, hi), (new_lo, new_hi) = gait.height, height
-        h = lo + 0.5 * (program[2] + 1.0) * (hi - lo)
-        if not new_lo <= h <= new_hi or not new_lo < new_hi:
-            raise ValueError(f"--height must hold the gait's height {h:.3f}, got {new_lo:g} {new_hi:g}")
-        program[2] = 2.0 * (h - new_lo) / (new_hi - new_lo) - 1.0
-        changes["height"] = (float(new_lo), float(new_hi))
-    return dataclasses.replace(gait, gait=tuple(float(v) for v in program), **changes)
-
-
-def _pmtg_data(gait: PMTGConfig) -> dict:
-    return {
-        "leg_offsets": list(gait.leg_offsets),
-        "gait": [float(v) for v in gait.gait],
-        "residual": gait.residual,
-        "height": list(gait.height),
-        "frequency": list(gait.frequency),
-    }
-
-
-def _leap_data(family: LeapFamily, theta: np.ndarray) -> dict:
-    return {
-        "family": dataclasses.asdict(family),
-        "layout": family.layout(),
-        "theta": [float(v) for v in theta],
-        "program": describe(family, theta),
-    }
-
-
 def _with_range_options(
     args: Args, gait: PMTGConfig, family: LeapFamily, theta: np.ndarray | None
 ) -> tuple[PMTGConfig, np.ndarray | None]:
@@ -644,52 +338,6 @@ def _with_range_options(
         (lo, hi), (new_lo, new_hi) = gait.frequency, wide.frequency
         theta = with_frequency_scale(family, theta, (hi - lo) / (new_hi - new_lo))
     return wide, theta
-
-
-def load_leap(path: Path) -> tuple[PMTGConfig, LeapFamily, np.ndarray, dict]:
-    """The gait, the family and the program of a leap program file (``best.json`` of this search).
-
-    Returns:
-        ``(gait, family, theta, data)``: the file's whole content last.
-
-    Raises:
-        CheckpointError: The file is missing or is not a leap program file.
-    """
-    gait = gait_search.load_program(path)
-    try:
-        data = json.loads(Path(path).read_text())
-        pmtg = data["pmtg"]
-        gait = dataclasses.replace(
-            gait,
-            residual=float(pmtg.get("residual", gait.residual)),
-            height=tuple(pmtg.get("height", gait.height)),
-            frequency=tuple(pmtg.get("frequency", gait.frequency)),
-        )
-        leap = data["leap"]
-        family = LeapFamily(**{k: tuple(v) if isinstance(v, list) else v for k, v in leap["family"].items()})
-        theta = np.asarray(leap["theta"], dtype=np.float64)
-        family.decode(theta)
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ckpt.CheckpointError(f"{path} is not a leap program file ({exc})") from None
-    return gait, family, theta, data
-
-
-def prior_config(path: Path) -> PMTGConfig:
-    """The PMTG settings that run the leap program of file ``path`` under a policy.
-
-    The file's gait, PMTG ranges and leg offsets, with the program as
-    :attr:`~agile_newton.pmtg.PMTGConfig.leap`: in a :class:`~agile_newton.env.MentorEnv` of these
-    settings a zero action runs the program as this search runs it: a program searched on the
-    LiDAR's edge (``--lidar-edge``) reads it there too
-    (:attr:`~agile_newton.leap_program.LeapPrior.lidar_edge`).
-
-    Raises:
-        CheckpointError: The file is missing or is not a leap program file.
-    """
-    gait, family, theta, data = load_leap(path)
-    lidar_edge = bool(data.get("search", {}).get("lidar_edge", False))
-    prior = LeapPrior(family=family, theta=tuple(float(v) for v in theta), lidar_edge=lidar_edge)
-    return dataclasses.replace(gait, leap=prior)
 
 
 def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict, fitness, order, elite, std):
@@ -709,56 +357,6 @@ def _fitness_row(generation: int, runner: LeapRunner, wall: float, result: dict,
         "cleared": float(result["cleared"].mean()),
         "std": float(std.mean()),
     }
-
-
-def _summary(result: dict, index: int) -> dict:
-    """Rates and means of one program's starts."""
-
-    def mean(key):
-        values = result[key][index]
-        values = values[np.isfinite(values)]
-        return float(values.mean()) if len(values) else math.nan
-
-    flights = result["longest_flight"][index][result["cleared"][index]]
-    over = result["fell"][index] & ~result["fell_into_gap"][index]  # fell over, on either side
-    roll, pitch = np.abs(result["fall_roll"][index]), result["fall_pitch"][index]
-    return {
-        **phase_spread(result["trigger_phase"][index]),
-        "score": mean("score"),
-        "cleared_rate": float(result["cleared"][index].mean()),
-        "success_rate": float(result["success"][index].mean()),
-        "crossed_rate": float(result["crossed"][index].mean()),
-        "fell_rate": float(result["fell"][index].mean()),
-        "fell_into_gap_rate": float(result["fell_into_gap"][index].mean()),
-        "touched_hurdle_rate": float(result["touched_hurdle"][index].mean()),
-        "fell_forward_rate": float((over & (pitch > roll)).mean()),
-        "fell_sideways_rate": float((over & (roll >= np.abs(pitch))).mean()),
-        "overflow_rate": float(result["overflow"][index].mean()),
-        "triggered_rate": float(result["triggered"][index].mean()),
-        "max_x_past_far_edge": mean("max_x"),
-        "edge_speed": mean("edge_speed"),
-        "peak_speed": mean("peak_speed"),
-        "longest_flight": mean("longest_flight"),
-        "longest_flight_cleared": float(flights.mean()) if len(flights) else math.nan,
-    }
-
-
-def phase_spread(phases: np.ndarray) -> dict:
-    """Circular mean and spread of the gait phases at the trigger (NaNs, untriggered starts, left out).
-
-    Returns:
-        ``trigger_phase_mean`` [rad, 0-2 pi] and ``trigger_phase_spread``, the circular standard
-        deviation ``sqrt(-2 ln R)`` [rad] (0: one phase; about 1.5 or more: spread over the cycle);
-        NaN without phases.
-    """
-    phases = np.asarray(phases, dtype=np.float64)
-    phases = phases[np.isfinite(phases)]
-    if not len(phases):
-        return {"trigger_phase_mean": math.nan, "trigger_phase_spread": math.nan}
-    z = np.exp(1j * phases).mean()
-    length = min(abs(z), 1.0)
-    spread = math.sqrt(-2.0 * math.log(length)) if length > 0.0 else math.inf
-    return {"trigger_phase_mean": float(np.angle(z) % (2.0 * math.pi)), "trigger_phase_spread": spread}
 
 
 def _with_phase_options(args: Args, family: LeapFamily, theta: np.ndarray) -> tuple[LeapFamily, np.ndarray]:
@@ -794,13 +392,10 @@ def _searched(args: Args, family: LeapFamily) -> np.ndarray:
     return np.isin(layout, args.searched)
 
 
-def search(args: Args) -> dict:
-    """Run the search; the result (also written to ``args.out``)."""
-    args.validate()
-    ckpt.check_writable(args.out)
-    start = time.perf_counter()
+def _new_algorithm(args: Args) -> tuple[SearchAlgorithm, PMTGConfig, LeapFamily]:
+    """A new search's algorithm, gait and family: centred on the plain gait or on ``--start``."""
     if args.start is None:
-        gait, family, mean = gait_search.load_program(args.gait), args.family, None
+        gait, family, mean = load_program(args.gait), args.family, None
     else:
         gait, family, mean, _ = load_leap(args.start)
     gait, mean = _with_range_options(args, gait, family, mean)
@@ -810,31 +405,70 @@ def search(args: Args) -> dict:
     if args.attitude_feedback:
         family, mean = with_attitude_feedback(family, mean, args.feedback_terms)
         std = np.append(std, np.full(family.dim - len(std), args.feedback_init_std))
-    searched = _searched(args, family)
-    std = np.where(searched, std, 0.0)
+    algorithm = make_algorithm(
+        args.algorithm,
+        mean,
+        std,
+        population=args.population,
+        elite_count=max(1, round(args.elite_fraction * args.population)),
+        min_std=args.min_std,
+        searched=_searched(args, family),
+        rng=np.random.default_rng(args.seed),
+        first=np.clip(mean, -1.0, 1.0),
+        rngs={"layouts": np.random.default_rng([args.seed, 1])},  # apart from the starts' draws
+    )
+    return algorithm, gait, family
+
+
+def search(args: Args, *, on_generation=None) -> dict:
+    """Run the search (with ``args.resume``, go on with the one saved in ``args.out``).
+
+    Args:
+        args: The options.
+        on_generation: Called with the algorithm after each generation, once its state is saved.
+
+    Returns:
+        The result, also written to ``args.out`` (a finished search's saved one with ``args.resume``).
+    """
+    args.validate()
+    options = search_state.options_of(args)
+    with search_state.hold(args.out, resume=args.resume, options=options) as saved:
+        if saved is not None and saved.finished:
+            print(f"{args.out}: the search is finished; its result is {args.out / 'best.json'}", flush=True)
+            return saved.result
+        return _search(args, options, saved, on_generation)
+
+
+def _search(args: Args, options: dict, saved: search_state.Saved | None, on_generation) -> dict:
+    start = time.perf_counter() - (0.0 if saved is None else saved.wall_s)
+    algorithm, gait, family = _new_algorithm(args)  # the gait and family a saved search had too
+    if saved is not None:
+        algorithm = saved.algorithm
+    searched = algorithm.searched
     runner = LeapRunner(args.population * args.starts, args, gait, family)
-    rng = np.random.default_rng(args.seed)
-    elite_count = max(1, round(args.elite_fraction * args.population))
-    layout_rng = np.random.default_rng([args.seed, 1])  # apart from the starts' draws
-    layout = _layouts(args, args.starts, layout_rng)
-    archive = ProgramArchive()
-    rows = []
-    bar = tqdm(range(args.generations), desc="leap search", unit="gen", file=sys.stderr, dynamic_ncols=True)
+    runner.env_steps = 0 if saved is None else saved.env_steps
+    rng, layout_rng = algorithm.rng, algorithm.rngs["layouts"]
+    elite_count = algorithm.elite_count
+    bar = tqdm(
+        range(algorithm.generation, args.generations),
+        desc="leap search",
+        unit="gen",
+        file=sys.stderr,
+        dynamic_ncols=True,
+        initial=algorithm.generation,
+        total=args.generations,
+    )
     for generation in bar:
-        programs = np.clip(mean + std * rng.standard_normal((args.population, family.dim)), -1.0, 1.0)
-        programs[0] = archive.best() if len(archive) else np.clip(mean, -1.0, 1.0)
-        if args.gap_start_range is not None and generation > 0:
-            layout = _layouts(args, args.starts, layout_rng)
+        layout = _layouts(args, args.starts, layout_rng)  # new gap starts with --gap-start-range
+        programs = algorithm.ask()
         result = runner.run(programs, layout, rng, seed=args.seed + generation)
         fitness = result["score"].mean(1)
-        order = np.argsort(-fitness)
-        elite = programs[order[:elite_count]]
-        mean, std = elite.mean(0), np.where(searched, np.maximum(elite.std(0), args.min_std), 0.0)
-        for i in {0, *order[:elite_count].tolist()}:  # the carried program is scored again each time
-            archive.add(fitness[i], programs[i])
+        order = algorithm.tell(programs, fitness)
         wall = time.perf_counter() - start
-        row = _fitness_row(generation, runner, wall, result, fitness, order, elite_count, std[searched])
-        rows.append(row)
+        std = algorithm.std[searched]
+        row = _fitness_row(generation, runner, wall, result, fitness, order, elite_count, std)
+        algorithm.rows.append(row)
+        search_state.save(args.out, algorithm, options=options, env_steps=runner.env_steps, wall_s=wall)
         bar.set_postfix(best=f"{row['best_fitness']:.2f}", cleared=f"{row['best_cleared']:.0%}")
         tqdm.write(
             f"gen {generation:3d}  best {row['best_fitness']:5.2f} (cleared {row['best_cleared']:.0%}, "
@@ -844,11 +478,13 @@ def search(args: Args) -> dict:
             f"{row['wall_s'] / 60:.1f} min",
             file=sys.stdout,
         )
+        if on_generation is not None:
+            on_generation(algorithm)
     bar.close()
-    candidates = archive.distinct_best(args.final_candidates)
+    candidates = algorithm.archive.distinct_best(args.final_candidates)
     final_layout = _layouts(args, args.population * args.starts // len(candidates), layout_rng)
     final = runner.run(candidates, final_layout, rng, seed=args.seed + args.generations)
-    summaries = [_summary(final, i) for i in range(len(candidates))]
+    summaries = [summary(final, i) for i in range(len(candidates))]
     best = int(np.argmax([s["score"] for s in summaries]))
     for rank, i in enumerate(np.argsort([-s["score"] for s in summaries])):
         s = summaries[i]
@@ -860,22 +496,19 @@ def search(args: Args) -> dict:
             flush=True,
         )
     result = {
-        "pmtg": _pmtg_data(gait),
-        "leap": _leap_data(family, candidates[best]),
+        "pmtg": pmtg_data(gait),
+        "leap": leap_data(family, candidates[best]),
         "gait_program": str(args.gait if args.start is None else args.start),
         "final_starts": int(final_layout.shape[0]),
         "final_layouts": final_layout.tolist(),
         **summaries[best],
         "env_steps": runner.env_steps,
         "wall_s": time.perf_counter() - start,
-        "search": _plain(args),
+        "search": options,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    with (args.out / "generations.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
     ckpt.save_json(result, args.out / "best.json")
+    steps, wall = runner.env_steps, result["wall_s"]
+    search_state.save(args.out, algorithm, options=options, env_steps=steps, wall_s=wall, finished=True)
     print(f"best program: {args.out / 'best.json'}", flush=True)
     return result
 
@@ -945,7 +578,7 @@ def evaluate(args: Args) -> dict:
         "gap_start_range": args.gap_start_range,
         "gap_size": args.gap_size,
         "starts": args.evaluation_starts,
-        **_summary(r, 0),
+        **summary(r, 0),
         "by_start": {"gap_start": layout[:, 0].tolist(), **{key: r[key][0].tolist() for key in by_start}},
         "motors": r["motors"],
         "actuator": {
@@ -960,25 +593,27 @@ def evaluate(args: Args) -> dict:
         "lidar_edge": args.lidar_edge,
         "env_steps": runner.env_steps,
         "wall_s": time.perf_counter() - start,
-        "pmtg": _pmtg_data(episodes.gait),
-        "leap": _leap_data(family, theta),
-        "search": _plain(args),
+        "pmtg": pmtg_data(episodes.gait),
+        "leap": leap_data(family, theta),
+        "search": search_state.options_of(args),
     }
 
 
-def _plain(args: Args) -> dict:
-    return json.loads(json.dumps(dataclasses.asdict(args), default=str))
+def main(argv: list[str] | None = None, *, on_generation=None) -> None:
+    """Command line: search leap programs, or evaluate one (``--evaluate``); optionally write JSON.
 
-
-def main(argv: list[str] | None = None) -> None:
-    """Command line: search leap programs, or evaluate one (``--evaluate``); optionally write JSON."""
+    Ctrl-C (or a SIGTERM) stops a search after its last finished generation, whose state is saved,
+    and prints the command line that resumes it (exit status 130). ``on_generation`` is
+    :func:`search`'s.
+    """
     args = tyro.cli(Args, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING
     torch.set_num_threads(1)
-    with exit_on_error(catch=INPUT_ERRORS):
+    resume = "train.leap_search" if args.evaluate is None else None
+    with exit_on_error(catch=(*INPUT_ERRORS, UserError), resume=resume, argv=argv):
         if args.evaluate is None:
-            result = search(args)
+            result = search(args, on_generation=on_generation)
         else:
             result = evaluate(args)
             lo_hi = args.gap_start_range

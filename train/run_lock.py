@@ -24,7 +24,7 @@ from pathlib import Path
 
 from train.errors import OutputError, RunLockedError
 
-__all__ = ["LOCK_FILE", "RunLockedError", "hold_run", "hold_stage"]
+__all__ = ["LOCK_FILE", "RunLockedError", "hold_output", "hold_run", "hold_stage"]
 
 LOCK_FILE = ".lock"
 """Name of the lock file in a run or stage directory."""
@@ -153,4 +153,26 @@ def hold_stage(run_dir: str | Path, stage: str) -> Iterator[None]:
     with _lock(run_dir, exclusive=False, refusal=run_refusal), _lock(
         stage_dir, exclusive=True, refusal=stage_refusal
     ):
+        yield
+
+
+@contextlib.contextmanager
+def hold_output(directory: str | Path, *, option: str = "--out") -> Iterator[None]:
+    """Hold an output directory (a search's) exclusively: one writer of its files at a time.
+
+    Args:
+        directory: The directory.
+        option: The option that names it, for the refusal's advice.
+
+    Raises:
+        RunLockedError: Another process writes ``directory``; the message names its process id.
+    """
+    directory = Path(directory)
+
+    def refusal() -> RunLockedError:
+        return RunLockedError(
+            f"{directory} is in use by {_holder(directory)}; wait for it to end or choose another {option}"
+        )
+
+    with _lock(directory, exclusive=True, refusal=refusal):
         yield

@@ -42,11 +42,11 @@ from agile_newton.errors import OptionError
 from agile_newton.leap_program import LeapController
 from agile_newton.learn import PPOConfig, make_trainer
 from agile_newton.learn.imitation import ImitationConfig, discounted_returns, fit_demonstrations
+from agile_newton.search.program_file import load_leap
 from agile_newton.sim import SimConfig
 from agile_newton.task import DEFAULT_MENTOR, UniformCurriculum, fixed, make_task
 from train import checkpoint
 from train.errors import INPUT_ERRORS, exit_on_error
-from train.leap_search import load_leap
 from train.provenance import CODE_KEY, code_revision
 from train.stage_result import stage_result
 
