@@ -11,6 +11,11 @@ MuJoCo Warp works in buffers of fixed size: ``njmax`` constraint rows per world 
 worlds). A step that needs more leaves the rest out, and that world moves with part of its
 contacts missing. Every physics step reports such overflows per world; :attr:`A1Sim.overflow`
 holds, per world, whether one happened in the last policy step.
+
+The last physics step of every policy step also hands the solver's contact forces to a contact
+sensor on the toe spheres (:class:`newton.sensors.SensorContact`): :attr:`A1Sim.foot_force` is
+the force the ground exerts on each foot at the end of the policy step, what the A1's foot force
+sensors measure.
 """
 
 from __future__ import annotations
@@ -19,13 +24,15 @@ import dataclasses
 from typing import Literal
 
 import newton
+import numpy as np
 import warp as wp
 from mujoco_warp import DisableBit, OverflowType
+from newton.sensors import SensorContact
 
 from .actuator import AK80_6Config, MotorDrive, PDGains
 from .contact import ContactMaterial, set_shape_material
 from .course import CourseSpec, add_course
-from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, InertiaSource, add_a1
+from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, InertiaSource, add_a1, toe_spheres
 
 _ADDED = {"added": True}
 """Field metadata of the MuJoCo options: a saved config without them was simulated as their
@@ -343,7 +350,8 @@ class A1Sim:
             **config.solver_options(),
         )
         configure_solver(self.solver, config)
-        self._observables = self.solver.observables({newton.solvers.SolverMuJoCo.ObservableKind.OVERFLOW})
+        kinds = newton.solvers.SolverMuJoCo.ObservableKind
+        self._observables = self.solver.observables({kinds.OVERFLOW})
         self.overflow = wp.zeros(num_envs, dtype=bool, device=self.device)
         """Per world, whether a MuJoCo Warp buffer overflowed (:data:`OVERFLOW_BITS`) in a physics
         step since the start of the last :meth:`step`: constraint rows or contacts were left out,
@@ -354,9 +362,24 @@ class A1Sim:
         if config.use_mujoco_contacts:
             self._collision = None
             self.contacts = None
+            # MuJoCo's own contacts are exported here in the step that measures the foot forces
+            self._force_contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
         else:
             self._collision = newton.CollisionPipeline(self.model)
             self.contacts = self._collision.contacts()
+            self._force_contacts = self.contacts
+        self._force_observables = self.solver.observables(
+            {kinds.OVERFLOW, kinds.CONTACT_F}, contacts=self._force_contacts
+        )
+        self._foot_bodies = toe_spheres(self.model, self.bodies_per_env)[0]
+        self._foot_sensor = SensorContact(
+            self.model, sensing_shapes=self._toe_shapes(), request_contact_attributes=False
+        )
+        self.foot_force = self._foot_sensor.total_force.reshape((num_envs, len(self._foot_bodies)))
+        """Per env and foot (FR, FL, RR, RL), the contact force on the toe sphere at the end of the
+        last policy step [N], world frame, ``(num_envs, 4)`` of ``vec3``: the sum of the solver's
+        contact forces on the sphere in the last physics step (zero off the ground). Updated on the
+        device, inside the policy step's graph."""
 
         coords = self.model.joint_coord_count // num_envs
         dofs = self.model.joint_dof_count // num_envs
@@ -370,7 +393,20 @@ class A1Sim:
         self.initial_qd = wp.zeros((num_envs, dofs), dtype=float, device=self.device)
         """Per-env joint velocities that :meth:`reset_envs` restores (at rest by default)."""
         self._graph = None
+        self._measuring_feet = False
         self.reset_envs(wp.full(num_envs, True, dtype=bool, device=self.device))
+
+    def _toe_shapes(self) -> list[int]:
+        """Global shape index of every toe sphere, env-major, feet in :func:`toe_spheres` order."""
+        shape_body = self.model.shape_body.numpy()
+        spheres = self.model.shape_type.numpy() == int(newton.GeoType.SPHERE)
+        starts = self.model.body_world_start.numpy()
+        shapes = []
+        for env in range(self.num_envs):
+            for body in self._foot_bodies:
+                (found,) = np.flatnonzero(spheres & (shape_body == starts[env] + body))
+                shapes.append(int(found))
+        return shapes
 
     @property
     def policy_dt(self) -> float:
@@ -386,29 +422,45 @@ class A1Sim:
         self.newton_step()
 
     def newton_step(self) -> None:
-        """Advance the rigid-body dynamics by one physics step with the forces in ``joint_f``."""
+        """Advance the rigid-body dynamics by one physics step with the forces in ``joint_f``.
+
+        In the last physics step of a policy step the solver also exports its contact forces, and
+        :attr:`foot_force` is updated from them.
+        """
+        measure_feet = self._measuring_feet
         if self._collision is not None:
             self._collision.collide(self.state, self.contacts)
+        observables = self._force_observables if measure_feet else self._observables
+        contacts = self.contacts
+        if measure_feet and self._collision is None:
+            contacts = self._force_contacts  # MuJoCo's own contacts are exported into it
         self.solver.step(
             self.state,
             self.state,
             self.control,
-            self.contacts,
+            contacts,
             self.config.physics_dt,
-            observables=self._observables,
+            observables=observables,
         )
         wp.launch(
             _collect_overflow_kernel,
             dim=self.num_envs,
-            inputs=[self._observables.overflow, OVERFLOW_BITS],
+            inputs=[observables.overflow, OVERFLOW_BITS],
             outputs=[self.overflow],
             device=self.device,
         )
+        if measure_feet:
+            self._foot_sensor.update(None, self._force_contacts, observables=observables)
 
     def _policy_step_launches(self) -> None:
         self.overflow.zero_()
-        for _ in range(self.config.action_repeat):
-            self.physics_step()
+        last = self.config.action_repeat - 1
+        try:
+            for k in range(self.config.action_repeat):
+                self._measuring_feet = k == last
+                self.physics_step()
+        finally:
+            self._measuring_feet = False
 
     def step(self) -> None:
         """Advance every env by one policy step (``action_repeat`` physics steps).
