@@ -1,7 +1,10 @@
-"""Import structure: the library never imports its tools, and the learners import no circle.
+"""Import structure: the library never imports its tools, the learners import no circle, and no
+module of any package is part of a circle of imports that run when it is imported.
 
-Read from the source (the AST of every module), so imports under ``TYPE_CHECKING`` and inside
-functions count as much as those at the top of a module.
+Read from the source (the AST of every module). For the library's and the learners' rules,
+imports under ``TYPE_CHECKING`` and inside functions count as much as those at the top of a
+module; the circles across all packages are those of the imports a module runs when it is
+imported (at its top level, not under ``TYPE_CHECKING``), which can leave a module half-imported.
 """
 
 import ast
@@ -14,6 +17,8 @@ LIBRARY = ("agile_newton", "kernels")
 """Packages that make up the library."""
 TOOLS = ("train", "benchmarks")
 """Packages built on the library, which it must not import."""
+PACKAGES = (*LIBRARY, *TOOLS)
+"""Every package of the project."""
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -86,6 +91,54 @@ def import_graph(root: Path, package: str) -> dict[str, set[str]]:
     return graph
 
 
+def run_time_imports(path: Path, root: Path) -> list[tuple[int, str, list[str]]]:
+    """The imports a module runs when it is imported, as :func:`imported_names` gives them.
+
+    Those at its top level and in its top-level blocks (``try``, ``if``, a class body), not those
+    inside functions or under ``if TYPE_CHECKING``.
+    """
+    name = module_name(path, root)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = []
+
+    def visit(nodes) -> None:
+        for node in nodes:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                continue
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+                visit(node.orelse)
+            elif isinstance(node, ast.Import):
+                found.extend((node.lineno, alias.name, []) for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parent = package.split(".")
+                    parent = parent[: len(parent) - (node.level - 1)]
+                    base = ".".join([*parent, *([base] if base else [])])
+                found.append((node.lineno, base, [alias.name for alias in node.names]))
+            else:
+                visit(ast.iter_child_nodes(node))
+
+    visit(ast.parse(path.read_text(), filename=str(path)).body)
+    return found
+
+
+def packages_graph(root: Path, packages=PACKAGES) -> dict[str, set[str]]:
+    """Which modules of ``packages`` (and their subpackages) each of them imports when it is imported.
+
+    Edges as :func:`import_graph` draws them, over :func:`run_time_imports`.
+    """
+    modules = {module_name(path, root): path for p in packages for path in sorted((root / p).rglob("*.py"))}
+    graph = {}
+    for name, path in modules.items():
+        edges = set()
+        for _, module, names in run_time_imports(path, root):
+            candidates = [f"{module}.{n}" for n in names if f"{module}.{n}" in modules] or [module]
+            edges |= {c for c in candidates if c in modules and c != name}
+        graph[name] = edges
+    return graph
+
+
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
     """One cycle of ``graph`` as the path ``[a, b, ..., a]``, or ``None`` if it has none."""
     state: dict[str, str] = {}  # "open" while on the DFS path, "done" after
@@ -117,6 +170,31 @@ def test_learners_import_no_circle():
     graph = import_graph(ROOT, "agile_newton.learn")
     assert "agile_newton.learn.ppo" in graph and "agile_newton.learn.runner" in graph
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+
+
+def test_no_package_imports_a_circle():
+    graph = packages_graph(ROOT)
+    some = {"agile_newton.search.cem", "train.leap_search", "kernels.lidar", "benchmarks.top_speed"}
+    assert some <= set(graph)
+    assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+
+
+def test_a_circle_across_packages_is_found_and_lazy_imports_are_not_one(tmp_path):
+    _write(tmp_path, {
+        "agile_newton/__init__.py": "",
+        "agile_newton/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import train.t\n",
+        "agile_newton/b.py": "def f():\n    from train import t\n",
+        "agile_newton/sub/__init__.py": "",
+        "agile_newton/sub/c.py": "try:\n    from train.t import x\nexcept ImportError:\n    pass\n",
+        "train/__init__.py": "",
+        "train/t.py": "from agile_newton import a, b\nfrom agile_newton.sub import c\n",
+        "kernels/__init__.py": "",
+        "benchmarks/__init__.py": "",
+    })
+    graph = packages_graph(tmp_path)
+    assert graph["agile_newton.a"] == set() and graph["agile_newton.b"] == set()
+    assert graph["agile_newton.sub.c"] == {"train.t"}
+    assert find_cycle(graph) == ["agile_newton.sub.c", "train.t", "agile_newton.sub.c"]
 
 
 def test_algorithms_do_not_know_the_runner():
