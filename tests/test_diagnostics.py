@@ -9,7 +9,7 @@ import torch
 
 from agile_newton.env import MentorEnv
 from agile_newton.task import GAP_SIZE_BINS, TaskConfig, UniformCurriculum, final_task, fixed
-from train import plot, stage
+from train import plot, stage_metrics
 
 
 def _task(gap_start: float, gap_size: float, seconds: float) -> TaskConfig:
@@ -76,7 +76,7 @@ def test_flight_is_no_foot_near_the_ground():
 def test_diagnostics_figure_from_metrics(tmp_path):
     out = tmp_path / "stage_1"
     out.mkdir()
-    fields = list(stage.METRIC_FIELDS)
+    fields = list(stage_metrics.METRIC_FIELDS)
     with (out / "metrics.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
@@ -99,7 +99,7 @@ def test_diagnostics_figure_from_metrics(tmp_path):
 def test_diagnostics_figure_only_of_what_was_measured(tmp_path):
     out = tmp_path / "stage_1"
     out.mkdir()
-    fields = list(stage.METRIC_FIELDS)
+    fields = list(stage_metrics.METRIC_FIELDS)
     diagnostics = {name for name, _, _ in plot.DIAGNOSTICS} | {f for f in fields if f.startswith("cleared_")}
 
     def write(measured: set[str]) -> None:

@@ -155,10 +155,10 @@ def test_a_stage_trains_on_levels_and_keeps_the_member_that_clears(tmp_path):
 def test_the_levels_are_part_of_the_training_state_and_a_resume_goes_on_from_them(tmp_path, monkeypatch):
     from short_task import short_task
 
-    from train import checkpoint, stage
+    from train import checkpoint, stage, stage_options
     from train.worker import MemberWorker
 
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     argv = ["--stage", "1", "--num-envs", "6", "--population", "2", "--ppo.num-steps-per-env", "4",
             "--ppo.num-learning-epochs", "1", "--ppo.num-mini-batches", "1", "--eval-envs-per-member", "1",
             "--gap-curriculum", "levels", "--run-dir", str(tmp_path)]

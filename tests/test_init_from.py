@@ -11,7 +11,7 @@ from short_task import short_task
 
 from agile_newton.env import MentorEnv
 from agile_newton.learn import runner
-from train import checkpoint, stage
+from train import checkpoint, stage, stage_options, stage_resume
 from train.stage_result import load_checkpoint
 
 TINY = ["--num-envs", "4", "--population", "2", "--iterations", "1", "--ppo.num-steps-per-env", "4",
@@ -31,7 +31,7 @@ def source(tmp_path_factory):
     """The best.pt of a one-iteration stage 1 (the policy trained elsewhere)."""
     run_dir = tmp_path_factory.mktemp("source")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stage, "make_task", short_task)
+        mp.setattr(stage_options, "make_task", short_task)
         stage.main([*TINY, "--seed", "3", "--run-dir", str(run_dir)])
     return run_dir / "stage_1" / "best.pt"
 
@@ -39,7 +39,7 @@ def source(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("stage_name", ["1", "baseline"])
 def test_every_member_starts_from_the_source_policy(source, tmp_path, monkeypatch, stage_name):
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     first = []
     original = runner.ppo_rollout
 
@@ -114,8 +114,10 @@ def test_an_older_result_without_a_layout_passes_by_its_input_width():
     path = Path(__file__).resolve().parents[1] / "results" / "gap_cpu" / "stage_baseline" / "best.pt"
     assert "obs_layout" not in checkpoint.load(path)  # written before best.pt recorded it
     old = load_checkpoint(path)
-    args = stage.StageArgs(stage="baseline", init_from=path, sim=old.sim, pmtg=old.pmtg, ppo=old.config)
-    assert stage._warm_start(path, args).path == path
+    args = stage_options.StageArgs(
+        stage="baseline", init_from=path, sim=old.sim, pmtg=old.pmtg, ppo=old.config
+    )
+    assert stage_resume.warm_start(path, args).path == path
     narrower = dataclasses.replace(old.config, proprio_hidden_dims=(64, 32))
     with pytest.raises(checkpoint.CheckpointError, match="does not match the network of these options"):
-        stage._warm_start(path, dataclasses.replace(args, ppo=narrower))
+        stage_resume.warm_start(path, dataclasses.replace(args, ppo=narrower))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from short_task import short_task
 
-from train import plot, stage
+from train import plot, stage, stage_metrics, stage_options
 from train.worker import LEARNING_METRICS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,7 +27,7 @@ def tensorboard_run(tmp_path_factory):
     pytest.importorskip("tensorboard")
     run_dir = tmp_path_factory.mktemp("tensorboard_run")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stage, "make_task", short_task)
+        mp.setattr(stage_options, "make_task", short_task)
         stage.main([*TINY, "--logger", "tensorboard", "--run-dir", str(run_dir)])
     return run_dir
 
@@ -92,11 +92,11 @@ def test_a_committed_run_without_the_columns_still_plots_and_resumes(tmp_path):
     # what a resume does to the log: drop the rows past the checkpoint, gain the columns, go on
     rows_before = plot.read_metrics(old).columns["iteration"]
     kept = int(rows_before.max())
-    stage._truncate_log(old, kept, stage.METRIC_FIELDS)
+    stage_metrics.truncate_log(old, kept, stage_metrics.METRIC_FIELDS)
     row = {"iteration": kept, "env_steps": 1, "member": 0, "train_return": 1.0, "train_success": 0.0,
            "eval_return": math.nan, "eval_success": math.nan, "progress": 0.5,
            **{name: 0.25 for name in LEARNING_METRICS}}
-    stage._write_metrics(old, [row])
+    stage_metrics.write_metrics(old, [row])
     c = plot.read_metrics(old).columns
     assert c["iteration"].size == int((rows_before < kept).sum()) + 1
     assert np.isnan(c["kl"][:-1]).all() and c["kl"][-1] == 0.25
@@ -105,7 +105,7 @@ def test_a_committed_run_without_the_columns_still_plots_and_resumes(tmp_path):
 
 @pytest.mark.slow
 def test_ars_writes_its_step_size_and_noise_and_nan_for_the_rest(tmp_path, monkeypatch):
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     stage.main(["--algo", "ars", "--num-envs", "4", "--population", "2", "--iterations", "1",
                 "--ars.num-directions", "1", "--ars.num-top-directions", "1", "--ars.step-size", "0.03",
                 "--ars.noise-std", "0.02", "--eval-envs-per-member", "1", "--run-dir", str(tmp_path)])

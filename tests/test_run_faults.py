@@ -13,7 +13,7 @@ import pytest
 import torch
 from short_task import short_task
 
-from train import checkpoint, pipeline, run_lock, stage
+from train import checkpoint, pipeline, run_lock, stage, stage_options
 from train.plot import read_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -157,7 +157,7 @@ class FullDisk:
 
 
 def test_a_full_disk_is_one_error_line_and_the_last_complete_save_resumes(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     argv = [*TINY, "--iterations", "3", "--run-dir", str(tmp_path)]
     out = tmp_path / "stage_1"
     with monkeypatch.context() as mp:
@@ -181,7 +181,7 @@ def test_a_full_disk_is_one_error_line_and_the_last_complete_save_resumes(tmp_pa
 
 
 def test_a_full_disk_at_the_first_save_says_nothing_was_saved(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     FullDisk(monkeypatch, fail_at=2)
     with pytest.raises(SystemExit) as exc:
         stage.main([*TINY, "--iterations", "2", "--run-dir", str(tmp_path)])

@@ -16,7 +16,7 @@ from short_task import short_task
 
 from agile_newton.learn import runner
 from agile_newton.learn.ppo import PPO, PPOConfig
-from train import checkpoint, pipeline, stage
+from train import checkpoint, pipeline, stage, stage_options
 from train.plot import read_metrics
 
 EPISODE_S = 0.05
@@ -83,7 +83,7 @@ def run(tmp_path_factory):
     """A pipeline run interrupted in stage 3's second iteration, then resumed to the end."""
     run_dir = tmp_path_factory.mktemp("pipeline")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stage, "make_task", short_task)
+        mp.setattr(stage_options, "make_task", short_task)
         interrupted = RolloutSpy(mp, interrupt_at=4)  # rollouts: stage 1, stage 2, stage 3 (twice)
         with pytest.raises(SystemExit) as exc:  # Ctrl-C: a hint to resume, exit 130
             pipeline.main([*PIPELINE, "--run-dir", str(run_dir)])
@@ -168,7 +168,7 @@ def test_resume_keeps_finished_stages_and_continues_the_interrupted_one(run):
 @pytest.mark.slow
 @pytest.mark.parametrize("sigterm", [False, True], ids=["ctrl-c", "sigterm"])
 def test_stage_resume_after_interruption(tmp_path, monkeypatch, sigterm):
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     argv = ["--stage", "1", "--num-envs", "4", "--population", "2", "--iterations", "2", *TINY_PPO,
             "--run-dir", str(tmp_path)]
     RolloutSpy(monkeypatch, interrupt_at=2, sigterm=sigterm)
@@ -244,3 +244,130 @@ def test_pipeline_refuses_a_used_run_dir_without_resume(run, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--resume" in err[0]
     assert _checkpoints(run_dir) == before
+
+
+# --leap-program ----------------------------------------------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+PROGRAM = ROOT / "results" / "leap_gx" / "search_0.5_more" / "best.json"
+"""A committed leap program file (``train.leap_search``'s ``best.json``) that the tests copy."""
+ONE_ITERATION = ["--stage", "1", "--num-envs", "4", "--population", "2", "--iterations", "1", *TINY_PPO,
+                 "--gap-size", "0.5"]
+
+
+def _program(path: Path, edit=None) -> Path:
+    """A copy of :data:`PROGRAM` at ``path``, changed by ``edit(data)`` first."""
+    data = json.loads(PROGRAM.read_text())
+    if edit is not None:
+        edit(data)
+    path.write_text(json.dumps(data))
+    return path
+
+
+def _nan_theta(data):
+    data["leap"]["theta"][0] = float("nan")
+
+
+def _nan_frequency(data):
+    data["pmtg"]["frequency"] = [float("nan"), 4.5]
+
+
+@pytest.mark.parametrize("cli", ["stage", "pipeline"])
+@pytest.mark.parametrize(
+    "content",
+    [None, "not json", "[1, 2]", '{"pmtg": {"leg_offsets": [0, 0, 0, 0], "gait": []}}', _nan_theta,
+     _nan_frequency],
+    ids=["missing", "not-json", "not-a-program", "no-leap", "nan-theta", "nan-frequency"],
+)
+def test_a_bad_leap_program_is_one_error_line(tmp_path, capsys, cli, content):
+    path = tmp_path / "program.json"
+    if callable(content):
+        _program(path, content)
+    elif content is not None:
+        path.write_text(content)
+    run_dir = tmp_path / "run"
+    argv = ONE_ITERATION if cli == "stage" else ["smoke", *TINY_PPO]
+    with pytest.raises(SystemExit) as exc:
+        (stage if cli == "stage" else pipeline).main(
+            [*argv, "--leap-program", str(path), "--run-dir", str(run_dir)]
+        )
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --leap-program"), err
+    assert not run_dir.exists()
+
+
+def test_a_leap_program_with_other_pmtg_options_is_refused(tmp_path, capsys):
+    argv = [*ONE_ITERATION, "--leap-program", str(PROGRAM), "--pmtg.residual", "0.1",
+            "--run-dir", str(tmp_path)]
+    with pytest.raises(SystemExit) as exc:
+        stage.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--pmtg" in err[0]
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_a_stage_trains_over_a_leap_program_and_resumes_only_over_it(tmp_path, capsys, monkeypatch):
+    from agile_newton.env import MentorEnv
+    from train.leap_search import prior_config
+
+    monkeypatch.setattr(stage_options, "make_task", short_task)
+    built = []
+    original = MentorEnv.__init__
+
+    def spy(self, *args, **kwargs):
+        built.append(kwargs["pmtg_config"])
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(MentorEnv, "__init__", spy)
+    program = _program(tmp_path / "program.json")
+    run_dir = tmp_path / "run"
+    argv = [*ONE_ITERATION, "--leap-program", str(program), "--run-dir", str(run_dir)]
+    stage.main(argv)
+    theta = tuple(json.loads(program.read_text())["leap"]["theta"])
+    assert built and all(c == prior_config(program) and c.leap.theta == theta for c in built)
+    config = json.loads((run_dir / "stage_1" / "config.json").read_text())["args"]
+    assert config["leap_program"] == str(program) and tuple(config["pmtg"]["leap"]["theta"]) == theta
+    assert tuple(checkpoint.load(run_dir / "stage_1" / "best.pt")["pmtg"]["leap"]["theta"]) == theta
+
+    def nudge(data):
+        data["leap"]["theta"][0] *= 0.5
+
+    other = _program(tmp_path / "other.json", nudge)
+    files = {p: p.read_bytes() for p in (run_dir / "stage_1").iterdir()}
+    capsys.readouterr()
+    for given in (["--leap-program", str(other)], []):  # another program, or none
+        with pytest.raises(SystemExit) as exc:
+            stage.main([*ONE_ITERATION, *given, "--iterations", "2", "--resume", "--run-dir", str(run_dir)])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: --leap-program"), err
+    assert {p: p.read_bytes() for p in (run_dir / "stage_1").iterdir()} == files
+
+
+@pytest.mark.slow
+def test_a_finished_stage_run_again_says_so_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(stage_options, "make_task", short_task)
+    argv = [*ONE_ITERATION, "--run-dir", str(tmp_path)]
+    stage.main(argv)
+    out = tmp_path / "stage_1"
+    files = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    for again in ([], ["--resume"], ["--workers", "2"]):  # the same run, resumed, or on more workers
+        capsys.readouterr()
+        stage.main([*argv, *again])
+        captured = capsys.readouterr()
+        assert captured.out.strip().splitlines() == [
+            f"stage 1 already finished: results in {out} (summary.json); nothing to do"
+        ]
+        assert not captured.err.strip()
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == files
+    with pytest.raises(SystemExit) as exc:  # other options are refused, naming one
+        stage.main([*argv, "--seed", "1"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--seed 1 differs" in err[0]
+    with pytest.raises(SystemExit) as exc:  # more iterations need --resume
+        stage.main([*argv, "--iterations", "2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--resume" in err[0]

@@ -23,7 +23,7 @@ from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.sim import SimConfig
 from agile_newton.task import make_task
-from train import checkpoint, export_onnx, export_usd, provenance, stage
+from train import checkpoint, export_onnx, export_usd, provenance, stage, stage_metrics, stage_options
 from train import eval as evaluation
 from train.stage_result import load_checkpoint
 
@@ -35,7 +35,7 @@ TINY = ["--stage", "1", "--num-envs", "4", "--population", "2", "--ppo.num-steps
 @pytest.fixture
 def short(monkeypatch):
     """Stage tasks with 5-step episodes."""
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
 
 
 def write_result(path, *, sim=SimConfig(), pmtg=PMTGConfig(), nan=False, **extra):
@@ -364,7 +364,7 @@ def test_resume_keeps_the_columns_of_an_older_metrics_log_aligned(tmp_path, shor
     with log.open(newline="") as f:  # as an older version wrote it: an old name, a column fewer
         rows = list(csv.DictReader(f))
     renamed = {"mentor_target_rate": "checkpoint_rate"}
-    old = [renamed.get(n, n) for n in stage.METRIC_FIELDS if n != "reached_gap"]
+    old = [renamed.get(n, n) for n in stage_metrics.METRIC_FIELDS if n != "reached_gap"]
     with log.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=old, extrasaction="ignore")
         writer.writeheader()
@@ -373,7 +373,7 @@ def test_resume_keeps_the_columns_of_an_older_metrics_log_aligned(tmp_path, shor
     with log.open(newline="") as f:
         reader = csv.DictReader(f)
         header, new_rows = reader.fieldnames, list(reader)
-    assert header == list(stage.METRIC_FIELDS)
+    assert header == list(stage_metrics.METRIC_FIELDS)
     assert [int(r["iteration"]) for r in new_rows] == [0, 0, 1, 1, 2, 2]  # 2: the final evaluation
     assert all(None not in r and None not in r.values() for r in new_rows)  # no row longer or shorter
     assert [r["mentor_target_rate"] for r in new_rows[:2]] == [r["mentor_target_rate"] for r in rows[:2]]

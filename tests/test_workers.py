@@ -14,7 +14,7 @@ from short_task import short_task
 from agile_newton.errors import OptionError
 from agile_newton.learn import concat_member_states, slice_member_state
 from agile_newton.seeding import MemberStreams, member_seed
-from train import checkpoint, stage
+from train import checkpoint, stage, stage_options
 from train.plot import read_metrics
 from train.worker import check_ray_address, split_members, start_local_ray
 
@@ -61,7 +61,7 @@ def test_member_states_concatenate_and_slice_back():
 
 
 def _run(tmp_path, monkeypatch, workers: int):
-    monkeypatch.setattr(stage, "make_task", short_task)
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     run_dir = tmp_path / f"workers_{workers}"
     stage.main(
         ["--stage", "1", "--num-envs", "8", "--population", "4", "--iterations", "3",

@@ -41,13 +41,9 @@ from agile_newton.task import Stage
 from train import checkpoint, run_lock
 from train.errors import exit_on_error
 from train.search import SearchConfig
-from train.stage import (
-    RunOptions,
-    StageArgs,
-    check_same_run,
-    run_stage,
-    validate,
-)
+from train.stage import run_stage
+from train.stage_options import RunOptions, StageArgs, validate, with_leap_program
+from train.stage_resume import check_same_run, recorded_options
 
 STAGES: tuple[Stage, Stage, Stage] = ("1", "2", "3")
 """The stages of the pipeline, in order."""
@@ -190,11 +186,7 @@ def _run_or_keep(stage: StageArgs, *, resume: bool) -> dict:
     if resume and summary_path.is_file():
         summary = _load_summary(summary_path)
         config_path = stage.stage_dir / "config.json"
-        config = checkpoint.current_names(_load_summary(config_path)) if config_path.is_file() else {}
-        saved = config.get("args")
-        if not isinstance(saved, dict):
-            raise checkpoint.CheckpointError(f"--resume: {config_path} records no readable options")
-        check_same_run(saved, stage, where=config_path, extend=False)
+        check_same_run(recorded_options(config_path), stage, where=config_path, extend=False)
         return summary
     return run_stage(dataclasses.replace(stage, resume=resume and (stage.stage_dir / "last.pt").is_file()))
 
@@ -211,12 +203,17 @@ def run_pipeline(args: PipelineArgs) -> dict[str, dict]:
 
     The run directory is held exclusively meanwhile (:func:`train.run_lock.hold_run`).
 
+    A ``--leap-program`` file is read into the PMTG settings of every stage first
+    (:func:`~train.stage_options.with_leap_program`).
+
     Raises:
-        ValueError: Unusable options, or a run directory with results and no ``resume``.
+        ValueError: Unusable options (a missing or bad ``--leap-program`` file among them), or a
+            run directory with results and no ``resume``.
         checkpoint.CheckpointError: A stage result or checkpoint is missing or unreadable.
         RunLockedError: Another process trains in the run directory.
         RunStopped: A stage stopped part-way (a failed save, a lost worker).
     """
+    args = with_leap_program(args)
     validate_pipeline(args)
     with run_lock.hold_run(args.run_dir):
         summaries = {stage: _run_or_keep(stage_args(args, stage), resume=args.resume) for stage in STAGES}
