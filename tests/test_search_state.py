@@ -69,13 +69,22 @@ def test_a_malformed_state_is_refused():
         algorithm_from_state(state)
 
 
+def _messages(captured) -> list[str]:
+    """The lines of stderr but the progress bar's."""
+    lines = captured.err.replace("\r", "\n").splitlines()
+    return [line for line in lines if line.strip() and not line.startswith("leap search")]
+
+
 def _rows(path) -> list[dict]:
     with path.open(newline="") as f:
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
 
 
-def _result(path) -> dict:
-    return {k: v for k, v in json.loads(path.read_text()).items() if k != "wall_s"}
+def _result(path) -> str:
+    """A result file but its wall time and output directory, as JSON (in which NaN equals NaN)."""
+    result = {k: v for k, v in json.loads(path.read_text()).items() if k != "wall_s"}
+    result["search"] = {k: v for k, v in result["search"].items() if k != "out"}
+    return json.dumps(result, sort_keys=True)
 
 
 def _stop_after(generation: int):
@@ -101,7 +110,7 @@ def test_a_search_stopped_after_a_generation_resumes_to_the_result_of_one_never_
     with pytest.raises(SystemExit) as stopped:  # Ctrl-C after generation 1
         tool.main([*argv, "--out", str(parted)], on_generation=_stop_after(1))
     assert stopped.value.code == 130
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _messages(capsys.readouterr())
     assert len(err) == 1 and err[0].startswith("interrupted; resume with: python -m train.")
     assert err[0].endswith("--resume")
     state = json.loads((parted / STATE_FILE).read_text())
@@ -110,11 +119,11 @@ def test_a_search_stopped_after_a_generation_resumes_to_the_result_of_one_never_
 
     with pytest.raises(SystemExit) as refused:  # the directory holds a search: not without --resume
         tool.main([*argv, "--out", str(parted)])
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _messages(capsys.readouterr())
     assert refused.value.code == 2 and len(err) == 1 and "--resume" in err[0] and err[0].startswith("error:")
     with pytest.raises(SystemExit) as differs:
         tool.main([*argv, "--seed", "1", "--out", str(parted), "--resume"])
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _messages(capsys.readouterr())
     assert differs.value.code == 2 and len(err) == 1 and "--seed" in err[0]
 
     tool.main([*argv, "--out", str(parted), "--resume"])
@@ -137,7 +146,7 @@ def test_a_second_writer_of_an_output_directory_is_refused(tmp_path, capsys):
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
         with pytest.raises(SystemExit) as refused:
             leap_search.main([*LEAP, "--out", str(out)])
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _messages(capsys.readouterr())
     assert refused.value.code == 2 and len(err) == 1 and "is in use by" in err[0]
 
 
@@ -158,6 +167,6 @@ def test_a_program_file_with_a_number_that_is_not_finite_is_one_error_line(where
     for tool in tools:
         with pytest.raises(SystemExit) as refused:
             tool.main(["--evaluate", str(path)])
-        err = capsys.readouterr().err.strip().splitlines()
+        err = _messages(capsys.readouterr())
         assert refused.value.code == 2 and len(err) == 1, err
         assert err[0].startswith("error:") and "not finite" in err[0] and where in err[0]

@@ -22,14 +22,11 @@ def main() -> None:
     episodes = leap_search.prepare_evaluation(tyro.cli(leap_search.Args))
     args, layout, env = episodes.args, episodes.layout, episodes.runner.env
     feet = []
-    step = env.step
 
-    def recording_step(action):
-        out = step(action)
+    def record_toes(env, info, alive, done):
         feet.append(env.toe_positions()[..., [0, 2]].clone().numpy())
-        return out
 
-    env.step = recording_step
+    episodes.runner.observers.append(record_toes)
     r = episodes.run()
     toes = np.stack(feet, 1)  # (E, T, 4, 2): x, z
     radius = float(env.toe_radius.max())

@@ -13,8 +13,9 @@ import numpy as np
 import torch
 import warp as wp
 
+from agile_newton.search.leap_runner import LeapRunner
+from agile_newton.search.starts import StartPerturbation
 from train import leap_search
-from train.gait_search import StartPerturbation
 
 STARTS = 32
 UNPERTURBED = StartPerturbation(joint_noise=0.0, push_speed=0.0, yaw_rate=0.0, friction=(0.5, 0.5))
@@ -44,7 +45,7 @@ def main() -> None:
         distance = float(family.decode(episodes.theta)["trigger_distance"])
         programs = np.repeat(episodes.theta[None], len(shifts), axis=0)
         programs[:, 0] = np.clip(2.0 * (distance + np.asarray(shifts) - lo) / (hi - lo) - 1.0, -1.0, 1.0)
-        runner = leap_search.LeapRunner(len(shifts) * STARTS, episodes.args, episodes.gait, family)
+        runner = LeapRunner(len(shifts) * STARTS, episodes.args, episodes.gait, family)
         r = runner.run(programs, episodes.layout, np.random.default_rng(0), seed=0, episode=True)
         for i, shift in enumerate(shifts):
             keys = ("cleared", "success", "crossed", "fell", "fell_into_gap")

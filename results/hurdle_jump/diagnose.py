@@ -20,8 +20,8 @@ import warp as wp
 
 from agile_newton.course import HURDLE_HEIGHT
 from agile_newton.feet import far_side_contacts, foot_contacts, surface_height
+from agile_newton.search.starts import StartPerturbation
 from train import leap_search
-from train.gait_search import StartPerturbation
 
 UNPERTURBED = StartPerturbation(joint_noise=0.0, push_speed=0.0, yaw_rate=0.0, friction=(0.5, 0.5))
 FIGURES = (
@@ -55,10 +55,8 @@ def record(program: Path, starts: int) -> dict[str, np.ndarray]:
     gap_start = torch.as_tensor(episodes.layout[:, :1], dtype=torch.float32)
     gap_size = torch.as_tensor(episodes.layout[:, 1:], dtype=torch.float32)
     frames = []
-    step = env.step
 
-    def recording_step(action):
-        out = step(action)  # the state before an auto-reset is gone: the last step of an episode is cut
+    def record_step(env, info, alive, done):  # after an auto-reset: the last step of an episode is cut
         q, qd = env._q, env._qd
         x, y, z, w = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
         pitch = torch.asin((2.0 * (w * y - z * x)).clamp(-1.0, 1.0))
@@ -67,10 +65,9 @@ def record(program: Path, starts: int) -> dict[str, np.ndarray]:
         shape = dict(gap_start=gap_start, gap_size=gap_size, hurdle_height=HURDLE_HEIGHT)
         on_hurdle = foot_contacts(toes, radius, **shape) & (surface_height(toes[..., 0], **shape) > 0.0)
         pairs = (on_hurdle[:, :2].any(1), on_hurdle[:, 2:].any(1))
-        frames.append(torch.stack((q[:, 0], q[:, 2], pitch, qd[:, 0], *touch.T, *pairs, out[2] | out[3])))
-        return out
+        frames.append(torch.stack((q[:, 0], q[:, 2], pitch, qd[:, 0], *touch.T, *pairs, done)))
 
-    env.step = recording_step
+    episodes.runner.observers.append(record_step)
     result = episodes.run()
     data = torch.stack(frames).numpy()  # (T, 11, E)
     keys = ("x", "z", "pitch", "vx", "fr", "fl", "rr", "rl", "front_hurdle", "rear_hurdle", "done")

@@ -16,8 +16,9 @@ import torch
 import warp as wp
 
 from agile_newton.feet import foot_contacts, surface_height
+from agile_newton.search.leap_runner import LeapRunner
+from agile_newton.search.starts import StartPerturbation
 from train import leap_search
-from train.gait_search import StartPerturbation
 
 UNPERTURBED = StartPerturbation(joint_noise=0.0, push_speed=0.0, yaw_rate=0.0, friction=(0.5, 0.5))
 STARTS = 100
@@ -39,16 +40,11 @@ def main() -> None:
     )
     episodes = leap_search.prepare_evaluation(args)
     runs = count + 1
-    runner = leap_search.LeapRunner(runs * STARTS, episodes.args, episodes.gait, episodes.args.family)
-    env = runner.env
     phases = torch.tensor([math.nan] + [2.0 * math.pi * i / count for i in range(count)])
     phases = phases.repeat_interleave(STARTS)
     seen = torch.zeros(runs * STARTS, dtype=torch.bool)
-    step = env.step
 
-    def step_and_reset(action):
-        out = step(action)
-        done = out[2] | out[3]
+    def reset_at_the_hurdle_touch(env, info, alive, done):
         feet = env.toe_positions()[:, :2]
         shape = dict(
             gap_start=env._gap_start[:, None],
@@ -61,9 +57,10 @@ def main() -> None:
         reset = first & ~phases.isnan()
         env.pmtg.phase[reset] = phases[reset]
         seen.logical_or_(first | done)
-        return out
 
-    env.step = step_and_reset
+    family = episodes.args.family
+    observers = [reset_at_the_hurdle_touch]
+    runner = LeapRunner(runs * STARTS, episodes.args, episodes.gait, family, observers=observers)
     programs = np.repeat(episodes.theta[None], runs, axis=0)
     r = runner.run(programs, episodes.layout, np.random.default_rng(0), seed=0, episode=True)
     for i in range(runs):

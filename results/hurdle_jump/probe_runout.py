@@ -15,8 +15,10 @@ import numpy as np
 import torch
 import warp as wp
 
+from agile_newton.leap_program import LeapController
+from agile_newton.search.leap_runner import LeapRunner
+from agile_newton.search.starts import StartPerturbation
 from train import leap_search
-from train.gait_search import StartPerturbation
 
 UNPERTURBED = StartPerturbation(joint_noise=0.0, push_speed=0.0, yaw_rate=0.0, friction=(0.5, 0.5))
 STARTS = 100
@@ -40,15 +42,14 @@ def main() -> None:
     offset = torch.zeros(len(values) * STARTS, 8)
     offset[:, column] = torch.tensor(values).repeat_interleave(STARTS)
 
-    class RunOut(leap_search.LeapController):
+    class RunOut(LeapController):
         def delta(self) -> torch.Tensor:
             t, spacing = self.program_time(), self.knot_spacing
             ramp = ((t - self.family.knot_count * spacing) / spacing).clamp(0.0, 1.0)[:, None]
             return super().delta() + ramp * offset
 
-    leap_search.LeapController = RunOut
     family = episodes.args.family
-    runner = leap_search.LeapRunner(len(values) * STARTS, episodes.args, episodes.gait, family)
+    runner = LeapRunner(len(values) * STARTS, episodes.args, episodes.gait, family, controller=RunOut)
     programs = np.repeat(episodes.theta[None], len(values), axis=0)
     r = runner.run(programs, episodes.layout, np.random.default_rng(0), seed=0, episode=True)
     for i, value in enumerate(values):

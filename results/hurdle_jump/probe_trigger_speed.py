@@ -15,8 +15,9 @@ import torch
 import warp as wp
 
 from agile_newton.leap_program import LeapController
+from agile_newton.search.leap_runner import LeapRunner
+from agile_newton.search.starts import StartPerturbation
 from train import leap_search
-from train.gait_search import StartPerturbation
 
 UNPERTURBED = StartPerturbation(joint_noise=0.0, push_speed=0.0, yaw_rate=0.0, friction=(0.5, 0.5))
 STARTS = 100
@@ -39,19 +40,21 @@ def main() -> None:
         evaluation_starts=STARTS,
     )
     episodes = leap_search.prepare_evaluation(args)
-    runner = leap_search.LeapRunner(len(gains) * STARTS, episodes.args, episodes.gait, episodes.args.family)
     per_env = torch.tensor(gains).repeat_interleave(STARTS)
-    observe = LeapController.observe
 
-    def speed_scaled_observe(self, trunk_x, gap_start, **kwargs):
-        if not hasattr(self, "_distance"):
-            self._distance = self.trigger_distance.clone()
-        waiting = self.trigger_step < 0
-        scaled = self._distance + per_env * (self._speed - REFERENCE_SPEED)
-        self.trigger_distance = torch.where(waiting, scaled, self.trigger_distance)
-        observe(self, trunk_x, gap_start, **kwargs)
+    class SpeedScaled(LeapController):
+        """The program with its trigger distance moved by the run-up's speed until the trigger."""
 
-    LeapController.observe = speed_scaled_observe
+        def observe(self, trunk_x, gap_start, **kwargs):
+            if not hasattr(self, "_distance"):
+                self._distance = self.trigger_distance.clone()
+            waiting = self.trigger_step < 0
+            scaled = self._distance + per_env * (self._speed - REFERENCE_SPEED)
+            self.trigger_distance = torch.where(waiting, scaled, self.trigger_distance)
+            super().observe(trunk_x, gap_start, **kwargs)
+
+    family = episodes.args.family
+    runner = LeapRunner(len(gains) * STARTS, episodes.args, episodes.gait, family, controller=SpeedScaled)
     programs = np.repeat(episodes.theta[None], len(gains), axis=0)
     r = runner.run(programs, episodes.layout, np.random.default_rng(0), seed=0, episode=True)
     for i, gain in enumerate(gains):

@@ -20,6 +20,8 @@ import torch
 import warp as wp
 
 from agile_newton.leap_program import with_phase_sync
+from agile_newton.search.leap_runner import LeapRunner, summary
+from agile_newton.search.program_file import load_leap
 from train import leap_search
 
 
@@ -36,7 +38,7 @@ def main() -> None:
     wp.config.quiet = True
     torch.set_num_threads(1)
     start = time.perf_counter()
-    gait, family, theta, _ = leap_search.load_leap(cli.program)
+    gait, family, theta, _ = load_leap(cli.program)
     phases = np.linspace(0.0, 2.0 * math.pi, cli.phases, endpoint=False)
     family = dataclasses.replace(family, sync_max_offset=cli.max_offset)
     synced = [with_phase_sync(family, theta, float(p)) for p in phases]
@@ -44,12 +46,12 @@ def main() -> None:
     programs = np.stack([t for _, t in synced])
     args = leap_search.Args(gap_size=cli.gap_size, evaluation_starts=cli.starts, family=family)
     args.validate()
-    runner = leap_search.LeapRunner(len(phases) * cli.starts, args, gait, family)
+    runner = LeapRunner(len(phases) * cli.starts, args, gait, family)
     layout = np.tile([[args.gap_start, args.gap_size]], (cli.starts, 1))
     result = runner.run(programs, layout, np.random.default_rng(args.seed), seed=args.seed, episode=True)
     rows = []
     for i, phase in enumerate(phases):
-        s = leap_search._summary(result, i)
+        s = summary(result, i)
         rows.append({"sync_phase": float(phase), **s})
         print(
             f"phase {phase:4.2f}: cleared {s['cleared_rate']:4.0%} crossed {s['crossed_rate']:4.0%} "
