@@ -7,7 +7,7 @@ import pytest
 from short_task import short_task
 
 from agile_newton.task import MentorRanges
-from train import checkpoint, stage
+from train import checkpoint, stage, stage_options
 from train.search import SearchConfig, plan_exploits
 
 
@@ -37,9 +37,7 @@ def test_the_worst_take_a_perturbed_mentor_of_the_best_within_the_ranges():
 
 
 def test_pbt_stage_copies_the_best_policy_into_the_worst_member(tmp_path, monkeypatch):
-    monkeypatch.setattr(
-        stage, "make_task", short_task
-    )
+    monkeypatch.setattr(stage_options, "make_task", short_task)
     stage.main(
         [
             "--stage",
