@@ -310,7 +310,7 @@ def test_a_leap_program_with_other_pmtg_options_is_refused(tmp_path, capsys):
 @pytest.mark.slow
 def test_a_stage_trains_over_a_leap_program_and_resumes_only_over_it(tmp_path, capsys, monkeypatch):
     from agile_newton.env import MentorEnv
-    from train.leap_search import prior_config
+    from agile_newton.search.program_file import prior_config
 
     monkeypatch.setattr(stage_options, "make_task", short_task)
     built = []
