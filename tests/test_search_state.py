@@ -17,7 +17,8 @@ LEAP = [
     "--gap-sizes", "0.5", "--population", "2", "--starts", "2", "--generations", "3",
     "--final-candidates", "2", "--gap-start-range", "2.0", "2.4",
 ]  # fmt: skip
-GAIT = ["--population", "4", "--starts", "2", "--generations", "3", "--seconds", "0.2", "--final-candidates", "2"]
+GAIT = ["--population", "4", "--starts", "2", "--generations", "3", "--seconds", "0.2"]
+GAIT += ["--final-candidates", "2"]
 
 
 def _sphere(programs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -38,7 +39,8 @@ def test_an_algorithm_rebuilt_from_its_state_goes_on_as_it_would_have(name):
         for _ in range(count):
             programs = algorithm.ask()
             algorithm.tell(programs, _sphere(programs, algorithm.rng))
-            algorithm.rows.append({"generation": algorithm.generation, "other": algorithm.rngs["other"].random()})
+            other = algorithm.rngs["other"].random()
+            algorithm.rows.append({"generation": algorithm.generation, "other": other})
             out.append(programs)
         return out
 

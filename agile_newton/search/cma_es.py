@@ -127,8 +127,8 @@ class CMAES(SearchAlgorithm):
         return own[: self.elite_count]
 
     def _tell(self, told: np.ndarray) -> None:
-        costs = [float(-f) if np.isfinite(f) else math.inf for f in told]
-        self._es.tell(self._asked, costs)
+        costs = np.nan_to_num(-told, nan=1e300, posinf=1e300, neginf=-1e300)  # cma takes finite costs
+        self._es.tell(self._asked, costs.tolist())
         self._asked = None
         self._told.append([float(f) for f in told])
 
