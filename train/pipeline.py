@@ -14,6 +14,9 @@ stage's best policy and mentor. ``--baseline`` then trains the single-stage base
 mentor) in ``RUN_DIR/stage_baseline/`` for at least as many env steps per member as one member's
 way through the three stages took (the x axis of the paper's learning curves).
 
+``--leap-program FILE`` trains every stage over a leap program file of ``train.leap_search``
+(:func:`train.stage_options.with_leap_program`).
+
 ``--resume`` keeps the stages that finished (they hold a ``summary.json``), continues an
 interrupted one from its ``last.pt`` and runs the rest; it refuses options that differ from the
 ones the run's stages were trained with (``--workers`` and ``--ray-address`` may change, and the
