@@ -143,9 +143,9 @@ stages_wide)
     DIR=results/paper_hurdle/search_wide${SEED:+_seed$SEED} COURSE=hurdle GAP=0.45 PROGRAM=$OUT/search_wide/best.json \
         bash results/paper_05_gx_more/run.sh 3
     ;;
-longer)  # from a copy of stages' training state
+longer)  # resumed in a copy of stages' stage directories (their last.pt kept)
     DIR=results/paper_hurdle/landing_reset_longer COURSE=hurdle GAP=0.45 PROGRAM=$OUT/eval_reset.json \
-        STAGE3_ITERATIONS=120 bash results/paper_05_gx_more/run.sh 3
+        STAGE3_ITERATIONS=120 EXTRA=--resume bash results/paper_05_gx_more/run.sh 3
     ;;
 *) echo "usage: $0 grid|grid_noise|grid_0.9|sync|chaos|evaluate|search|ranked|touch|wide|noisy|closed|closed_more|confirm|stages|stages_closed|stages_wide|longer" >&2; exit 2 ;;
 esac

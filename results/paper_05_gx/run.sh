@@ -2,16 +2,17 @@
 # The paper's three stages at the 0.5 m gap over the leap program that results/leap_gx searched
 # over random gap starts at 0.5 m (results/leap_gx/search_0.5/best.json). Stage 1 is two
 # iterations from a policy whose action starts at exactly zero (the program alone), to pick the
-# mentor; stages 2 and 3 at action std 0.01, learning rate from 1e-5, 40 iterations each. Runs, or
-# resumes, the stages in order (results/leap_prior/run.sh per stage).
+# mentor; stages 2 and 3 at action std 0.01, learning rate from 1e-5, 40 iterations each. Runs the
+# stages in order; a finished one says so in one line. STAGE3_ITERATIONS sets stage 3's iterations;
+# EXTRA adds train.stage options to every stage (EXTRA=--resume continues an interrupted stage, or
+# extends stage 3 to more STAGE3_ITERATIONS, as the README's extension to 80).
 #   bash results/paper_05_gx/run.sh [last stage: 1, 2 or 3]
+set -e
 cd "$(dirname "$0")/../.."
-export DIR=results/paper_05_gx GAP=0.5 PROGRAM=results/leap_gx/search_0.5/best.json
-LOW_NOISE="--ppo.init-noise-std 0.01 --ppo.learning-rate 1e-5"
-stage() {  # stage, iterations, extra options
-  STAGE=$1 ITERATIONS=$2 EXTRA="$LOW_NOISE $3" bash results/leap_prior/run.sh prior || exit 1
-}
-stage 1 2 "--ppo.policy-output-gain 0"
-[ "${1:-3}" -ge 2 ] && stage 2 40
-[ "${1:-3}" -ge 3 ] && stage 3 40
-exit 0
+STAGES="--num-envs 512 --population 4 --eval-envs-per-member 16 --mentor-ranges.m1 0.3 0.7 \
+  --mentor-ranges.m2 0.25 0.35 --mentor-ranges.m3 0.1 0.3 --mentor-ranges.m4 0.0 0.1 --mentor-ranges.m5 0.1 0.15 \
+  --search.ranking cleared --ppo.init-noise-std 0.01 --ppo.learning-rate 1e-5 \
+  --leap-program results/leap_gx/search_0.5/best.json --gap-size 0.5 --run-dir results/paper_05_gx ${EXTRA:-}"
+python -m train.stage --stage 1 --iterations 2 --ppo.policy-output-gain 0 $STAGES
+[ "${1:-3}" -lt 2 ] || python -m train.stage --stage 2 --iterations 40 $STAGES
+[ "${1:-3}" -lt 3 ] || python -m train.stage --stage 3 --iterations "${STAGE3_ITERATIONS:-40}" $STAGES
