@@ -92,8 +92,10 @@ def command(step: Step, run_dir: Path, outputs: dict[str, Path], *, name: str | 
 def figures(path: Path) -> dict:
     """The env steps, wall time and rates of a step's result file (a JSON of one of the tools)."""
     data = json.loads(path.read_text())
-    keep = {"env_steps", "wall_s"}
+    keep = {"env_steps", "wall_s", "mean_speed"}  # and a gait search's speed [m/s]
     rates = {k: v for k, v in data.items() if k.endswith("_rate") and isinstance(v, int | float)}
+    if "upright" in data and data.get("final_starts"):  # a gait search: upright starts of its final runs
+        rates["upright_rate"] = data["upright"] / data["final_starts"]
     return {**{k: data[k] for k in keep if k in data}, **rates}
 
 
@@ -221,7 +223,9 @@ def table(record: dict) -> str:
         steps = row.get("env_steps", 0) or 0
         total_steps += steps
         total_wall += row["wall_s"]
-        shown = "  ".join(f"{k.removesuffix('_rate')} {row[k]:.0%}" for k in rates if k in row)
+        shown = "  ".join(f"{k.removesuffix('_rate')} {row[k]:.0%}" for k in (*rates, "upright_rate") if k in row)
+        if "mean_speed" in row:
+            shown += f"  speed {row['mean_speed']:.2f} m/s"
         lines.append(f"{name:<22} {steps:>12,} {row['wall_s'] / 60:>10.1f}  {shown}")
     lines.append(f"{'all':<22} {int(total_steps):>12,} {total_wall / 60:>10.1f}")
     return "\n".join(lines)
