@@ -131,15 +131,10 @@ def _setup(args: StageArgs, hold: Callable[[], None]) -> _StageRun:
     checkpoint.check_writable(out, what="run directory")  # before any world is built
     checkpoint.remove_temporaries(out)  # left by a save that was killed
 
+    code = code_revision()
     mentors = resumed["mentors"] if resumed is not None else _initial_mentors(args, previous)
-    run = _StageRun(
-        out=out,
-        group=_start_workers(args, task, mentors),
-        task=task,
-        start_iteration=0,
-        env_steps=0,
-        code=code_revision(),
-    )
+    group = _start_workers(args, task, mentors)
+    run = _StageRun(out=out, group=group, task=task, start_iteration=0, env_steps=0, code=code)
     try:
         if resumed is not None:
             _restore(run, resumed)
