@@ -83,3 +83,5 @@ def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsy
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("python -m train.gait_search") and "--seed 5000" in lines[0]
     assert all(sys.executable not in line for line in lines)
+    leaps = [s for s in TASKS[name].plan(seed=5, leap_algorithm="cma") if s.tool == "train.leap_search"]
+    assert leaps and all(s.args[s.args.index("--algorithm") + 1] == "cma" for s in leaps)

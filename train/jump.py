@@ -45,6 +45,8 @@ class JumpArgs:
     """Gap size [m] instead of the task's (0.9 m; the hurdle course's gap around its hurdle 0.45 m)."""
     course: CourseName | None = None
     """Course instead of the task's."""
+    leap_algorithm: Literal["cem", "cma"] = "cem"
+    """Algorithm of the leap searches (``train.leap_search --algorithm``); the gait search's is CEM."""
     dry_run: bool = False
     """Print the steps' commands and run nothing."""
     stop_after: str | None = None
@@ -59,8 +61,12 @@ def main(argv: list[str] | None = None) -> None:
     task = TASKS[args.task]
     run_dir = args.run_dir or Path("runs/jump") / f"{args.task}_seed{args.seed}"
     header = {"task": args.task, "seed": args.seed, "gap_size": args.gap_size, "course": args.course}
+    if args.leap_algorithm != "cem":  # the runs before the option recorded none: theirs is CEM
+        header["leap_algorithm"] = args.leap_algorithm
     with exit_on_error(catch=(ValueError, RuntimeError)):
-        steps = task.plan(seed=args.seed, gap_size=args.gap_size, course=args.course)
+        steps = task.plan(
+            seed=args.seed, gap_size=args.gap_size, course=args.course, leap_algorithm=args.leap_algorithm
+        )
         run_plan(steps, run_dir, header=header, dry_run=args.dry_run, stop_after=args.stop_after)
 
 

@@ -61,8 +61,22 @@ class JumpTask:
     fall_cost: float = 0.5
     stage3_iterations: int = 80
 
-    def plan(self, *, seed: int, gap_size: float | None = None, course: CourseName | None = None) -> list[Step]:
-        """The task's steps at ``seed`` (each tool's seed derived from it), for another gap or course if given."""
+    def plan(
+        self,
+        *,
+        seed: int,
+        gap_size: float | None = None,
+        course: CourseName | None = None,
+        leap_algorithm: str = "cem",
+    ) -> list[Step]:
+        """The task's steps at ``seed`` (each tool's seed derived from it).
+
+        Args:
+            seed: The run's seed.
+            gap_size: Another gap [m] (the run-up gaps below it kept).
+            course: Another course.
+            leap_algorithm: The leap searches' algorithm (``train.leap_search --algorithm``).
+        """
         task = self
         if gap_size is not None or course is not None:
             size = self.gap_size if gap_size is None else gap_size
@@ -71,20 +85,20 @@ class JumpTask:
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
         return [
             _gait_step(base),
-            *task._leap_steps(base),
+            *task._leap_steps(base, leap_algorithm),
             *task._stage_steps(seed),
             *task._evaluation_steps(seed),
         ]
 
-    def _search(self, seed: int, *options: str | Output) -> tuple[str | Output, ...]:
-        g = f"{self.gap_size:g}"
-        return (
-            "--out", "{out}", "--course", self.course, "--gap-size", g, "--fall-cost", f"{self.fall_cost:g}",
-            "--frequency", *map(str, WIDE_FREQUENCY), "--perturbation.friction", *map(str, FLOOR_FRICTION),
-            "--seed", str(seed), *options,
-        )  # fmt: skip
+    def _leap_steps(self, seed: int, algorithm: str) -> list[Step]:
+        def search(offset: int, *options: str | Output) -> tuple[str | Output, ...]:
+            return (
+                "--out", "{out}", "--course", self.course, "--gap-size", f"{self.gap_size:g}",
+                "--fall-cost", f"{self.fall_cost:g}", "--frequency", *map(str, WIDE_FREQUENCY),
+                "--perturbation.friction", *map(str, FLOOR_FRICTION), "--algorithm", algorithm,
+                "--seed", str(seed + offset), *options,
+            )  # fmt: skip
 
-    def _leap_steps(self, seed: int) -> list[Step]:
         steps = []
         start: tuple[str | Output, ...] = ("--gait", Output("gait"), "--sync-phase", str(SYNC_PHASE))
         if self.landing_reset:
@@ -103,7 +117,7 @@ class JumpTask:
                 Step(
                     name=name,
                     tool="train.leap_search",
-                    args=self._search(seed + 10 + i, *options),
+                    args=search(10 + i, *options),
                     repeat=Repeat(rate="cleared_rate", goal=0.5, most=2),
                 )
             )
@@ -115,16 +129,16 @@ class JumpTask:
             Step(
                 name="leap_gx",
                 tool="train.leap_search",
-                args=self._search(
-                    seed + 30, *start, *random_starts, *wide, "--generations", "12", "--init-std", "0.1",
+                args=search(
+                    30, *start, *random_starts, *wide, "--generations", "12", "--init-std", "0.1",
                     "--attitude-feedback", "--feedback-terms", *FEEDBACK_TERMS, "--feedback-init-std", "0.3",
                 ),
             ),
             Step(
                 name="leap_success",
                 tool="train.leap_search",
-                args=self._search(
-                    seed + 40, "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "10",
+                args=search(
+                    40, "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "10",
                     "--init-std", "0.05", "--score-success",
                 ),
                 repeat=Repeat(rate="success_rate", goal=0.8, most=2),
@@ -132,8 +146,8 @@ class JumpTask:
             Step(
                 name="leap_closed",
                 tool="train.leap_search",
-                args=self._search(
-                    seed + 50, "--start", Output("leap_success"), *random_starts, *wide, "--generations", "10",
+                args=search(
+                    50, "--start", Output("leap_success"), *random_starts, *wide, "--generations", "10",
                     "--init-std", "0.15", "--score-success", "--searched", *closed,
                 ),
             ),
