@@ -1,16 +1,43 @@
-"""The gap's near edge located with the trunk LiDAR: what a leap program reads without the mentor.
+"""The gap's edges located with the trunk LiDAR, in the robot's frame: what a leap program reads without the mentor.
 
-A forward ray (within :data:`HALF_ANGLE` of the trunk's heading, pointing below the horizon)
-that reads no hit, or hits more than :data:`DROP` below the course surface, has passed over a
-hole in it: the point where it crossed the surface level (z = 0) lies beyond the near edge. The
-nearest such crossing over an episode's scans bounds the edge from beyond and closes on it as the
-robot approaches, for the rays sweep the surface with every stride: with the default scan
-(:mod:`agile_newton.lidar`, 20 x 20 rays) on the shipped bound it is within 2 cm of the edge from
-about 2.3 m before it.
+Everything here is in the *level frame* of the trunk's heading: its origin at the trunk, x ahead
+along the heading, z up; the trunk's roll and pitch from the IMU place the rays in it, and nothing
+else of the trunk's pose is needed. One scan is read so:
 
-The rays are placed with the trunk's pose in the course frame, read from the simulator: it stands
-for the robot's state estimate (the orientation from the IMU, the travel from odometry), which this
-project does not model.
+* **Height.** The steep rays (:data:`STEEP_ELEVATION` and below, each direction once) that hit
+  something measure how far the surface lies below the sensor; the median of their drops is the
+  sensor's height over the course surface. Near the gap some of them see the hole or the hurdle's
+  top, which the median passes over; a scan in which fewer than :data:`LEVEL_SHARE` of them agree
+  with the median (the robot over the gap or the hurdle) locates no edge.
+* **Holes.** A forward ray (within :data:`HALF_ANGLE` of the heading, pointing below the horizon and
+  reaching the surface level within range and within :data:`MAX_LATERAL` aside of the heading) that
+  reads no hit, or hits more than :data:`DROP` below the surface, has passed over a hole in it: the point where it crossed the surface level lies
+  beyond the near edge, at a distance ahead that the sensor's height and the ray's direction give.
+  The nearest such crossing bounds the near edge's distance from beyond.
+* **Ground.** A forward ray that hits the surface (within :data:`DROP` of it) nearer than the
+  nearest hole crossing shows ground up to its hit: the farthest such hit bounds the near edge's
+  distance from below. Ground beyond the nearest crossing (not within :data:`FACE_FOOT` of a face
+  hit, the hurdle's face at the surface level) lies past the far edge; the farthest hole crossing
+  short of the nearest such hit bounds the far edge's distance from below.
+* **Faces.** A forward ray that hits something off the surface level (more than :data:`DROP` above
+  or below it) hits a vertical face: the gap's far wall seen through the gap, or the hurdle's near
+  face. Its hit's distance ahead is a range to that face; over two scans in which the same ray hits
+  a face (its range changed by at most :data:`MAX_FACE_STEP`, and by no more than
+  :data:`FACE_STEP_TOLERANCE` from the travel at the speed last measured, if one is held: the same
+  face, not the hurdle's top), the median change over such rays is the trunk's forward travel, and
+  its rate the trunk's forward speed (:attr:`LidarEdge.face_speed`): the range rate of what the
+  LiDAR sees. A speed so measured is held for :data:`FACE_HOLD_STEPS` scans in which no face is
+  seen again.
+
+**Memory.** Between scans the distances shrink by the trunk's travel: the change of the faces'
+range where it is seen in both scans, the travel at the speed held from them for
+:data:`FACE_HOLD_STEPS` scans, and the leg odometry's (:class:`~agile_newton.sensors.LegOdometry`)
+otherwise, and each scan's bounds take their place where they are tighter: for the near edge
+``D = max(min(D - travel, upper), lower)``; the far edge's bound from below, the farthest hole seen
+short of ground beyond the gap, ``F = max(F - travel, last hole, D)``; each until the trunk has passed
+that edge (the distance at most 0), after which only the travel carries it. As the rays sweep the
+surface with every stride the near edge's estimate closes on it (with the default scan,
+:mod:`agile_newton.lidar`'s 20 x 20 rays, within a few centimetres from about 2 m before it).
 """
 
 from __future__ import annotations
@@ -21,67 +48,229 @@ import numpy as np
 import torch
 
 from .lidar import Lidar
-from .rotation import quat_rotate
+from .sensors import level_rotation
 
 HALF_ANGLE = math.radians(20.0)
 """Largest azimuth of a ray that looks for the edge, either side of the heading [rad]."""
 DROP = 0.05
-"""How far below the course surface a hit counts as a hole [m]."""
+"""How far off the course surface a hit counts as a hole (below) or a face [m]."""
 MIN_DESCENT = 0.02
-"""Least downward component of a ray's world direction for it to cross the surface (unitless)."""
+"""Least downward component of a ray's level-frame direction for it to cross the surface (unitless)."""
+STEEP_ELEVATION = math.radians(-54.0)
+"""Highest elevation in the sensor frame of a ray that measures the sensor's height [rad]."""
+MAX_LATERAL = 0.8
+"""Largest distance aside of the heading at which a ray's surface crossing counts as a hole ahead [m]
+(the course is 2 m wide; its sides are no edge to leap)."""
+FACE_FOOT = 0.05
+"""A hit at the surface level within this distance ahead of a face's hit in the same scan is on
+that face, not ground beyond the gap [m]."""
+LEVEL_AGREEMENT = 0.01
+"""Largest difference of a steep ray's drop from their median that agrees with it [m]."""
+LEVEL_SHARE = 0.5
+"""Least share of the steep rays that agree with their median for a scan to locate the edges: the
+robot is over level ground (not over the gap or the hurdle), and the sensor's height is sure."""
+MAX_FACE_STEP = 0.05
+"""Largest change of a ray's range to a face between two scans that counts as the same face seen
+again [m] (the A1's top speed, 3.5 m/s, for 10 ms, with a margin)."""
+FACE_STEP_TOLERANCE = 0.01
+"""Largest difference of a ray's range change from the travel at the speed held that counts as the
+same face seen again [m] (a change of speed of 0.5 m/s in a 10 ms step)."""
+FACE_REACQUIRE_STEPS = 3
+"""Scans without a ray consistent with the speed held after which the rays that see a face again
+measure it afresh."""
+FACE_HOLD_STEPS = 30
+"""Scans for which the last speed measured on a face is held while no face is seen again."""
+
+
+class ScanBounds:
+    """What one scan says, per env, in distances ahead of the trunk [m] (the module docstring)."""
+
+    def __init__(self, upper, lower, beyond, last_hole, face):
+        self.upper = upper
+        """The nearest surface crossing over a hole, ``(E,)``; inf if none."""
+        self.lower = lower
+        """The farthest ground hit nearer than ``upper``, ``(E,)``; -inf if none."""
+        self.beyond = beyond
+        """The nearest ground hit beyond ``upper`` (past the far edge), ``(E,)``; inf if none."""
+        self.last_hole = last_hole
+        """The farthest surface crossing over a hole nearer than ``beyond`` (short of the far edge),
+        ``(E,)``; -inf if none."""
+        self.face = face
+        """Each edge ray's range to the face it hit, ``(E, R)``; inf where it hit none."""
 
 
 class LidarEdge:
-    """Per-env estimate of the near edge's x [m] from each env's LiDAR scans over its episode.
+    """Per-env distances ahead of the trunk to the gap's near and far edges [m], from the LiDAR and the travel.
 
     Args:
         lidar: The scanner whose scans :meth:`update` reads (its ray layout, mount and range).
         num_envs: Number of envs (E).
+        dt: Time between two scans [s] (a policy step).
         device: Torch device of the scans.
     """
 
-    def __init__(self, lidar: Lidar, num_envs: int, *, device: torch.device | str):
+    def __init__(self, lidar: Lidar, num_envs: int, *, dt: float, device: torch.device | str):
         directions = lidar.ray_directions.numpy()
         azimuth = np.arctan2(directions[:, 1], directions[:, 0])
         used = (np.abs(azimuth) <= HALF_ANGLE) & (directions[:, 2] < 0.0)
         self.rays = torch.as_tensor(np.flatnonzero(used), device=device)
-        """Indices of the rays that look for the edge, ``(R,)``."""
-        self._directions = torch.as_tensor(directions[used], dtype=torch.float32, device=device)
+        """Indices of the rays that look for the edges, ``(R,)``."""
+        steep = directions[:, 2] <= math.sin(STEEP_ELEVATION) + 1e-6
+        _, first = np.unique(np.round(directions, 6), axis=0, return_index=True)
+        once = np.zeros(len(directions), dtype=bool)
+        once[first] = True
+        self.steep_rays = torch.as_tensor(np.flatnonzero(steep & once), device=device)
+        """Indices of the rays that measure the sensor's height (each direction once), ``(S,)``."""
+        self._directions = torch.as_tensor(directions, dtype=torch.float32, device=device)
         self._mount = torch.as_tensor(np.array(lidar.mount.p), dtype=torch.float32, device=device)
         self.max_range = lidar.max_range
         """Range of a depth reading of 1 [m]."""
-        self.edge = torch.full((num_envs,), math.inf, device=device)
-        """Nearest surface crossing over a hole seen this episode, course x [m], ``(E,)``; inf where none."""
+        self.dt = dt
+        e = num_envs
+        self.distance = torch.full((e,), math.inf, device=device)
+        """Distance from the trunk ahead (level frame of its heading) to the near edge at the last scan
+        [m], ``(E,)``: the nearest surface crossing over a hole seen this episode, carried along by the
+        travel and held within the last scan's bounds; inf where none was seen."""
+        self.far_distance = torch.full((e,), math.inf, device=device)
+        """Distance from the trunk ahead at the last scan to the farthest hole seen this episode short of
+        ground beyond the gap, carried along by the travel, or the near edge's if farther [m], ``(E,)``: a
+        bound on the far edge from below; inf while no near edge is seen."""
+        self.face = torch.full((e, len(self.rays)), math.inf, device=device)
+        """Range ahead of the trunk of each edge ray's hit on a vertical face in the last scan [m],
+        ``(E, R)``; inf where the ray hit none."""
+        self.face_speed = torch.full((e,), math.nan, device=device)
+        """Forward speed from the faces' range rate [m/s], ``(E,)``, measured over the last two scans or
+        held from one of the last :data:`FACE_HOLD_STEPS`; NaN where none was."""
+        self._face_age = torch.full((e,), FACE_HOLD_STEPS + 1, dtype=torch.int64, device=device)
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
-        """Forget the crossings seen by the envs in ``mask`` (``(E,)`` bool; default: all)."""
+        """Forget what the envs in ``mask`` saw (``(E,)`` bool; default: all)."""
         if mask is None:
-            self.edge.fill_(math.inf)
-        else:
-            self.edge.masked_fill_(mask, math.inf)
+            mask = torch.ones_like(self.distance, dtype=torch.bool)
+        self.distance.masked_fill_(mask, math.inf)
+        self.far_distance.masked_fill_(mask, math.inf)
+        self.face.masked_fill_(mask[:, None], math.inf)
+        self.face_speed.masked_fill_(mask, math.nan)
+        self._face_age.masked_fill_(mask, FACE_HOLD_STEPS + 1)
 
-    def update(self, pose: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None) -> None:
-        """Take one scan per env (or of the envs in ``mask``) into the estimate.
+    def update(
+        self,
+        imu: torch.Tensor,
+        depth: torch.Tensor,
+        travel: torch.Tensor,
+        mask: torch.Tensor | None = None,
+    ) -> None:
+        """Take one scan per env (or of the envs in ``mask``) into the estimates.
 
         Args:
-            pose: Trunk pose of the scan in the course frame, ``(E, 7)``: position [m] and
-                quaternion (x, y, z, w).
+            imu: IMU readings of the scan, ``(E, 5)``: roll and pitch [rad] first
+                (:attr:`agile_newton.sensors.SensorView.imu`).
             depth: The scans, normalised depths in [0, 1], ``(E, ray_count)``
                 (:attr:`agile_newton.lidar.Lidar.depth`).
+            travel: The trunk's forward travel since the last scan from another source [m], ``(E,)``
+                (the leg odometry's), taken where the faces' range does not give it.
             mask: ``(E,)`` bool, the envs whose scan is new; default: all.
         """
-        e, r = pose.shape[0], len(self.rays)
-        quat = pose[:, None, 3:7].expand(e, r, 4).reshape(-1, 4)
-        u = quat_rotate(quat, self._directions.repeat(e, 1)).view(e, r, 3)
-        sensor = pose[:, :3] + quat_rotate(pose[:, 3:7], self._mount.expand(e, 3))
+        scan = self.bounds(imu, depth)
+        step = self.face - scan.face  # per ray
+        expected = (self.face_speed * self.dt)[:, None]
+        raw = torch.isfinite(step) & (step.abs() <= MAX_FACE_STEP)
+        consistent = raw & ((step - expected).abs() <= FACE_STEP_TOLERANCE)
+        # with no speed held, or none of the rays consistent with it for FACE_REACQUIRE_STEPS scans
+        # (a wrong one held), every ray that saw a face again counts
+        lost = (self._face_age >= FACE_REACQUIRE_STEPS)[:, None]
+        fresh = (torch.isnan(expected) | lost) & ~consistent.any(dim=1, keepdim=True)
+        same = torch.where(fresh, raw, consistent)
+        seen = same.any(dim=1)
+        face_travel = torch.nanmedian(torch.where(same, step, math.nan), dim=1).values
+        age = torch.where(seen, 0, self._face_age + 1)
+        held = torch.where(age <= FACE_HOLD_STEPS, self.face_speed, math.nan)
+        face_speed = torch.where(seen, face_travel / self.dt, held)
+        # the travel: the faces' range change, else at the speed held from them, else the other source's
+        other = torch.nan_to_num(travel, nan=0.0, posinf=0.0, neginf=0.0)
+        moved = torch.where(seen, face_travel, torch.where(torch.isfinite(held), held * self.dt, other))
+
+        carried = self.distance - moved
+        bounded = torch.minimum(carried, scan.upper)
+        bounded = torch.where(torch.isfinite(bounded), torch.maximum(bounded, scan.lower), bounded)
+        # once the trunk has passed an edge, what the scan sees ahead is not that edge
+        distance = torch.where(self.distance > 0.0, bounded, carried)
+        far_carried = self.far_distance - moved
+        # beyond every hole seen short of ground beyond the gap (the course's end is a hole too)
+        last_hole = torch.where(torch.isfinite(scan.beyond), scan.last_hole, -math.inf)
+        far_bounded = torch.maximum(torch.nan_to_num(far_carried, nan=-math.inf, posinf=-math.inf), last_hole)
+        far_bounded = torch.maximum(far_bounded, bounded)  # and beyond the near edge
+        far_bounded = torch.where(torch.isfinite(bounded), far_bounded, math.inf)
+        far = torch.where(self.far_distance > 0.0, far_bounded, far_carried)
+
+        if mask is None:
+            mask = torch.ones_like(seen)
+        for value, new in (
+            (self.distance, distance),
+            (self.far_distance, far),
+            (self.face_speed, face_speed),
+            (self._face_age, age),
+        ):
+            value.copy_(torch.where(mask, new, value))
+        self.face.copy_(torch.where(mask[:, None], scan.face, self.face))
+
+    def sensor_height(self, rotation: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The sensor's height over the course surface from the steep rays [m], ``(E,)``.
+
+        Returns:
+            ``(height, level)``: the median drop of the steep rays (NaN where none hit), and whether
+            at least :data:`LEVEL_SHARE` of them agree with it within :data:`LEVEL_AGREEMENT` (the
+            scan sees level ground below the robot).
+        """
+        u_z = torch.einsum("ej,rj->er", rotation[:, 2], self._directions[self.steep_rays])
+        reading = depth[:, self.steep_rays]
+        drop = reading * self.max_range * -u_z
+        drop = torch.where((reading < 1.0) & (u_z < -MIN_DESCENT), drop, math.nan)
+        height = torch.nanmedian(drop, dim=1).values
+        agree = ((drop - height[:, None]).abs() <= LEVEL_AGREEMENT).float().mean(dim=1)
+        return height, agree >= LEVEL_SHARE
+
+    def bounds(self, imu: torch.Tensor, depth: torch.Tensor) -> ScanBounds:
+        """What one scan says about the edges and the faces ahead (:class:`ScanBounds`)."""
+        rotation = level_rotation(imu[:, 0], imu[:, 1])  # (E, 3, 3), trunk to level frame
+        u = torch.einsum("eij,rj->eri", rotation, self._directions[self.rays])  # (E, R, 3)
+        mount = (rotation @ self._mount)[:, None]  # the sensor relative to the trunk, (E, 1, 3)
+        height, level = self.sensor_height(rotation, depth)
+        height = height[:, None]
         reading = depth[:, self.rays]
-        hit_z = sensor[:, 2:3] + reading * self.max_range * u[..., 2]
-        descends = (u[..., 2] < -MIN_DESCENT) & (sensor[:, 2:3] > 0.0)  # above the surface
-        hole = descends & ((reading >= 1.0) | (hit_z < -DROP))
-        to_surface = sensor[:, 2:3] / (-u[..., 2]).clamp(min=MIN_DESCENT)
-        crossing_x = sensor[:, 0:1] + to_surface * u[..., 0]
-        nearest = torch.where(hole, crossing_x, math.inf).amin(dim=1)
-        nearest = torch.nan_to_num(nearest, nan=math.inf, posinf=math.inf)
-        if mask is not None:
-            nearest = torch.where(mask, nearest, math.inf)
-        torch.minimum(self.edge, nearest, out=self.edge)
+        depth_m = reading * self.max_range
+        hit_ahead = mount[..., 0] + depth_m * u[..., 0]
+        hit_z = height - depth_m * -u[..., 2]  # above the surface
+        to_surface = height / (-u[..., 2]).clamp(min=MIN_DESCENT)  # along the ray to the surface level
+        # a ray that would reach the surface level within range (a miss beyond it says nothing)
+        # (the edges only from a scan over level ground, whose height is sure)
+        descends = (u[..., 2] < -MIN_DESCENT) & (height > 0.0) & (to_surface < self.max_range) & level[:, None]
+        hit = reading < 1.0
+        crossing = mount[..., 0] + to_surface * u[..., 0]
+        aside = mount[..., 1] + to_surface * u[..., 1]
+        # a hole straight ahead: the course's sides, seen by the outer rays far ahead, are none
+        hole = descends & (~hit | (hit_z < -DROP)) & (aside.abs() <= MAX_LATERAL)
+        inf = torch.full_like(crossing, math.inf)
+        upper = torch.where(hole, crossing, inf).amin(dim=1)
+        upper = torch.nan_to_num(upper, nan=math.inf, posinf=math.inf)
+        face = torch.where(hit & (height > 0.0) & (hit_z.abs() > DROP), hit_ahead, inf)
+        ground = descends & hit & (hit_z.abs() <= DROP)
+        seen_hole = torch.isfinite(upper)[:, None]
+        before = ground & seen_hole & (hit_ahead < upper[:, None])
+        # ground beyond the hole, but not a face's foot at the surface level (the hurdle's near face)
+        on_face = ((hit_ahead[:, :, None] - face[:, None, :]).abs() <= FACE_FOOT).any(dim=2)
+        after = ground & seen_hole & (hit_ahead > upper[:, None]) & ~on_face
+        lower = torch.where(before, hit_ahead, -inf).amax(dim=1)
+        beyond = torch.where(after, hit_ahead, inf).amin(dim=1)
+        last_hole = torch.where(hole & (crossing < beyond[:, None]), crossing, -inf).amax(dim=1)
+
+        def clean(value: torch.Tensor, nan: float) -> torch.Tensor:
+            return torch.nan_to_num(value, nan=nan, posinf=math.inf, neginf=-math.inf)
+
+        return ScanBounds(
+            clean(upper, math.inf),
+            clean(lower, -math.inf),
+            clean(beyond, math.inf),
+            clean(last_hole, -math.inf),
+            clean(face, math.inf),
+        )

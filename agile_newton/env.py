@@ -19,6 +19,11 @@ prev_action   15     previous action, clipped to [-1, 1]
 tg            2      trajectory-generator phase ``((cos+1)/2, (sin+1)/2)``
 ============  =====  ==========================================================
 
+The observation's IMU, joints, LiDAR, previous action and TG parts are the robot's sensors
+(:attr:`MentorEnv.sensor_view`, :class:`~agile_newton.sensors.SensorView`), which a leap program
+reads too; the trunk's true pose and velocity and the course's layout (the goal vector) are the
+ground truth that the rewards, terminations, statistics and the mentor read.
+
 Envs are split into ``population`` groups of equal size (group ``p`` owns envs
 ``[p E/P, (p+1) E/P)``), each with its own mentor ``M1..M5``: one batched world trains a
 whole stage population.
@@ -34,6 +39,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from .contact import effective_friction
 from .course import COURSE_LENGTH, CourseState, read_course, scene_path
 from .edge_sensing import LidarEdge
 from .feet import far_side_contacts, foot_contacts, surface_height
@@ -41,8 +47,9 @@ from .leap_program import LeapController
 from .lidar import AZIMUTH_COUNT, ELEVATION_COUNT, Lidar
 from .pmtg import ACTION_DIM, ACTION_LAYOUT, PMTG, TG_STATE_DIM, PMTGConfig
 from .robot import BASE_COORD_COUNT, MOTOR_COUNT, TRUNK_BODY, toe_spheres
-from .rotation import quat_rotate_inverse, quat_to_rpy, transform_points
+from .rotation import quat_to_rpy, transform_points
 from .seeding import MemberStreams
+from .sensors import Sensors, SensorView
 from .sim import A1Sim, SimConfig
 from .state_bank import StateBank
 from .task import CLEAR_MARGIN, DEFAULT_MENTOR, GAP_SIZE_BINS, LEVEL_QUANTILES, WALKING_HEIGHT, TaskConfig
@@ -85,7 +92,7 @@ _REPLAY = _column_slices((
 ))
 """Columns of a stored state (``TaskConfig.replay_starts``): joint coordinates (the trunk's x
 relative to the near edge), joint velocities, motor currents, PMTG phase, previous action, episode
-step, and with a leap program the LiDAR edge (relative to the near edge) and the program's run-up."""
+step, the LiDAR edge's distance ahead of the trunk, and with a leap program the program's run-up."""
 REPLAY_WIDTH = _REPLAY["run_up"].stop
 """Floats per stored state."""
 
@@ -206,16 +213,19 @@ class MentorEnv:
             seed, range(first_member, first_member + population), purpose="course", device=self.device
         )
         """Per-member streams of the gap layouts and the mentor dropout."""
+        self.physics_streams = MemberStreams(
+            seed, range(first_member, first_member + population), purpose="physics", device=self.device
+        )
+        """Per-member streams of the physics drawn at resets (``task.randomization``)."""
         self.pmtg = PMTG(num_envs, device=self.device, config=pmtg_config)
         self.leap: LeapController | None = None
         """The controller of ``pmtg_config.leap``, which sets the PMTG's gait program every step
-        (and, with an attitude feedback, adds its offsets to the action, from the IMU observation
-        the step acts on). It reads the gap's near edge from the course where the step's mentor
-        observation is given (the mentor's checkpoint holds the same), and from :attr:`leap_edge`
-        where it is dropped (or everywhere, with ``pmtg_config.leap.lidar_edge``)."""
-        self.leap_edge: LidarEdge | None = None
-        """The near edge located with the LiDAR, for :attr:`leap` (with a leap program, in a task
-        that drops the mentor out or a program that reads only the LiDAR's edge)."""
+        (and, with an attitude feedback, adds its offsets to the action, from the IMU the step acts
+        on). It reads :attr:`sensor_view` only, but for the edge's distance where the step's mentor
+        observation is given: the course's there (the mentor's checkpoint holds the same), the
+        LiDAR's where it is dropped (or everywhere, with ``pmtg_config.leap.lidar_edge``)."""
+        self.leap_edge = LidarEdge(self.lidar, num_envs, dt=self.dt, device=self.device)
+        """The near edge located with the LiDAR, whose distance ahead :attr:`sensor_view` holds."""
         self._leap_reads_lidar = False
         if pmtg_config.leap.theta:
             self.use_leap(
@@ -255,6 +265,7 @@ class MentorEnv:
         self._hurdle_height = wp.to_torch(self.course.hurdle_height)
         self._mask_wp = wp.zeros(num_envs, dtype=bool, device=self.sim.device)
         self._mask = wp.to_torch(self._mask_wp)
+        self._init_randomization()
 
         self.set_mentors(DEFAULT_MENTOR if mentors is None else mentors)
         e = num_envs
@@ -266,6 +277,17 @@ class MentorEnv:
         """Current target position per env (mentor target or track end) [m]."""
         self.prev_distance = torch.zeros(e, device=dev)
         self.prev_action = torch.zeros(e, ACTION_DIM, device=dev)
+        self.sensors = Sensors(
+            joint_q=self._q,
+            joint_qd=self._qd,
+            foot_force=wp.to_torch(self.sim.foot_force),
+            depth=self._depth,
+            tg_phase=self.pmtg.phase,
+            last_action=self.prev_action,
+            edge=self.leap_edge,
+            dt=self.dt,
+        )
+        """The sensor model that fills :attr:`sensor_view` after every physics step."""
         self.episode_return = torch.zeros(e, device=dev)
         self._track_end = torch.tensor([COURSE_LENGTH, 0.0, TRACK_END_HEIGHT], device=dev)
         self._body_q = wp.to_torch(self.sim.body_q)
@@ -302,8 +324,9 @@ class MentorEnv:
         Args:
             controller: One program per env (``controller.trigger_step`` of length ``num_envs``).
             lidar_edge: The programs read the near edge only from the LiDAR
-                (:class:`~agile_newton.edge_sensing.LidarEdge`); otherwise from the course where the
-                mentor is observed and from the LiDAR where it is dropped out.
+                (:class:`~agile_newton.edge_sensing.LidarEdge`, the :attr:`sensor_view`'s
+                ``edge_distance``); otherwise from the course where the mentor is observed and from
+                the LiDAR where it is dropped out.
         """
         if controller is not None and controller.trigger_step.shape != (self.num_envs,):
             raise ValueError(
@@ -311,12 +334,11 @@ class MentorEnv:
             )
         self.leap = controller
         self._leap_reads_lidar = lidar_edge
-        ever_dropped = self.task.dropout.start > 0.0 or self.task.dropout.end > 0.0
-        needs_edge = controller is not None and (ever_dropped or lidar_edge)
-        if needs_edge and self.leap_edge is None:
-            self.leap_edge = LidarEdge(self.lidar, self.num_envs, device=self.device)
-        elif not needs_edge:
-            self.leap_edge = None
+
+    @property
+    def sensor_view(self) -> SensorView:
+        """What the robot's sensors read after the last step (:class:`~agile_newton.sensors.SensorView`)."""
+        return self.sensors.view
 
     def set_mentors(self, mentors) -> None:
         """Set the mentor of every group, ``(P, 5)`` or ``(5,)`` for all groups."""
@@ -351,14 +373,25 @@ class MentorEnv:
         cz = WALKING_HEIGHT + self._gap_size * m[:, 2] + m[:, 3]
         return torch.stack((cx, torch.zeros_like(cx), cz), dim=1)
 
+    def com_position(self) -> torch.Tensor:
+        """The robot's centre of mass per env in the world frame, ``(E, 3)`` [m] (ground truth, for statistics)."""
+        if not hasattr(self, "_body_com"):
+            model, b = self.sim.model, self.sim.bodies_per_env
+            self._body_com = wp.to_torch(model.body_com).view(self.num_envs, b, 3)
+            self._body_mass_view = wp.to_torch(model.body_mass).view(self.num_envs, b)
+        mass = self._body_mass_view
+        points = transform_points(self._body_q, self._body_com)
+        return (points * mass[..., None]).sum(dim=1) / mass.sum(dim=1, keepdim=True)
+
     def toe_positions(self) -> torch.Tensor:
         """Toe-sphere centres per env in the world frame, ``(E, F, 3)`` [m] (FR, FL, RR, RL)."""
         return transform_points(self._body_q[:, self._foot_body], self._foot_offset)
 
     def far_side_touch(self) -> torch.Tensor:
-        """``(E,)`` bool: a front toe touches the ground past the gap's far edge.
+        """``(E,)`` bool: a front toe touches the ground past the gap's far edge (ground truth).
 
-        The landing of a leap program's landing reset (:func:`~agile_newton.feet.far_side_contacts`).
+        Where a leap lands (:func:`~agile_newton.feet.far_side_contacts`), for statistics; a leap
+        program's landing reset senses the landing with the feet's force sensors instead.
         """
         feet = self.toe_positions()[:, :2]
         touching = far_side_contacts(
@@ -501,8 +534,10 @@ class MentorEnv:
         """Reset every env and return the first observations ``(E, 437)``."""
         if seed is not None:
             self.streams.reseed(seed)
+            self.physics_streams.reseed(seed)
         self._mask.fill_(True)
         self._reset_masked()
+        self.sensors.read(self._mask)
         self._write_observations(self._draw_dropout())
         return self.obs
 
@@ -525,22 +560,18 @@ class MentorEnv:
         dropped = self._draw_dropout()
         executed = action
         if self.leap is not None:
-            executed = self.leap.act(self.pmtg, action, self.obs[:, slice(*OBS_LAYOUT["imu"])])
+            executed = self.leap.act(self.pmtg, action, self.sensor_view)
         self.pmtg.step(executed, self.dt, self._target_q)
         self.prev_action.copy_(action)
         self.sim.step()
         self.total_env_steps += self.num_envs
         self.episode_step += 1
+        self.sensors.read()
 
         trunk = self._trunk()
         if self.leap is not None:
-            self.leap.sense(
-                trunk.x,
-                self._leap_edge_reading(dropped),
-                phase=self.pmtg.phase,
-                velocity=trunk.forward_velocity,
-                far_side=self.far_side_touch(),
-            )
+            near, far = self._leap_edge_reading(dropped, trunk)
+            self.leap.sense(self.sensor_view, self.pmtg.phase, edge_distance=near, far_edge_distance=far)
         reward, reached = self._compute_reward(trunk)
         ending = self._check_termination(trunk)
         self.episode_return += reward
@@ -561,18 +592,23 @@ class MentorEnv:
         }
         self._mask.copy_(done)
         self._reset_masked()
+        self.sensors.read(self._mask)
         self._write_observations(dropped, reset_only=True)
         return self.obs, reward, ending.terminated, ending.truncated, info
 
     # ------------------------------------------------------------------ parts of a step
-    def _leap_edge_reading(self, dropped: torch.Tensor) -> torch.Tensor:
-        """The near edge the leap programs read this step [m], ``(E,)``: the LiDAR's where the mentor
-        is dropped out (everywhere, for programs that read only the LiDAR), the course's elsewhere."""
+    def _leap_edge_reading(self, dropped: torch.Tensor, trunk: _Trunk) -> tuple[torch.Tensor, torch.Tensor]:
+        """The near and the far edge's distances ahead that the leap programs read this step [m], ``(E,)`` each.
+
+        The LiDAR's (the :attr:`sensor_view`'s) where the mentor is dropped out, and everywhere for
+        programs that read only the LiDAR; the course's elsewhere (where the mentor is observed).
+        """
+        view = self.sensor_view
         if self._leap_reads_lidar:
-            return self.leap_edge.edge
-        if self.leap_edge is not None:
-            return torch.where(dropped, self.leap_edge.edge, self._gap_start)
-        return self._gap_start
+            return view.edge_distance, view.far_edge_distance
+        near = self._gap_start - trunk.x
+        far = near + self._gap_size
+        return torch.where(dropped, view.edge_distance, near), torch.where(dropped, view.far_edge_distance, far)
 
     def _episode_info(self, trunk: _Trunk, cleared: torch.Tensor, longest_flight: torch.Tensor) -> dict:
         """The step info's figures of the episodes (copies: the auto-reset does not change them)."""
@@ -750,12 +786,14 @@ class MentorEnv:
         self.course.apply(
             self._new_gap_start_wp, self._new_gap_size_wp, env_mask=self._mask_wp, validate=False
         )
-        self.sim.solver.notify_model_changed(newton.ModelFlags.SHAPE_PROPERTIES)
+        flags = newton.ModelFlags.SHAPE_PROPERTIES
+        if task.randomization.enabled and bool(mask.any()):
+            flags |= self._draw_physics(mask)
+        self.sim.solver.notify_model_changed(flags)
         self.pmtg.reset(mask)
         if self.leap is not None:
             self.leap.reset(mask)
-        if self.leap_edge is not None:
-            self.leap_edge.reset(mask)
+        self.sensors.reset(mask)
         self.episode_step.masked_fill_(mask, 0)
         self._max_x.masked_fill_(mask, -math.inf)
         self._edge_speed.masked_fill_(mask, math.nan)
@@ -775,6 +813,60 @@ class MentorEnv:
         self._passed_replay_point.masked_fill_(mask, False)
         if replayed is not None:
             self._continue_replayed(replayed, rows)
+
+    def _init_randomization(self) -> None:
+        """Views of the model's friction and trunk inertia, and their values as built (``task.randomization``)."""
+        model = self.sim.model
+        self._shape_mu = wp.to_torch(model.shape_material_mu)
+        world = wp.to_torch(model.shape_world).long()
+        self._shape_env = world.clamp(min=0)
+        self._env_shapes = world >= 0
+        starts = model.body_world_start.numpy()[: self.num_envs]
+        self._trunk_body = torch.as_tensor(starts + TRUNK_BODY, dtype=torch.long, device=self.device)
+        self._body_mass = wp.to_torch(model.body_mass)
+        self._body_inv_mass = wp.to_torch(model.body_inv_mass)
+        self._body_inertia = wp.to_torch(model.body_inertia)
+        self._body_inv_inertia = wp.to_torch(model.body_inv_inertia)
+        self._trunk_mass0 = self._body_mass[self._trunk_body].clone()
+        self._trunk_inertia0 = self._body_inertia[self._trunk_body].clone()
+        config = self.sim.config
+        self.friction = torch.full(
+            (self.num_envs,), effective_friction(config.robot_contact, config.course_contact), device=self.device
+        )
+        """Sliding friction of each env's shapes [-], ``(E,)``: the simulation's, or the last draw of
+        ``task.randomization.friction``."""
+        self.trunk_mass = self._trunk_mass0.clone()
+        """Trunk mass of each env [kg], ``(E,)``: the model's, or with the last ``trunk_mass`` draw."""
+
+    def _draw_physics(self, mask: torch.Tensor) -> int:
+        """Draw the physics of ``task.randomization`` for the envs in ``mask`` into the model.
+
+        Returns:
+            The :class:`newton.ModelFlags` of what changed, for the solver's notification.
+        """
+        r = self.task.randomization
+        u = self.physics_streams.rand(2, self.num_envs // self.population).transpose(0, 1).reshape(2, -1)
+        flags = 0
+        if r.friction is not None:
+            lo, hi = r.friction
+            self.friction = torch.where(mask, lo + u[0] * (hi - lo), self.friction)
+            shapes = self._env_shapes & mask[self._shape_env]
+            self._shape_mu.copy_(torch.where(shapes, self.friction[self._shape_env], self._shape_mu))
+            flags |= newton.ModelFlags.SHAPE_PROPERTIES
+        if r.trunk_mass is not None:
+            lo, hi = r.trunk_mass
+            mass = self._trunk_mass0 + lo + u[1] * (hi - lo)
+            if (mass <= 0.0).any():
+                raise ValueError(f"randomization.trunk_mass {r.trunk_mass} leaves the trunk without mass")
+            self.trunk_mass = torch.where(mask, mass, self.trunk_mass)
+            inertia = self._trunk_inertia0 * (self.trunk_mass / self._trunk_mass0)[:, None, None]
+            body = self._trunk_body
+            self._body_mass[body] = self.trunk_mass
+            self._body_inv_mass[body] = 1.0 / self.trunk_mass
+            self._body_inertia[body] = inertia
+            self._body_inv_inertia[body] = torch.linalg.inv(inertia)
+            flags |= newton.ModelFlags.BODY_INERTIAL_PROPERTIES
+        return flags
 
     def _store_replay_states(self, trunk: _Trunk, done: torch.Tensor) -> None:
         """Store the state of each episode that has just come near its gap in its member's bank.
@@ -800,10 +892,9 @@ class MentorEnv:
             "prev_action": self.prev_action,
             "episode_step": self.episode_step[:, None].float(),
         }
+        columns["edge"] = self.leap_edge.distance[:, None]
         if self.leap is not None:
             columns["run_up"] = self.leap.run_up_state()
-        if self.leap_edge is not None:
-            columns["edge"] = (self.leap_edge.edge - self._gap_start)[:, None]
         row = torch.zeros(self.num_envs, REPLAY_WIDTH, device=self.device)
         for name, value in columns.items():
             row[:, _REPLAY[name]] = value
@@ -820,9 +911,8 @@ class MentorEnv:
         self._passed_replay_point |= replayed
         if self.leap is not None:
             self.leap.start_run_up(replayed, rows[:, _REPLAY["run_up"]])
-        if self.leap_edge is not None:
-            edge = self._new_gap_start + rows[:, _REPLAY["edge"]][:, 0]
-            self.leap_edge.edge.copy_(torch.where(replayed, edge, self.leap_edge.edge))
+        distance = self.leap_edge.distance
+        distance.copy_(torch.where(replayed, rows[:, _REPLAY["edge"]][:, 0], distance))
 
     def _draw_dropout(self) -> torch.Tensor:
         """Draw the envs whose goal vector reads :data:`GOAL_DUMMY` in this step's observations.
@@ -844,12 +934,11 @@ class MentorEnv:
         its next episode's first observation, under the step's one dropout draw).
         """
         self.lidar.compute(self.sim.state.body_q, env_mask=self._mask_wp if reset_only else None)
-        q, qd = self._q, self._qd
-        if self.leap_edge is not None:
-            self.leap_edge.update(q[:, :7], self._depth, self._mask if reset_only else None)
-        pos, quat = q[:, :3], q[:, 3:7]
-        roll, pitch, yaw = quat_to_rpy(quat)
-        omega_body = quat_rotate_inverse(quat, qd[:, 3:6])
+        self.sensors.scan(self._mask if reset_only else None)
+        view = self.sensors.view
+        # the goal vector (the mentor's) from the ground truth
+        pos, quat = self._q[:, :3], self._q[:, 3:7]
+        _, _, yaw = quat_to_rpy(quat)
         delta = self.target - pos
         heading = torch.atan2(delta[:, 1], delta[:, 0]) - yaw
         heading = torch.remainder(heading + math.pi, 2.0 * math.pi) - math.pi
@@ -858,12 +947,10 @@ class MentorEnv:
 
         obs, lay = (torch.empty_like(self.obs) if reset_only else self.obs), OBS_LAYOUT
         obs[:, slice(*lay["goal"])] = goal
-        obs[:, slice(*lay["imu"])] = torch.stack(
-            (roll, pitch, omega_body[:, 0], omega_body[:, 1], omega_body[:, 2]), 1
-        )
-        obs[:, slice(*lay["joints"])] = q[:, BASE_COORD_COUNT:]
-        obs[:, slice(*lay["lidar"])] = self._depth
-        obs[:, slice(*lay["prev_action"])] = self.prev_action
+        obs[:, slice(*lay["imu"])] = view.imu
+        obs[:, slice(*lay["joints"])] = view.joint_angles
+        obs[:, slice(*lay["lidar"])] = view.lidar
+        obs[:, slice(*lay["prev_action"])] = view.last_action
         obs[:, slice(*lay["tg"])] = self.pmtg.observation()
         torch.nan_to_num_(obs, nan=0.0, posinf=0.0, neginf=0.0)
         if reset_only:

@@ -14,8 +14,9 @@ All numbers are in action units; :class:`~agile_newton.pmtg.PMTG` clips the sums
 The delta over time is a piecewise-linear spline, timed on the distance to the gap's near edge:
 
 * before the trigger: the *approach* offsets of ``(f, I, h)`` (the run-up's gait);
-* the trigger: the first policy step after which the trunk is within ``trigger_distance`` of
-  the near edge (``x >= g_x - d``); the next step's delta is at program time ``t = 0``;
+* the trigger: the first policy step after which the near edge lies within ``trigger_distance``
+  ahead of the trunk (``D <= d``, ``D`` the edge's distance ahead the controller reads); the next
+  step's delta is at program time ``t = 0``;
 * from ``t = 0``: the approach offsets at ``t = 0``, knot ``k`` at ``t = (k + 1) T``
   (``k = 0 .. K - 1``, ``T`` the knot spacing), zero (the base gait again) at ``(K + 1) T``,
   linear in between, zero after.
@@ -25,7 +26,7 @@ program meets the legs in whatever phase of the stride they are in when the trun
 trigger distance, and over perturbed starts that phase is spread over the whole cycle. With the
 sync on, the program has one more number, the *trigger phase* ``phi*``: before the trigger, each
 policy step predicts the time ``tau = D / v`` the trunk needs for the distance ``D`` left to the
-trigger point at its smoothed forward speed ``v``, and offsets the gait frequency by the least
+trigger point at its smoothed forward speed ``v`` (the leg odometry's), and offsets the gait frequency by the least
 ``df`` (at most :attr:`LeapFamily.sync_max_offset`, within the PMTG's frequency range) for which
 the phase, advancing at ``f + df``, reaches ``phi*`` (modulo a cycle) after ``tau``; with
 :attr:`LeapFamily.sync_bias`, the ``df`` nearest to that bias instead. Recomputed
@@ -46,10 +47,21 @@ pitch. Zero gains change nothing.
 spline and the gait after it meet the landing in whatever phase of the stride the flight's length
 brings: over the positions of a gap or a hurdle the touchdown spreads over a good part of a cycle,
 and the landings in some phases end in a fall. With the reset on, the program has one more number,
-the *landing phase* ``phi_l``: at the landing, the first policy step after the trigger in which a
-front toe touches the ground past the gap's far edge (:meth:`agile_newton.env.MentorEnv.far_side_touch`),
-the gait phase is set to ``phi_l`` (:meth:`LeapController.reset_landing_phase`), once per episode,
-so that the stride after the landing starts from the same phase wherever the robot lands.
+the *landing phase* ``phi_l``: at the landing, a front foot's touchdown after a flight that followed
+the trigger (the first policy step after the trigger, and after at least :data:`MIN_FLIGHT_STEPS`
+steps with no foot in contact, in which a front foot's force sensor reads contact,
+:attr:`agile_newton.sensors.SensorView.foot_contact`, with that foot past the far edge's bound from
+below, the farthest hole the LiDAR saw, and at least :data:`LANDING_MARGIN` past the near edge: not
+the near edge's corner that a front foot may brush at the takeoff, nor the hurdle's top short of the
+holes behind it), the gait phase is set to ``phi_l``
+(:meth:`LeapController.reset_landing_phase`), once per episode, so that the stride after the
+landing starts from the same phase wherever the robot lands.
+
+**Inputs.** :meth:`LeapController.act` and :meth:`LeapController.sense` read a
+:class:`~agile_newton.sensors.SensorView`, what the robot's sensors give: the IMU for the feedback,
+the leg odometry's speed for the sync, the feet's contacts for the landing, and the edge's distance
+ahead of the trunk for the trigger (the LiDAR's; where the mentor is observed and the program does
+not read only the LiDAR's edge, the env hands it the course's instead).
 
 A program is a vector ``theta`` in [-1, 1]^D (:attr:`LeapFamily.dim`), decoded by
 :meth:`LeapFamily.decode`: the trigger distance and the knot spacing (affine maps of their
@@ -73,6 +85,7 @@ from .action_layout import GAIT_DIM, GAIT_LAYOUT, TG_ACTION_DIM
 
 if TYPE_CHECKING:
     from .pmtg import PMTG
+    from .sensors import SensorView
 
 KNOT_LAYOUT: tuple[str, ...] = (
     "frequency",
@@ -125,8 +138,16 @@ FEEDBACK_LAYOUT: tuple[str, ...] = FEEDBACK_TERMS[:8]
 """The default :attr:`LeapFamily.feedback_terms`: the abductions and the knees on the roll, the hips
 of each pair on the pitch."""
 SPEED_SMOOTHING = 0.2
-"""Weight of each step's forward velocity in the phase sync's smoothed speed (a time constant of
+"""Weight of each step's forward speed in the phase sync's smoothed speed (a time constant of
 about five policy steps)."""
+MIN_FLIGHT_STEPS = 3
+"""Policy steps with no foot in contact after the trigger that make a flight, after which a front
+foot's touchdown is the landing (:attr:`LeapFamily.landing_reset`)."""
+LANDING_MARGIN = 0.1
+"""How far past the near edge a front foot's touchdown has to be to count as the landing [m]
+(:attr:`LeapFamily.landing_reset`), beside being past the far edge's bound: not the edge's corner."""
+FRONT_FEET = (0, 1)
+"""Indices of the front feet (FR, FL) among a contact reading's four."""
 MIN_SYNC_SPEED = 0.3
 """Speed below which the phase sync takes this speed for the time to the trigger point [m/s]."""
 _CONST_INDEX = [
@@ -169,8 +190,8 @@ class LeapFamily:
     phase (one per cycle), it takes the nearest to this. Zero: the least offset; negative: slow
     down a stride rather than speed up nearly a whole one."""
     landing_reset: bool = dataclasses.field(default=False, metadata={"added": True})
-    """Set the gait phase to the program's landing phase at the landing, the first step after the
-    trigger in which a front toe touches the ground past the far edge (see the module docstring);
+    """Set the gait phase to the program's landing phase at the landing, a front foot's touchdown
+    after a flight that followed the trigger (see the module docstring);
     adds the number ``landing_phase``, after the knots and the sync's."""
     attitude_feedback: bool = dataclasses.field(default=False, metadata={"added": True})
     """Add a linear feedback on the trunk's roll and pitch to the joint residuals (see the module
@@ -441,11 +462,13 @@ class LeapController:
         )
         """Landing phase of each env's program [rad], ``(E,)``; ``None`` without the landing reset."""
         self.landed = torch.zeros(num_envs, dtype=torch.bool, device=device)
-        """Whether each env's program has landed: a step after its trigger saw a front toe on the far side."""
+        """Whether each env's program has landed: a front foot touched down after a flight after its trigger."""
         self.landed_phase = torch.full((num_envs,), math.nan, device=device)
         """Gait phase of each env at its landing [rad], before a landing reset (NaN before it, or when
         no phase was observed)."""
         self._landing = torch.zeros(num_envs, dtype=torch.bool, device=device)
+        self._flight_steps = torch.zeros(num_envs, dtype=torch.int64, device=device)
+        self._flown = torch.zeros(num_envs, dtype=torch.bool, device=device)
         self.feedback_gains = (
             torch.as_tensor(decoded["feedback"], dtype=torch.float32, device=device)
             if family.attitude_feedback
@@ -477,6 +500,8 @@ class LeapController:
         self.landed.masked_fill_(mask, False)
         self.landed_phase.masked_fill_(mask, math.nan)
         self._landing.masked_fill_(mask, False)
+        self._flight_steps.masked_fill_(mask, 0)
+        self._flown.masked_fill_(mask, False)
 
     RUN_UP_WIDTH = 3
     """Floats of :meth:`run_up_state` per env."""
@@ -504,82 +529,103 @@ class LeapController:
 
     def observe(
         self,
-        trunk_x: torch.Tensor,
-        gap_start: torch.Tensor,
+        edge_distance: torch.Tensor,
         *,
         phase: torch.Tensor | None = None,
-        velocity: torch.Tensor | None = None,
-        far_side: torch.Tensor | None = None,
+        speed: torch.Tensor | None = None,
+        contact: torch.Tensor | None = None,
+        feet: torch.Tensor | None = None,
+        far_edge_distance: torch.Tensor | None = None,
     ) -> None:
         """Count one policy step: fire the triggers now in reach, mark the landings now made.
 
-        A trigger fires in the envs now within their distance of the edge; a landing is the first
-        step after an env's trigger in which its front toes touch the far side.
+        A trigger fires in the envs whose near edge is now within their trigger distance ahead; a
+        landing is the first step after an env's trigger, and after a flight of at least
+        :data:`MIN_FLIGHT_STEPS` steps with no foot in contact since it, in which a front foot is in
+        contact past the far edge's bound and at least :data:`LANDING_MARGIN` past the near edge.
 
         Args:
-            trunk_x: Trunk x after the step [m], ``(E,)``.
-            gap_start: Near edge of each env's gap [m], ``(E,)``.
+            edge_distance: Distance from the trunk ahead to the near edge after the step [m], ``(E,)``
+                (inf while none is known).
             phase: Gait phase after the step [rad], ``(E,)`` (:attr:`agile_newton.pmtg.PMTG.phase`);
                 recorded at the trigger and at the landing. The phase sync and the landing reset
                 need it.
-            velocity: Trunk forward velocity after the step [m/s], ``(E,)``. The phase sync needs it.
-            far_side: Whether a front toe touches the ground past the far edge after the step,
-                ``(E,)`` bool (:meth:`agile_newton.env.MentorEnv.far_side_touch`); the first such step
-                after the trigger is the landing. The landing reset needs it.
+            speed: Trunk forward speed after the step [m/s], ``(E,)``. The phase sync needs it.
+            contact: Which feet (FR, FL, RR, RL) are in contact after the step, ``(E, 4)`` bool
+                (:attr:`agile_newton.sensors.SensorView.foot_contact`). The landing reset needs it.
+            feet: Each foot's position ahead of the trunk after the step [m], ``(E, 4)`` (the ``x`` of
+                :attr:`agile_newton.sensors.SensorView.foot_positions`). The landing reset needs it.
+            far_edge_distance: Distance from the trunk ahead to the far edge, or a bound on it from below,
+                after the step [m], ``(E,)``. The landing reset needs it.
 
         Raises:
-            ValueError: The family has the phase sync and ``phase`` or ``velocity`` is missing, or
-                the landing reset and ``phase`` or ``far_side`` is missing.
+            ValueError: The family has the phase sync and ``phase`` or ``speed`` is missing, or
+                the landing reset and ``phase``, ``contact``, ``feet`` or ``far_edge_distance`` is missing.
         """
-        if self.trigger_phase is not None and (phase is None or velocity is None):
-            raise ValueError("a program with the phase sync needs the phase and the velocity")
-        if self.landing_phase is not None and (phase is None or far_side is None):
-            raise ValueError("a program with the landing reset needs the phase and the far-side touch")
-        if far_side is not None:  # a landing comes after a trigger of an earlier step
-            self._landing = (self.trigger_step >= 0) & ~self.landed & far_side
+        landing_inputs = (phase, contact, feet, far_edge_distance)
+        if self.trigger_phase is not None and (phase is None or speed is None):
+            raise ValueError("a program with the phase sync needs the phase and the speed")
+        if self.landing_phase is not None and any(v is None for v in landing_inputs):
+            raise ValueError("a program with the landing reset needs the phase, the foot contacts, the feet and the far edge")
+        if all(v is not None for v in landing_inputs[1:]):  # a landing: after a flight after a trigger
+            fired = self.trigger_step >= 0
+            front = list(FRONT_FEET)
+            ahead = torch.maximum(far_edge_distance, edge_distance + LANDING_MARGIN)
+            past = feet[:, front] >= ahead[:, None]
+            self._landing = fired & ~self.landed & self._flown & (contact[:, front] & past).any(dim=1)
             self.landed |= self._landing
             if phase is not None:
                 self.landed_phase = torch.where(self._landing, phase, self.landed_phase)
+            airborne = fired & ~contact.any(dim=1)
+            self._flight_steps = torch.where(airborne, self._flight_steps + 1, 0)
+            self._flown |= self._flight_steps >= MIN_FLIGHT_STEPS
         self.step_count += 1
-        fire = (self.trigger_step < 0) & (trunk_x >= gap_start - self.trigger_distance)
+        fire = (self.trigger_step < 0) & (edge_distance <= self.trigger_distance)
         self.trigger_step = torch.where(fire, self.step_count, self.trigger_step)
         if phase is not None:
             self.fired_phase = torch.where(fire, phase, self.fired_phase)
             self._phase = phase.clone()
-        if velocity is not None:
-            self._speed += SPEED_SMOOTHING * (torch.nan_to_num(velocity) - self._speed)
-        self._to_trigger = gap_start - self.trigger_distance - trunk_x
+        if speed is not None:
+            self._speed += SPEED_SMOOTHING * (torch.nan_to_num(speed) - self._speed)
+        self._to_trigger = edge_distance - self.trigger_distance
 
-    def act(self, pmtg: PMTG, action: torch.Tensor, imu: torch.Tensor) -> torch.Tensor:
+    def act(self, pmtg: PMTG, action: torch.Tensor, view: SensorView) -> torch.Tensor:
         """A leap step's first half, before the physics: the action the PMTG executes.
 
         Sets ``pmtg``'s gait program to the next step's (:meth:`gait`) and returns ``action``
-        ``(E, ACTION_DIM)`` plus the attitude feedback from ``imu`` (:meth:`add_feedback`), clipped to
-        an action's range [-1, 1].
+        ``(E, ACTION_DIM)`` plus the attitude feedback from the IMU of ``view`` (:meth:`add_feedback`),
+        clipped to an action's range [-1, 1].
         """
         pmtg.set_gait(self.gait())
-        return self.add_feedback(action, imu).clamp(-1.0, 1.0)
+        return self.add_feedback(action, view.imu).clamp(-1.0, 1.0)
 
     def sense(
         self,
-        trunk_x: torch.Tensor,
-        edge: torch.Tensor,
-        *,
+        view: SensorView,
         phase: torch.Tensor,
-        velocity: torch.Tensor,
-        far_side: torch.Tensor,
+        *,
+        edge_distance: torch.Tensor | None = None,
+        far_edge_distance: torch.Tensor | None = None,
     ) -> None:
-        """A leap step's second half, after the physics: :meth:`observe`, then the landing reset.
+        """A leap step's second half, after the physics: :meth:`observe` the ``view``, then the landing reset.
 
         Args:
-            trunk_x: Trunk x after the step [m], ``(E,)``.
-            edge: Near edge the programs read [m], ``(E,)``.
-            phase: The PMTG's gait phase [rad], ``(E,)``, set in place to the landing phase where a
-                landing was made (:meth:`reset_landing_phase`).
-            velocity: Trunk forward velocity [m/s], ``(E,)``.
-            far_side: Whether a front toe touches the ground past the far edge, ``(E,)`` bool.
+            view: The sensors after the step: the speed, the feet's contacts and positions are read.
+            phase: The PMTG's gait phase [rad], ``(E,)`` (the TG state ``view.tg_phase`` copies),
+                set in place to the landing phase where a landing was made (:meth:`reset_landing_phase`).
+            edge_distance: Distance ahead to the near edge the programs read [m], ``(E,)``; default
+                the LiDAR's, ``view.edge_distance``.
+            far_edge_distance: Distance ahead to the far edge [m], ``(E,)``; default the LiDAR's,
+                ``view.far_edge_distance``.
         """
-        self.observe(trunk_x, edge, phase=phase, velocity=velocity, far_side=far_side)
+        self.observe(
+            view.edge_distance if edge_distance is None else edge_distance,
+            phase=phase,
+            speed=view.speed,
+            contact=view.foot_contact,
+            feet=view.foot_positions[..., 0],
+            far_edge_distance=view.far_edge_distance if far_edge_distance is None else far_edge_distance,
+        )
         self.reset_landing_phase(phase)
 
     def reset_landing_phase(self, phase: torch.Tensor) -> None:

@@ -149,6 +149,42 @@ targets the trunk reaches at the near edge (``M1 = 0``, ``M2 < 0``), which a mem
 and then falls in."""
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PhysicsRandomization:
+    """Contact and mass parameters drawn per env at each of its resets (domain randomisation).
+
+    Each range is ``(low, high)`` of a uniform draw, or ``None`` (the default) to keep the
+    simulation's value, today's behaviour. The draws come from a stream of their own per member
+    (:class:`~agile_newton.seeding.MemberStreams`, purpose ``"physics"``), so turning one on leaves
+    the gap layouts and the dropout as they were drawn. Restitution is not a parameter here: MuJoCo's
+    contacts are soft (``solref`` 0.02 s at damping ratio 1, critically damped), so nothing bounces,
+    and Newton's ``shape_material_restitution`` does not reach ``SolverMuJoCo``.
+    """
+
+    friction: tuple[float, float] | None = None
+    """Sliding friction of every shape of the env's world, robot and course alike [-] (a contact sees
+    the larger of its two shapes', so this is the friction of every contact; the simulation's
+    default is 0.5 on both, :class:`~agile_newton.contact.ContactMaterial`). E.g. ``(0.4, 1.0)``."""
+    trunk_mass: tuple[float, float] | None = None
+    """Mass added to the trunk [kg] (a payload at its centre of mass; negative takes mass off), its
+    inertia scaled with its mass. The trunk weighs 4.71 kg (the robot 12.46). E.g. ``(-0.5, 1.0)``."""
+
+    def __post_init__(self):
+        for name in ("friction", "trunk_mass"):
+            bounds = getattr(self, name)
+            if bounds is None:
+                continue
+            if len(bounds) != 2 or not all(np.isfinite(bounds)) or bounds[0] > bounds[1]:
+                raise ValueError(f"randomization.{name} must be two finite numbers low <= high, got {bounds}")
+        if self.friction is not None and self.friction[0] < 0.0:
+            raise ValueError(f"randomization.friction must be >= 0, got {self.friction}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any parameter is drawn."""
+        return self.friction is not None or self.trunk_mass is not None
+
+
 DEFAULT_MENTOR = (0.5, 0.0, 0.1, 0.0, 0.3)
 """A mid-range mentor: the target above the middle of the gap, 0.39 m high for 0.9 m."""
 
@@ -222,6 +258,11 @@ class TaskConfig:
     """Time limit of training episodes [s]; ``None``, the paper's rule, takes ``episode_seconds``.
     Longer training episodes let a policy that still explores with much action noise reach the
     gap (``python -m benchmarks.noise_reach``); evaluations always use ``episode_seconds``."""
+    randomization: PhysicsRandomization = dataclasses.field(
+        default=PhysicsRandomization(), metadata={"added": True}
+    )
+    """Contact and mass parameters drawn per env at each reset (none by default: the simulation's);
+    evaluations (:func:`final_task`) keep the simulation's."""
 
     def __post_init__(self):
         check_task(self)
@@ -374,11 +415,13 @@ def final_task(task: TaskConfig) -> TaskConfig:
     (stages 1, 2), one evaluated without them drops them all (stage 3, baseline). Every episode
     starts at rest at x = 0 (no running or replayed start) and lasts ``episode_seconds``. The gap is the
     curriculum's last: the end of the linear one, or the top of the size levels; the gap starts are
-    drawn from the end of the ``gap_start`` curriculum (whatever start levels reached).
+    drawn from the end of the ``gap_start`` curriculum (whatever start levels reached). The physics is
+    the simulation's, not drawn (:attr:`TaskConfig.randomization`).
     """
     size = final_gap_size(task)
     return dataclasses.replace(
         task,
+        randomization=PhysicsRandomization(),
         running_start=0.0,
         replay_starts=0.0,
         training_episode_seconds=None,

@@ -1,5 +1,5 @@
-"""The near edge located with the LiDAR (:class:`agile_newton.edge_sensing.LidarEdge`), and the leap
-program that reads it where the mentor is dropped out."""
+"""The gap's edges located with the LiDAR in the robot's frame (:class:`agile_newton.edge_sensing.LidarEdge`),
+and the leap program that reads them where the mentor is dropped out."""
 
 import math
 from pathlib import Path
@@ -14,6 +14,8 @@ from agile_newton.edge_sensing import LidarEdge
 from agile_newton.lidar import MAX_RANGE, MOUNT_OFFSET, ray_directions
 
 PROGRAM = Path(__file__).resolve().parents[1] / "results" / "phase_sync" / "search_sync" / "best.json"
+DT = 0.01
+LEVEL = torch.zeros(1, 5)  # a level trunk: roll, pitch and rates 0
 
 
 def _scanner():
@@ -24,53 +26,106 @@ def _scanner():
     )
 
 
-def _scan(x: float, height: float, gap: tuple[float, float] | None) -> torch.Tensor:
-    """Depths of a level trunk at (x, height) over a flat surface with a bottomless gap (or none)."""
+def _scan(x: float, height: float, gap: tuple[float, float] | None, *, wall: bool = False) -> torch.Tensor:
+    """Depths of a level trunk at (x, height) over a flat surface with a gap (or none).
+
+    Without ``wall`` the gap is bottomless and its far side has no face; with it the far side is a
+    box whose face at the far edge goes 1 m down.
+    """
     u = ray_directions()
     sensor = np.array([x, 0.0, height]) + np.array(MOUNT_OFFSET)
     t = np.where(u[:, 2] < 0.0, sensor[2] / np.maximum(-u[:, 2], 1e-9), np.inf)
     cross = sensor[0] + t * u[:, 0]
-    depth = np.minimum(t / MAX_RANGE, 1.0)
     if gap is not None:
-        depth = np.where((cross >= gap[0]) & (cross <= gap[1]), 1.0, depth)
+        over = (cross >= gap[0]) & (cross <= gap[1])
+        t_wall = np.where(u[:, 0] > 0.0, (gap[1] - sensor[0]) / np.maximum(u[:, 0], 1e-9), np.inf)
+        wall_z = sensor[2] + np.where(np.isfinite(t_wall), t_wall, 0.0) * u[:, 2]
+        on_wall = wall & over & (wall_z > -1.0)
+        t = np.where(over, np.where(on_wall, t_wall, np.inf), t)
+    depth = np.minimum(t / MAX_RANGE, 1.0)
     return torch.tensor(depth, dtype=torch.float32)[None]
 
 
-def _pose(x: float, height: float) -> torch.Tensor:
-    return torch.tensor([[x, 0.0, height, 0.0, 0.0, 0.0, 1.0]], dtype=torch.float32)
+def test_the_distance_ahead_closes_on_the_near_edge_and_the_far_edge_is_bounded_from_below():
+    edge = LidarEdge(_scanner(), 1, dt=DT, device="cpu")
+    assert edge.distance.item() == math.inf and edge.far_distance.item() == math.inf
+    edge.update(LEVEL, _scan(0.0, 0.3, None), torch.zeros(1))
+    assert edge.distance.item() == math.inf  # a flat surface: no edge seen
+    errors, far_errors = [], []
+    for x in np.arange(0.0, 1.8, 0.02):  # the trunk moves 2 cm per scan; the travel says so
+        edge.update(LEVEL, _scan(x, 0.3, (2.0, 2.5)), torch.full((1,), 0.02 if x > 0 else 0.0))
+        errors.append(edge.distance.item() - (2.0 - x))
+        far_errors.append(edge.far_distance.item() - (2.5 - x))
+    assert math.isfinite(errors[0])  # seen from 2 m before it
+    assert all(e >= -1e-4 for e in errors)  # a bound from beyond
+    assert errors[-1] < 0.02  # closed on it as the rays swept the surface
+    # the far edge: beyond the near one, and short of it (the farthest hole seen before ground beyond)
+    assert all(f <= 1e-4 for f in far_errors) and far_errors[-1] > -0.1
+    assert edge.far_distance.item() > edge.distance.item()
+    assert math.isnan(edge.face_speed.item())  # a bottomless gap: no face to range
 
 
-def test_the_nearest_crossing_over_a_hole_closes_on_the_edge():
-    edge = LidarEdge(_scanner(), 1, device="cpu")
-    assert edge.edge.item() == math.inf
-    edge.update(_pose(0.0, 0.3), _scan(0.0, 0.3, None))
-    assert edge.edge.item() == math.inf  # a flat surface: no edge seen
-    estimates = []
-    for x in np.arange(0.0, 1.8, 0.02):
-        edge.update(_pose(x, 0.3), _scan(x, 0.3, (2.0, 2.5)))
-        estimates.append(edge.edge.item())
-    assert all(e >= 2.0 for e in estimates)  # a bound from beyond the edge
-    assert np.all(np.diff(estimates) <= 0.0)
-    assert estimates[-1] < 2.02  # closed on it as the rays swept the surface
-    assert math.isfinite(estimates[0])  # seen from 2 m before it
+def test_a_travel_that_runs_ahead_is_held_back_by_the_ground_the_scan_sees():
+    edge = LidarEdge(_scanner(), 1, dt=DT, device="cpu")
+    for x in np.arange(0.0, 1.6, 0.02):  # the travel says 4 cm per scan, the trunk moves 2
+        edge.update(LEVEL, _scan(x, 0.3, (2.0, 2.5)), torch.full((1,), 0.04 if x > 0 else 0.0))
+    # within the scan's bracket of the edge, though the odometry alone would be 1.6 m short
+    assert abs(edge.distance.item() - (2.0 - x)) < 0.5
+
+
+def test_the_far_walls_range_rate_is_the_speed_and_carries_the_distance():
+    edge = LidarEdge(_scanner(), 1, dt=DT, device="cpu")
+    speed = 1.5
+    wrong_travel = torch.full((1,), 0.05)  # what the leg odometry says: 5 m/s
+    seen = []
+    for k, x in enumerate(np.arange(0.8, 1.6, speed * DT)):
+        edge.update(LEVEL, _scan(x, 0.3, (2.0, 2.9), wall=True), wrong_travel if k else torch.zeros(1))
+        seen.append(edge.face_speed.item())
+        assert edge.distance.item() - (2.0 - x) >= -1e-3  # the wall's range gives the travel
+    measured = [v for v in seen if math.isfinite(v)]
+    assert len(measured) > len(seen) // 2
+    assert np.allclose(measured, speed, atol=0.02)
 
 
 def test_a_masked_update_and_a_partial_reset_touch_only_their_envs():
-    edge = LidarEdge(_scanner(), 2, device="cpu")
+    edge = LidarEdge(_scanner(), 2, dt=DT, device="cpu")
     scan = torch.cat((_scan(1.0, 0.3, (2.0, 2.5)), _scan(1.0, 0.3, (2.0, 2.5))))
-    pose = torch.cat((_pose(1.0, 0.3), _pose(1.0, 0.3)))
-    edge.update(pose, scan, torch.tensor([True, False]))
-    assert math.isfinite(edge.edge[0].item()) and edge.edge[1].item() == math.inf
-    edge.update(pose, scan)
+    imu, travel = LEVEL.expand(2, 5), torch.zeros(2)
+    edge.update(imu, scan, travel, torch.tensor([True, False]))
+    assert math.isfinite(edge.distance[0].item()) and edge.distance[1].item() == math.inf
+    edge.update(imu, scan, travel)
     edge.reset(torch.tensor([False, True]))
-    assert math.isfinite(edge.edge[0].item()) and edge.edge[1].item() == math.inf
+    assert math.isfinite(edge.distance[0].item()) and edge.distance[1].item() == math.inf
+
+
+def test_a_pitched_trunk_places_the_edge_with_the_imus_pitch():
+    """A nose-down trunk's rays rotated back with the IMU's pitch see the edge where a level one does."""
+    from agile_newton.rotation import quat_rotate
+
+    pitch = 0.15
+    quat = torch.tensor([0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)])
+    u = torch.as_tensor(ray_directions(), dtype=torch.float32)
+    world = quat_rotate(quat.expand(len(u), 4), u).numpy()  # the rays of the pitched scanner
+    mount = quat_rotate(quat, torch.tensor(MOUNT_OFFSET)).numpy()
+    sensor = np.array([1.0, 0.0, 0.3]) + mount
+    t = np.where(world[:, 2] < 0.0, sensor[2] / np.maximum(-world[:, 2], 1e-9), np.inf)
+    cross = sensor[0] + t * world[:, 0]
+    t = np.where((cross >= 2.0) & (cross <= 2.5), np.inf, t)
+    depth = torch.tensor(np.minimum(t / MAX_RANGE, 1.0), dtype=torch.float32)[None]
+    imu = torch.tensor([[0.0, pitch, 0.0, 0.0, 0.0]])
+    edge = LidarEdge(_scanner(), 1, dt=DT, device="cpu")
+    edge.update(imu, depth, torch.zeros(1))
+    level = LidarEdge(_scanner(), 1, dt=DT, device="cpu")
+    level.update(LEVEL, _scan(1.0, 0.3, (2.0, 2.5)), torch.zeros(1))
+    assert 1.0 <= edge.distance.item() < 1.3 and 1.0 <= level.distance.item() < 1.3
+    assert abs(edge.bounds(imu, depth).upper.item() - 1.0) < 0.3
 
 
 @pytest.mark.slow
 def test_without_the_mentor_the_program_fires_where_the_course_edge_fires_it():
-    """Stage 3's dropped mentor: the program reads the LiDAR's edge, and fires at its trigger
-    distance from the gap within the estimate's error and a step's travel, as it does on the course's
-    edge (stage 2, the same gap starts)."""
+    """Stage 3's dropped mentor: the program reads the LiDAR's edge in the robot's frame, and fires at
+    its trigger distance from the gap within the estimate's error and a step's travel, as it does on
+    the course's edge (stage 2, the same gap starts)."""
     from agile_newton.env import MentorEnv
     from agile_newton.search.program_file import prior_config
     from agile_newton.task import make_task
@@ -88,15 +143,16 @@ def test_without_the_mentor_the_program_fires_where_the_course_edge_fires_it():
             waiting = env.leap.trigger_step < 0
             _, _, _, _, info = env.step(zero)
             if stage == "3":
-                near = waiting & (gap_start - info["trunk_x"] < 1.5)
-                errors.append((env.leap_edge.edge - gap_start)[near])
+                ahead = gap_start - info["trunk_x"]
+                near = waiting & (ahead < 1.5)
+                errors.append((env.sensor_view.edge_distance - ahead)[near])
             fired_x = torch.where(waiting & (env.leap.trigger_step >= 0), info["trunk_x"], fired_x)
             if not torch.isnan(fired_x).any():
                 break
         past = fired_x - (gap_start - env.leap.trigger_distance)  # how far past the trigger point
-        assert past.min() >= 0.0 and past.max() < (0.03 if stage == "2" else 0.06), (stage, past)
+        assert past.min() >= -0.01 and past.max() < (0.03 if stage == "2" else 0.06), (stage, past)
     errors = torch.cat(errors)
-    assert len(errors) and errors.min() >= 0.0 and errors.max() < 0.03
+    assert len(errors) and errors.min() >= -0.02 and errors.max() < 0.05, (errors.min(), errors.max())
 
 
 @pytest.mark.slow
@@ -118,7 +174,6 @@ def test_a_program_on_the_lidar_edge_fires_with_the_mentor_where_it_fires_withou
         env = MentorEnv(4, task=make_task(stage, gap_size=0.5), seed=5, pmtg_config=config)
         env.set_progress(1.0)
         env.reset(seed=5)
-        assert (env.leap_edge is not None) == (name != "course")
         zero = torch.zeros(4, env.action_dim)
         for _ in range(300):
             env.step(zero)

@@ -14,6 +14,7 @@ from agile_newton.leap_program import (
     HEADER_LAYOUT,
     KNOT_DIM,
     KNOT_LAYOUT,
+    MIN_FLIGHT_STEPS,
     LeapController,
     LeapFamily,
     LeapPrior,
@@ -25,11 +26,49 @@ from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
 from agile_newton.search.algorithm import ProgramArchive
 from agile_newton.search.leap_runner import LeapRunner, layouts, phase_spread, summary
 from agile_newton.search.program_file import prior_config, with_ranges
+from agile_newton.sensors import SensorView
 from agile_newton.task import CLEAR_MARGIN
 from train import leap_search
 
 DT = 0.01
 BASE = np.linspace(-0.7, 0.7, GAIT_DIM)
+
+
+def sensor_view(n: int, *, contact, feet_x=0.2, speed=0.0) -> SensorView:
+    """A sensor view of ``n`` envs with these foot contacts ``(n, 4)``, feet ahead [m] and speed [m/s]."""
+    feet = torch.zeros(n, 4, 3)
+    feet[..., 0] = feet_x
+    contact = torch.as_tensor(contact, dtype=torch.bool)
+    return SensorView(
+        lidar=torch.ones(n, 400),
+        imu=torch.zeros(n, 5),
+        joint_angles=torch.zeros(n, 12),
+        joint_velocities=torch.zeros(n, 12),
+        foot_positions=feet,
+        foot_force=contact.float() * 50.0,
+        foot_contact=contact,
+        tg_phase=torch.zeros(n),
+        last_action=torch.zeros(n, 15),
+        speed=torch.full((n,), speed),
+        edge_distance=torch.full((n,), math.inf),
+        far_edge_distance=torch.full((n,), math.inf),
+    )
+
+
+def force_landing(env, monkeypatch, *, flight_from: int = 1, land_at: int = 10) -> None:
+    """Make ``env``'s foot sensors read a flight from step ``flight_from`` and a touchdown of every foot,
+    far ahead, from step ``land_at`` on: a landing after the flight, for any trigger before it."""
+    read, count = env.sensors.read, [0]
+
+    def forced(mask=None):
+        read(mask)
+        if mask is None:
+            count[0] += 1
+            view = env.sensor_view
+            view.foot_contact.fill_(count[0] >= land_at or count[0] < flight_from)
+            view.foot_positions[..., 0] = 100.0
+
+    monkeypatch.setattr(env.sensors, "read", forced)
 
 
 def _theta(family: LeapFamily, *, trigger=0.0, spacing=0.0, approach=(0.0, 0.0, 0.0), knots=None):
@@ -52,7 +91,7 @@ def test_zero_program_is_the_gait_and_decodes_to_the_middle_of_the_ranges():
     assert low["trigger_distance"] == pytest.approx(0.2) and low["knot_spacing"] == pytest.approx(0.04)
     control = LeapController(family, BASE, np.zeros((3, family.dim)), dt=DT, device=torch.device("cpu"))
     for x in (0.0, 1.5, 1.9, 2.5, 3.0):
-        control.observe(torch.full((3,), x), torch.full((3,), 2.0))
+        control.observe(torch.full((3,), 2.0 - x))  # the edge's distance ahead
         assert torch.allclose(control.gait(), torch.as_tensor(BASE, dtype=torch.float32).expand(3, -1))
     with pytest.raises(ValueError, match="takes"):
         family.decode(np.zeros(family.dim + 1))
@@ -71,7 +110,7 @@ def test_program_starts_at_the_trigger_distance_from_each_envs_own_edge():
     for x in xs:
         times.append(control.program_time().clone())
         frequency.append(control.delta()[:, 0].clone())
-        control.observe(torch.full((2,), float(x)), gap_start)
+        control.observe(gap_start - float(x))
     times, frequency = torch.stack(times), torch.stack(frequency)
     # the trigger fires in the step after which the trunk is 0.5 m from the env's near edge
     fired = [int(np.argmax(xs >= 1.5 - 1e-9)), int(np.argmax(xs >= 2.0 - 1e-9))]
@@ -103,9 +142,9 @@ def test_knot_moves_the_named_terms_of_the_gait_program():
     control = LeapController(
         family, BASE, _theta(family, knots=knot)[None], dt=DT, device=torch.device("cpu")
     )
-    control.observe(torch.tensor([5.0]), torch.tensor([2.0]))  # triggered at once
+    control.observe(torch.tensor([-3.0]))  # triggered at once
     for _ in range(5):
-        control.observe(torch.tensor([5.0]), torch.tensor([2.0]))
+        control.observe(torch.tensor([-3.0]))
     assert control.program_time().item() == pytest.approx(0.05)  # at the knot
     gait = control.gait()[0].numpy()
     delta = dict(zip(GAIT_LAYOUT, gait - BASE, strict=True))
@@ -145,7 +184,7 @@ def _phases_at_trigger(family, theta, start_phases, *, speed=2.0, gap_start=3.0,
         frequencies.append(pmtg.tg_parameters(pmtg.gait[:, :3].clamp(-1.0, 1.0))[0].clone())
         pmtg.step(torch.zeros(n, 15), DT, out)
         x += speed * DT
-        control.observe(x, torch.full((n,), gap_start), phase=pmtg.phase, velocity=velocity)
+        control.observe(gap_start - x, phase=pmtg.phase, speed=velocity)
     return control.fired_phase.numpy(), torch.stack(frequencies)
 
 
@@ -177,7 +216,7 @@ def test_phase_sync_brings_every_start_to_the_trigger_point_at_the_trigger_phase
     assert again_family.decode(again)["trigger_phase"] == pytest.approx(2.0)
     with pytest.raises(ValueError, match="needs the phase"):
         LeapController(synced_family, BASE, synced[None], dt=DT, device=torch.device("cpu")).observe(
-            torch.zeros(1), torch.full((1,), 2.0)
+            torch.full((1,), 2.0)
         )
     with pytest.raises(ValueError, match="trigger phase"):
         with_phase_sync(family, theta, 7.0)
@@ -292,7 +331,7 @@ def test_more_feedback_terms_extend_a_program_and_offset_their_joints():
 def test_controller_reset_of_some_envs_starts_only_their_episodes_again():
     family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
     control = LeapController(family, BASE, np.zeros((2, family.dim)), dt=DT, device=torch.device("cpu"))
-    control.observe(torch.tensor([1.8, 1.8]), torch.tensor([2.0, 2.0]), phase=torch.tensor([0.5, 0.7]))
+    control.observe(torch.tensor([0.2, 0.2]), phase=torch.tensor([0.5, 0.7]))
     assert control.trigger_step.tolist() == [1, 1]
     assert control.fired_phase.tolist() == pytest.approx([0.5, 0.7])
     control.reset(torch.tensor([True, False]))
@@ -300,7 +339,7 @@ def test_controller_reset_of_some_envs_starts_only_their_episodes_again():
     assert control.step_count == 1 and control.program_time()[1] == pytest.approx(0.0)
 
 
-def test_landing_reset_sets_the_phase_once_at_the_first_far_side_touch_after_the_trigger():
+def test_landing_reset_sets_the_phase_once_at_the_first_front_touchdown_past_the_edges_after_a_flight():
     family, theta = with_attitude_feedback(*with_phase_sync(LeapFamily(knot_count=1), np.zeros(11 + 2), 1.0))
     theta[family.feedback_index :] = 0.5
     landing_family, landed = with_landing_reset(family, theta, 4.0)
@@ -320,22 +359,33 @@ def test_landing_reset_sets_the_phase_once_at_the_first_far_side_touch_after_the
     programs = np.zeros((3, plain.dim))
     programs[:, plain.landing_index] = 4.0 / math.pi - 1.0
     control = LeapController(plain, BASE, programs, dt=DT, device=torch.device("cpu"))
-    edge, phase = torch.full((3,), 2.0), torch.full((3,), 0.25)
-    with pytest.raises(ValueError, match="far-side touch"):
-        control.observe(torch.zeros(3), edge, phase=phase)
+    phase = torch.full((3,), 0.25)
+    with pytest.raises(ValueError, match="foot contacts"):
+        control.observe(torch.full((3,), 2.0), phase=phase)
 
-    def step(x, touch) -> torch.Tensor:  # the leap step's second half, as env, search and teacher run it
+    def step(edge, contact, *, feet=0.2, far=0.4) -> torch.Tensor:  # the leap step's second half
         moved = phase.clone()
-        control.sense(torch.tensor(x), edge, phase=moved, velocity=torch.zeros(3), far_side=torch.tensor(touch))
+        view = sensor_view(3, contact=contact, feet_x=feet)
+        control.sense(view, moved, edge_distance=torch.tensor(edge), far_edge_distance=torch.full((3,), far))
         return moved
 
-    # a touch before the trigger, or in the step that fires it, is no landing
-    assert step([1.0, 1.0, 1.0], [True, True, True]).tolist() == [0.25] * 3
-    assert step([1.6, 1.6, 1.0], [True, True, True]).tolist() == [0.25] * 3
-    assert step([1.7, 1.7, 1.0], [True, False, True]).tolist() == pytest.approx([4.0, 0.25, 0.25])
+    flight, stance, front = [False] * 4, [True] * 4, [True, True, False, False]
+    # no landing before the trigger, or in the step that fires it, nor before a flight after it
+    assert step([1.0, 1.0, 1.0], [stance] * 3).tolist() == [0.25] * 3
+    assert step([0.4, 0.4, 1.0], [flight] * 3).tolist() == [0.25] * 3  # envs 0 and 1 fire
+    assert step([0.3, 0.3, 1.0], [stance] * 3).tolist() == [0.25] * 3  # touched down, no flight yet
+    for _ in range(MIN_FLIGHT_STEPS):
+        assert step([0.2, 0.2, 1.0], [flight] * 3).tolist() == [0.25] * 3
+    # a front foot short of the far edge's bound (the hurdle's top), or of the near edge's margin
+    # with no far bound (the edge's corner), then past both: env 0 lands
+    assert step([0.1, 0.1, 1.0], [front, flight, front], feet=0.3).tolist() == [0.25] * 3
+    assert step([0.1, 0.1, 1.0], [front, flight, front], feet=0.15, far=0.1).tolist() == [0.25] * 3
+    assert step([0.0, 0.0, 1.0], [front, flight, front], feet=0.45).tolist() == pytest.approx([4.0, 0.25, 0.25])
     assert control.landed.tolist() == [True, False, False]
     assert control.landed_phase[0] == pytest.approx(0.25) and control.landed_phase[1:].isnan().all()
-    assert step([1.8, 1.8, 1.0], [True, True, False]).tolist() == pytest.approx([0.25, 4.0, 0.25])  # once
+    rear = [False, False, True, True]  # a rear foot is no landing; env 1's front then is, once
+    assert step([0.0, 0.0, 1.0], [front, rear, front], feet=0.45).tolist() == pytest.approx([0.25] * 3)
+    assert step([0.0, 0.0, 1.0], [front, front, front], feet=0.45).tolist() == pytest.approx([0.25, 4.0, 0.25])
     control.reset(torch.tensor([True, False, False]))
     assert control.landed.tolist() == [False, True, False] and control.landed_phase[0].isnan()
 
@@ -524,7 +574,7 @@ def test_wider_pmtg_ranges_keep_the_gaits_joint_targets():
 @pytest.mark.slow
 def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path, monkeypatch):
     """``PMTGConfig.leap`` in the env gives, at zero action, the steps of the controller driven by hand."""
-    from agile_newton.env import OBS_LAYOUT, MentorEnv
+    from agile_newton.env import MentorEnv
     from agile_newton.task import make_task
 
     family = LeapFamily(
@@ -554,24 +604,19 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path, monkeyp
         frequency_range=gait.frequency,
     )
     gap_start = torch.as_tensor(wp.to_torch(by_hand.course.gap_start))
-    for env in (by_prior, by_hand):  # a front toe on the far side in every step: a landing after the trigger
-        monkeypatch.setattr(env, "far_side_touch", lambda: torch.ones(2, dtype=torch.bool))
+    gap_size = torch.as_tensor(wp.to_torch(by_hand.course.gap_size))
+    for env in (by_prior, by_hand):  # the feet read a flight, then a touchdown far ahead: a landing
+        force_landing(env, monkeypatch, flight_from=2, land_at=45)  # the trigger fires at step 27
     by_prior.reset(seed=3)
     by_hand.reset(seed=3)
     zero = torch.zeros(2, by_prior.action_dim)
-    imu = slice(*OBS_LAYOUT["imu"])
     moved = fed = False
     for _ in range(60):
-        executed = control.act(by_hand.pmtg, zero, by_hand.obs[:, imu])
+        executed = control.act(by_hand.pmtg, zero, by_hand.sensor_view)
         fed |= bool(executed.abs().max() > 1e-3)
         _, _, hand_terminated, hand_truncated, hand = by_hand.step(executed)
-        control.sense(
-            hand["trunk_x"],
-            gap_start,
-            phase=by_hand.pmtg.phase,
-            velocity=hand["forward_velocity"],
-            far_side=by_hand.far_side_touch(),
-        )
+        near = gap_start - hand["trunk_x"]  # the course's edges: the mentor is observed (stage 1)
+        control.sense(by_hand.sensor_view, by_hand.pmtg.phase, edge_distance=near, far_edge_distance=near + gap_size)
         control.reset(hand_terminated | hand_truncated)  # the env's reset episodes
         _, _, _, _, info = by_prior.step(zero)
         assert torch.equal(info["trunk_x"], hand["trunk_x"])
@@ -662,15 +707,14 @@ def test_landing_reset_moves_the_runs_and_records_the_landing(monkeypatch):
     from agile_newton.pmtg import PMTGConfig
 
     args = leap_search.Args(seconds=0.5, gap_starts=(2.0,))
-    family = LeapFamily(knot_count=1, trigger_distance=(1.95, 1.95))
+    family = LeapFamily(knot_count=1, trigger_distance=(2.5, 2.5))  # fires in the first step
     layout = layouts((2.0,), (0.9,), 2)
     gait = PMTGConfig(gait=tuple(BASE * 0.1))
 
     def run(run_family, programs) -> dict:
         runner = LeapRunner(len(programs) * 2, args, gait, run_family)
-        # a front toe on the far side in every step: the landing is the first step after the trigger
-        touch = torch.ones(runner.env.num_envs, dtype=torch.bool)
-        monkeypatch.setattr(runner.env, "far_side_touch", lambda: touch)
+        # the feet read a flight, then a touchdown far ahead: the landing is at step 10
+        force_landing(runner.env, monkeypatch)
         return runner.run(programs, layout, np.random.default_rng(0), seed=0)
 
     plain = run(family, np.zeros((1, family.dim)))
@@ -793,13 +837,12 @@ def test_lidar_edge_runs_find_the_near_edge_with_the_lidar():
     layout = np.array([[2.0, 0.9], [2.3, 0.9]])
     runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
     # from the start at x = 0 the forward rays already cross the surface over both holes, a ray
-    # spacing or so beyond the edge (they come within 2 cm as the robot runs nearer)
-    seen = runner.env.leap_edge.edge - torch.tensor([2.0, 2.3])
-    assert (seen >= 0.0).all() and (seen < 0.3).all(), seen
-    course_edge = dataclasses.replace(args, lidar_edge=False)
-    by_course = LeapRunner(2, course_edge, PMTGConfig(gait=tuple(BASE * 0.1)), family)
-    by_course.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
-    assert by_course.env.leap is not None and by_course.env.leap_edge is None
+    # spacing or so beyond the edge (they come within 2 cm as the robot runs nearer): the distance
+    # ahead of the trunk, in the robot's frame
+    env = runner.env
+    seen = env.leap_edge.distance - (torch.tensor([2.0, 2.3]) - env._q[:, 0])
+    assert (seen >= -0.01).all() and (seen < 0.3).all(), seen
+    assert torch.equal(env.sensor_view.edge_distance, env.leap_edge.distance)
 
 
 def test_summary_sorts_the_falls_over_by_the_trunks_attitude():

@@ -124,7 +124,8 @@ def record(args: TeachArgs) -> dict:
     """Run the program with action noise; returns the recording (tensors) and its figures."""
     from agile_newton.env import OBS_LAYOUT, MentorEnv
 
-    pmtg, family, theta, _ = load_leap(args.program)
+    pmtg, family, theta, data = load_leap(args.program)
+    lidar_edge = bool(data.get("search", {}).get("lidar_edge", False))
     env = MentorEnv(
         args.num_envs,
         task=args.task(),
@@ -140,6 +141,8 @@ def record(args: TeachArgs) -> dict:
         family, pmtg.gait, programs, dt=env.dt, device=dev, frequency_range=pmtg.frequency
     )
     gap_start = wp.to_torch(env.course.gap_start)
+    gap_size = wp.to_torch(env.course.gap_size)
+    view = env.sensor_view
     imu = slice(*OBS_LAYOUT["imu"])
     generator = torch.Generator(device=dev).manual_seed(args.seed)
     steps = max(1, round(args.seconds / env.dt))
@@ -159,13 +162,13 @@ def record(args: TeachArgs) -> dict:
         columns["reward"].append(reward.clone())
         columns["terminated"].append(terminated.clone())
         columns["truncated"].append(truncated.clone())
-        control.sense(
-            info["trunk_x"],
-            gap_start,
-            phase=env.pmtg.phase,
-            velocity=info["forward_velocity"],
-            far_side=env.far_side_touch(),
-        )
+        # the robot's sensors; the edges as the env reads them where the mentor is observed: the
+        # LiDAR's for a program that reads only the LiDAR's edge, the course's otherwise
+        edges = {}
+        if not lidar_edge:
+            near = gap_start - info["trunk_x"]
+            edges = {"edge_distance": near, "far_edge_distance": near + gap_size}
+        control.sense(view, env.pmtg.phase, **edges)
         control.reset(done)  # the env's reset episodes
     data = {key: torch.stack(values) for key, values in columns.items()}
     data["returns"] = discounted_returns(
