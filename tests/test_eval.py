@@ -136,6 +136,8 @@ def test_summary_counts_gap_progress_whatever_the_outcome():
         gap_start=np.array([2.0, 2.2, 2.5, 2.0]),
         gap_size=np.full(4, 0.9),
         nonfinite_actions=np.array([0, 0, 3, 0]),
+        hurdle_touched=np.zeros(4, dtype=bool),
+        com_peak=np.array([0.4, 0.3, 0.35, np.nan]),
     )
     summary = summarize(results)
     assert summary["success_rate"] == summary["fell_into_gap_rate"] == summary["timeout_rate"] == 0.25
@@ -144,6 +146,31 @@ def test_summary_counts_gap_progress_whatever_the_outcome():
     assert summary["cleared_gap_rate"] == 0.25  # the success; the timeout got only 0.1 m past the edge
     assert summary["mean_max_x"] == pytest.approx(3.175)
     assert summary["nonfinite_action_steps"] == 3 and summary["nonfinite_action_episodes"] == 1
+    # on the gap course no toe touches a hurdle: the clean success is the success
+    assert summary["clean_success_rate"] == summary["success_rate"] and summary["hurdle_touch_rate"] == 0.0
+    assert summary["median_com_peak"] == pytest.approx(0.4)  # of the one success
+
+
+def test_clean_success_leaves_out_the_successes_that_touched_the_hurdle():
+    outcome = np.array([OUTCOMES.index(name) for name in ("success", "success", "success", "fell_over")])
+    results = EpisodeResults(
+        outcome=outcome,
+        episode_return=np.zeros(4),
+        length=np.full(4, 300),
+        mean_forward_speed=np.ones(4),
+        max_x=np.array([6.0, 6.0, 6.0, 2.3]),
+        gap_start=np.full(4, 2.0),
+        gap_size=np.full(4, 0.45),
+        nonfinite_actions=np.zeros(4, dtype=int),
+        hurdle_touched=np.array([False, True, False, True]),
+        com_peak=np.array([0.5, 0.4, 0.45, 0.6]),
+    )
+    summary = summarize(results)
+    assert summary["success_rate"] == 0.75 and summary["clean_success_rate"] == 0.5
+    assert summary["hurdle_touch_rate"] == 0.5
+    assert summary["median_com_peak"] == pytest.approx(0.45)  # the successes' 0.5, 0.4 and 0.45
+    none = summarize(dataclasses.replace(results, outcome=np.full(4, OUTCOMES.index("fell_over"))))
+    assert none["median_com_peak"] is None and none["clean_success_rate"] == 0.0
 
 
 def test_evaluate_overrides_stage_and_course(tmp_path, device):
@@ -168,10 +195,26 @@ def test_action_noise_perturbs_the_policy_repeatably(tmp_path, device):
     assert [e["max_x"] for e in noisy["per_episode"]] != [e["max_x"] for e in clean["per_episode"]]
 
 
+def test_friction_sets_every_contacts_friction_and_the_json_says_which(tmp_path, device, capsys):
+    path = write_checkpoint(tmp_path / "best.pt", stage="3")
+    options = dict(checkpoint=path, episodes=2, num_envs=2, episode_seconds=0.3, device=device)
+    trained = evaluate(EvalArgs(**options))
+    slippery = evaluate(EvalArgs(**options, friction=0.2))
+    assert trained["friction"] == 0.5 and slippery["friction"] == pytest.approx(0.2)
+    assert [e["max_x"] for e in trained["per_episode"]] != [e["max_x"] for e in slippery["per_episode"]]
+    for key in ("clean_success_rate", "hurdle_touch_rate", "median_com_peak"):
+        assert key in slippery
+    main(["--checkpoint", str(path), "--episodes", "1", "--num-envs", "1", "--episode-seconds", "0.05",
+          "--friction", "0.9", "--device", device])
+    printed = capsys.readouterr().out
+    assert "friction 0.9" in printed and "clean success" in printed and "median CoM peak" in printed
+
+
 @pytest.mark.parametrize("argv, match", [
     (["--checkpoint", "/nonexistent/best.pt"], "checkpoint not found"),
     (["--episodes", "0"], "--episodes must be positive"),
     (["--action-noise", "-0.1"], "--action-noise must be a finite std >= 0"),
+    (["--friction", "-0.5"], "--friction must be a finite coefficient >= 0"),
 ])
 def test_cli_errors_are_one_line_with_exit_code_2(tmp_path, capsys, argv, match):
     if "--checkpoint" not in argv:

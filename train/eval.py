@@ -5,12 +5,14 @@ Example::
     python -m train.eval --checkpoint runs/gap                # the run's stage-3 result
     python -m train.eval --checkpoint runs/gap/stage_1/best.pt --episodes 200 --json eval.json
     python -m train.eval --checkpoint runs/gap --stage 2 --course hurdle
+    python -m train.eval --checkpoint runs/gap --friction 0.9      # on a floor of friction 0.9
 
 Protocol (the end state of the stage's curriculum, :func:`~train.evaluation_task.evaluation_task`):
 stage 1 has the gap at 2 m with mentor-target observations, stage 2 a gap start ~ U(2, 3) m with
 mentor-target observations, stage 3 and the baseline a gap start ~ U(2, 3) m without them. Every
 episode is the first episode of its own env; episodes run as parallel envs of one batched world,
-in batches of at most ``--num-envs``.
+in batches of at most ``--num-envs``. Beside success the results report the clean success (no toe on
+the hurdle's top) and the median of the successes' centre-of-mass peak over the gap or hurdle.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 import torch
 import tyro
 
+from agile_newton.contact import effective_friction
 from agile_newton.episode_record import OUTCOMES
 from agile_newton.task import CLEAR_MARGIN
 from train import checkpoint as ckpt
@@ -30,7 +33,7 @@ from train.errors import INPUT_ERRORS, OutputError, exit_on_error
 from train.evaluation_task import EpisodeOptions, evaluation_task
 from train.provenance import CODE_KEY, describe
 from train.record import EpisodeResults, run_episodes
-from train.stage_result import load_checkpoint
+from train.stage_result import PolicyCheckpoint, load_checkpoint
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -49,6 +52,9 @@ class EvalArgs(EpisodeOptions):
     """Std of Gaussian noise added to the policy's mean action (action units, before the env's clip
     to [-1, 1]), drawn from --seed: how the policy holds up under noise like training's. 0
     evaluates the deterministic policy."""
+    friction: float | None = None
+    """Sliding friction of every shape, robot and course (so of every contact) [-]: the result on a
+    floor of this friction. Default: the friction it was trained with (0.5)."""
 
 
 def summarize(results: EpisodeResults) -> dict[str, float | int]:
@@ -61,9 +67,13 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
         ``reached_gap_rate`` and ``crossed_gap_rate`` (episodes whose trunk got to the gap's
         near edge, and past its far edge, whatever the outcome), ``cleared_gap_rate`` (the trunk
         got :data:`~agile_newton.task.CLEAR_MARGIN` past the far edge and the episode did not end
-        in a fall: a success or a timeout), ``mean_max_x`` [m], and ``nonfinite_action_steps``
+        in a fall: a success or a timeout), ``mean_max_x`` [m], ``nonfinite_action_steps``
         and ``nonfinite_action_episodes`` (policy steps, and episodes, with a NaN or infinite
-        action; the env acts on such an action as if it were finite).
+        action; the env acts on such an action as if it were finite), ``clean_success_rate``
+        (successes in which no toe touched the hurdle's top; on the gap course the success rate),
+        ``hurdle_touch_rate`` (episodes in which one did) and ``median_com_peak`` [m] (the median
+        over the successes of the robot's centre-of-mass peak height while over the gap or hurdle;
+        ``None`` without a success).
     """
     n = len(results.outcome)
     summary: dict[str, float | int] = {"episodes": n}
@@ -82,7 +92,25 @@ def summarize(results: EpisodeResults) -> dict[str, float | int]:
     summary["mean_max_x"] = float(np.mean(results.max_x))
     summary["nonfinite_action_steps"] = int(np.sum(results.nonfinite_actions))
     summary["nonfinite_action_episodes"] = int(np.count_nonzero(results.nonfinite_actions))
+    success = results.outcome == OUTCOMES.index("success")
+    summary["clean_success_rate"] = float(np.mean(success & ~results.hurdle_touched))
+    summary["hurdle_touch_rate"] = float(np.mean(results.hurdle_touched))
+    peaks = results.com_peak[success & np.isfinite(results.com_peak)]
+    summary["median_com_peak"] = float(np.median(peaks)) if peaks.size else None
     return summary
+
+
+def with_friction(policy: PolicyCheckpoint, friction: float) -> PolicyCheckpoint:
+    """``policy`` with every shape's sliding friction, robot and course, at ``friction``."""
+    sim = policy.sim
+    return dataclasses.replace(
+        policy,
+        sim=dataclasses.replace(
+            sim,
+            robot_contact=dataclasses.replace(sim.robot_contact, mu=float(friction)),
+            course_contact=dataclasses.replace(sim.course_contact, mu=float(friction)),
+        ),
+    )
 
 
 def evaluate(args: EvalArgs) -> dict:
@@ -91,11 +119,12 @@ def evaluate(args: EvalArgs) -> dict:
     Returns:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
         ``trained_stage``, ``stage`` (protocol), ``course``, ``gap_start_range``, ``gap_size``,
-        ``mentor_target_observed``, ``episode_seconds``, ``action_noise``, ``seed`` and ``code``
+        ``mentor_target_observed``, ``episode_seconds``, ``action_noise``, ``friction`` (of every
+        contact), ``seed`` and ``code``
         (the revision of the code that trained it, :func:`~train.checkpoint.recorded_code`;
         ``None`` for results of versions that did not record it); and ``per_episode``, a list of
-        ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps] and ``max_x`` [m]
-        per episode.
+        ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps], ``max_x`` [m],
+        ``hurdle_touched`` and ``com_peak`` [m] (``None`` if never over the gap) per episode.
 
     Raises:
         ValueError: Bad options.
@@ -107,7 +136,11 @@ def evaluate(args: EvalArgs) -> dict:
         raise ValueError(f"--num-envs must be positive, got {args.num_envs}")
     if not (math.isfinite(args.action_noise) and args.action_noise >= 0.0):
         raise ValueError(f"--action-noise must be a finite std >= 0, got {args.action_noise}")
+    if args.friction is not None and not (math.isfinite(args.friction) and args.friction >= 0.0):
+        raise ValueError(f"--friction must be a finite coefficient >= 0, got {args.friction}")
     policy = load_checkpoint(args.checkpoint, stage=args.stage, member=args.member)
+    if args.friction is not None:
+        policy = with_friction(policy, args.friction)
     code = ckpt.recorded_code(policy.path)
     if args.json is not None:
         ckpt.check_writable(args.json.parent, what="--json directory")
@@ -150,6 +183,7 @@ def evaluate(args: EvalArgs) -> dict:
         "mentor_target_observed": task.dropout.end < 0.5 and task.use_mentor,
         "episode_seconds": task.episode_seconds,
         "action_noise": args.action_noise,
+        "friction": effective_friction(policy.sim.robot_contact, policy.sim.course_contact),
         "seed": args.seed,
         CODE_KEY: code,
         **summarize(results),
@@ -160,13 +194,17 @@ def evaluate(args: EvalArgs) -> dict:
                 "return": float(r),
                 "length": int(n),
                 "max_x": float(x),
+                "hurdle_touched": bool(t),
+                "com_peak": None if math.isnan(c) else round(float(c), 4),
             }
-            for g, o, r, n, x in zip(
+            for g, o, r, n, x, t, c in zip(
                 results.gap_start,
                 results.outcome,
                 results.episode_return,
                 results.length,
                 results.max_x,
+                results.hurdle_touched,
+                results.com_peak,
                 strict=True,
             )
         ],
@@ -176,6 +214,7 @@ def evaluate(args: EvalArgs) -> dict:
 def format_table(result: dict) -> str:
     """The evaluation result as a printable table."""
     lo, hi = result["gap_start_range"]
+    peak = result.get("median_com_peak")
     rows = [
         (
             "checkpoint",
@@ -190,7 +229,14 @@ def format_table(result: dict) -> str:
             f"{'observed' if result['mentor_target_observed'] else 'not observed'}",
         ),
         ("episodes", f"{result['episodes']} of at most {result['episode_seconds']:g} s"),
+        ("floor", f"friction {result['friction']:g}, action noise {result['action_noise']:g}"),
         ("success", f"{100 * result['success_rate']:5.1f} %"),
+        (
+            "clean success",
+            f"{100 * result['clean_success_rate']:5.1f} % (no toe on the hurdle's top; "
+            f"{100 * result['hurdle_touch_rate']:.1f} % of the episodes touched it)",
+        ),
+        ("median CoM peak", "-" if peak is None else f"{peak:.3f} m (over the gap, of the successes)"),
         ("fell into gap", f"{100 * result['fell_into_gap_rate']:5.1f} %"),
         ("fell over", f"{100 * result['fell_over_rate']:5.1f} %"),
         ("non-finite", f"{100 * result['nonfinite_rate']:5.1f} %"),

@@ -42,6 +42,10 @@ class EpisodeResults:
         gap_start: Gap start of the episode [m].
         gap_size: Gap size of the episode [m].
         nonfinite_actions: Policy steps whose action held a NaN or an infinity.
+        hurdle_touched: Whether a toe touched the hurdle's top in the episode
+            (:meth:`~agile_newton.env.MentorEnv.hurdle_touch`; never on the gap course).
+        com_peak: Highest robot centre of mass over the course surface while it was over the gap (or
+            the hurdle) in the episode [m]; NaN if it never got there.
     """
 
     outcome: np.ndarray
@@ -52,6 +56,8 @@ class EpisodeResults:
     gap_start: np.ndarray
     gap_size: np.ndarray
     nonfinite_actions: np.ndarray
+    hurdle_touched: np.ndarray
+    com_peak: np.ndarray
 
     @staticmethod
     def concatenate(parts: list[EpisodeResults]) -> EpisodeResults:
@@ -165,6 +171,8 @@ def run_episodes(
     speed_sum = torch.zeros(e, device=dev)
     max_x = torch.full((e,), -math.inf, device=dev)
     nonfinite_actions = torch.zeros(e, dtype=torch.long, device=dev)
+    touched = torch.zeros(e, dtype=torch.bool, device=dev)
+    com_peak = torch.full((e,), -math.inf, device=dev)
     bar = tqdm(
         total=env.max_episode_steps,
         desc=desc,
@@ -187,6 +195,13 @@ def run_episodes(
         speed_sum.add_(torch.where(alive, info["forward_velocity"], 0.0))
         torch.maximum(max_x, torch.where(alive, info["trunk_x"], -math.inf), out=max_x)
         nonfinite_actions.add_(alive & info["nonfinite_action"])
+        # the state after the step, but for an episode's last, which the auto-reset has replaced
+        running = alive & ~done
+        touched.logical_or_(running & env.hurdle_touch())
+        com = env.com_position()
+        start, size = layout["gap_start"], layout["gap_size"]
+        over = running & (com[:, 0] >= start) & (com[:, 0] <= start + size)
+        torch.maximum(com_peak, torch.where(over, com[:, 2], -math.inf), out=com_peak)
         ended = alive & done
         for name in OUTCOMES[:-1]:  # a timeout is the default
             outcome.masked_fill_(ended & info[name], OUTCOMES.index(name))
@@ -205,6 +220,8 @@ def run_episodes(
         gap_start=layout["gap_start"].cpu().numpy(),
         gap_size=layout["gap_size"].cpu().numpy(),
         nonfinite_actions=nonfinite_actions.cpu().numpy(),
+        hurdle_touched=touched.cpu().numpy(),
+        com_peak=torch.where(torch.isfinite(com_peak), com_peak, math.nan).cpu().numpy(),
     )
 
 
