@@ -28,11 +28,14 @@ def _clone(state):
 
 @pytest.fixture(scope="module")
 def source(tmp_path_factory):
-    """The best.pt of a one-iteration stage 1 (the policy trained elsewhere)."""
+    """The best.pt of a one-iteration stage 1 over the plain PMTG (the policy trained elsewhere).
+
+    ``--init-from`` trains over no leap program unless told (``--leap-program shipped`` resolves to none).
+    """
     run_dir = tmp_path_factory.mktemp("source")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(stage_options, "make_task", short_task)
-        stage.main([*TINY, "--seed", "3", "--run-dir", str(run_dir)])
+        stage.main([*TINY, "--seed", "3", "--leap-program", "None", "--run-dir", str(run_dir)])
     return run_dir / "stage_1" / "best.pt"
 
 

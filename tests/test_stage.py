@@ -17,6 +17,7 @@ from short_task import short_task
 from agile_newton.learn import runner
 from agile_newton.learn.ppo import PPO, PPOConfig
 from train import checkpoint, pipeline, stage, stage_options
+from train.jump_tasks import TASKS
 from train.plot import read_metrics
 
 EPISODE_S = 0.05
@@ -337,7 +338,7 @@ def test_a_stage_trains_over_a_leap_program_and_resumes_only_over_it(tmp_path, c
     other = _program(tmp_path / "other.json", nudge)
     files = {p: p.read_bytes() for p in (run_dir / "stage_1").iterdir()}
     capsys.readouterr()
-    for given in (["--leap-program", str(other)], []):  # another program, or none
+    for given in (["--leap-program", str(other)], ["--leap-program", "None"]):  # another program, or none
         with pytest.raises(SystemExit) as exc:
             stage.main([*ONE_ITERATION, *given, "--iterations", "2", "--resume", "--run-dir", str(run_dir)])
         assert exc.value.code == 2
@@ -352,6 +353,11 @@ def test_a_finished_stage_run_again_says_so_in_one_line(tmp_path, capsys, monkey
     argv = [*ONE_ITERATION, "--run-dir", str(tmp_path)]
     stage.main(argv)
     out = tmp_path / "stage_1"
+    last = capsys.readouterr().out.strip().splitlines()[-1]  # the best member's evaluation
+    assert last == stage.result_line(json.loads((out / "summary.json").read_text()), episodes=1, where=out)
+    assert "cleared rate" in last and "success rate" in last
+    recorded = json.loads((out / "config.json").read_text())["args"]["leap_program"]  # the default's file
+    assert Path(recorded).resolve() == TASKS["gap"].shipped_program
     files = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     for again in ([], ["--resume"], ["--workers", "2"]):  # the same run, resumed, or on more workers
         capsys.readouterr()

@@ -21,10 +21,12 @@ from agile_newton.env import ACTION_DIM, OBS_DIM, OBS_LAYOUT, MentorEnv
 from agile_newton.learn import runner
 from agile_newton.learn.ppo import PPO, PPOConfig
 from agile_newton.pmtg import PMTGConfig
+from agile_newton.search.program_file import prior_config
 from agile_newton.sim import SimConfig
 from agile_newton.task import make_task
 from train import checkpoint, export_onnx, export_usd, provenance, stage, stage_metrics, stage_options
 from train import eval as evaluation
+from train.jump_tasks import TASKS
 from train.stage_result import load_checkpoint
 
 SMALL = PPOConfig(proprio_hidden_dims=(32,), policy_hidden_dims=(32,), value_hidden_dims=(32,))
@@ -295,7 +297,8 @@ def test_stage_files_record_the_env_config(tmp_path, short):
     stage.main([*TINY, "--iterations", "1", "--run-dir", str(tmp_path), "--sim.contact-gap", "0.02"])
     out = tmp_path / "stage_1"
     policy = load_checkpoint(tmp_path)
-    assert policy.sim == SimConfig(contact_gap=0.02) and policy.pmtg == PMTGConfig()
+    shipped = prior_config(TASKS["gap"].shipped_program)  # the default --leap-program's settings
+    assert policy.sim == SimConfig(contact_gap=0.02) and policy.pmtg == shipped
     assert json.loads((out / "config.json").read_text())["args"]["sim"]["contact_gap"] == 0.02
     assert checkpoint.load(out / "last.pt")["args"]["sim"]["contact_gap"] == 0.02
     # ... and the code that wrote them

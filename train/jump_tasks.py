@@ -23,6 +23,7 @@ once here.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 from agile_newton.leap_program import FEEDBACK_TERMS
 from agile_newton.task import CourseName
@@ -36,6 +37,8 @@ SYNC_PHASE = 3.9
 """Trigger phase [rad] the phase sync starts at (then searched)."""
 LANDING_PHASE = 1.0
 """Landing phase [rad] the landing reset starts at (then searched)."""
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+"""The repository's ``results/`` (the shipped programs are found there whatever the working directory)."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -51,12 +54,15 @@ class JumpTask:
         landing_reset: Programs reset the gait phase at the landing.
         fall_cost: A fall's score cost in the searches [m].
         stage3_iterations: Stage 3's PPO iterations.
+        shipped_program: The task's program shipped in ``results/`` (that of its stages there): what
+            ``train.stage --course <name>`` trains over by default (``--leap-program shipped``).
     """
 
     name: str
     course: CourseName
     gap_size: float
     run_up_gaps: tuple[float, ...]
+    shipped_program: Path
     landing_reset: bool = False
     fall_cost: float = 0.5
     stage3_iterations: int = 80
@@ -216,7 +222,15 @@ def register(task: JumpTask) -> JumpTask:
     return task
 
 
-register(JumpTask(name="gap", course="gap", gap_size=0.9, run_up_gaps=(0.7, 0.9)))
+register(  # the programs of results/paper's and results/paper_hurdle's stages
+    JumpTask(
+        name="gap", course="gap", gap_size=0.9, run_up_gaps=(0.7, 0.9),
+        shipped_program=RESULTS / "score_success" / "search_0.9_success" / "best.json",
+    )
+)  # fmt: skip
 register(
-    JumpTask(name="hurdle", course="hurdle", gap_size=0.45, run_up_gaps=(0.45,), landing_reset=True, fall_cost=0.1)
-)
+    JumpTask(
+        name="hurdle", course="hurdle", gap_size=0.45, run_up_gaps=(0.45,), landing_reset=True, fall_cost=0.1,
+        shipped_program=RESULTS / "hurdle_jump" / "search_closed_more2" / "best.json",
+    )
+)  # fmt: skip

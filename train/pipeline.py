@@ -15,7 +15,9 @@ mentor) in ``RUN_DIR/stage_baseline/`` for at least as many env steps per member
 way through the three stages took (the x axis of the paper's learning curves).
 
 ``--leap-program FILE`` trains every stage over a leap program file of ``train.leap_search``
-(:func:`train.stage_options.with_leap_program`).
+(:func:`train.stage_options.with_leap_program`); ``--leap-program shipped`` over the course's
+program as ``train.stage`` does by default. The pipeline's own default is none: the plain PMTG of
+the paper, which its presets reproduce (``results/gap_cpu``).
 
 ``--resume`` keeps the stages that finished (they hold a ``summary.json``), continues an
 interrupted one from its ``last.pt`` and runs the rest; it refuses options that differ from the
@@ -34,6 +36,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Literal
 
 import tyro
 import warp as wp
@@ -74,6 +77,11 @@ class PipelineArgs(RunOptions):
     """Evaluation episodes per member on the end state of the stage's curriculum."""
     eval_every: int = 40
     """Also evaluate every N iterations for the learning curves (0: only at the end of a stage)."""
+    leap_program: Literal["shipped"] | Path | None = None
+    """A leap program file to train every stage over (as train.stage's --leap-program). None (the
+    pipeline's default): the plain PMTG gait of the paper, as the presets' runs (results/gap_cpu).
+    shipped: as train.stage resolves it for the run's stage 1 (the program its config.json records,
+    else the course's registered program; none with --pmtg.* options)."""
 
 
 PRESETS: dict[str, tuple[str, PipelineArgs]] = {

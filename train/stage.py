@@ -2,7 +2,8 @@
 
 Example::
 
-    python -m train.stage --stage 1 --num-envs 64
+    python -m train.stage --stage 1 --num-envs 64   # over the course's shipped leap program
+    python -m train.stage --stage 1 --num-envs 64 --leap-program None   # over the plain PMTG trot
     python -m train.stage --stage 2 --num-envs 64 --run-dir runs/gap
     python -m train.stage --stage 1 --resume --run-dir runs/gap
     python -m train.stage --stage 1 --leap-program results/leap_gx/search_0.5_more/best.json --gap-size 0.5
@@ -15,9 +16,13 @@ of stage 1 or the baseline from the policy of another stage result (a ``best.pt`
 ``benchmarks.top_speed``) instead of from scratch. A stage that starts from another policy takes
 its mean, critic and normaliser; PPO's action std starts at the stage's own ``--ppo.init-noise-std``.
 ``--leap-program FILE`` trains over a leap program file of ``train.leap_search``: its settings are
-the ``--pmtg.*`` ones (:func:`train.stage_options.with_leap_program`).
+the ``--pmtg.*`` ones (:func:`train.stage_options.with_leap_program`). By default
+(``--leap-program shipped``) a stage trains over the program of the run it continues, and a new
+run over the course's registered program (:data:`train.jump_tasks.TASKS`: the 0.9 m gap's of
+``results/paper``, the hurdle's of ``results/paper_hurdle``); with ``--pmtg.*`` options or
+``--init-from`` over none, as ``--leap-program None`` (:func:`train.stage_options.shipped_program`).
 After training, every member is evaluated on the end state of the stage's curriculum; the best one
-becomes the stage result.
+becomes the stage result, and the last line printed gives its cleared and success rates.
 
 Files in ``RUN_DIR/stage_<stage>/``: ``config.json`` (the resolved options), ``metrics.csv``
 (per member and iteration, with the iteration's wall time and, for PPO, the update's share
@@ -430,8 +435,8 @@ def _finish(args: StageArgs, run: _StageRun) -> dict:
 def run_stage(args: StageArgs) -> dict:
     """Train one stage and return its summary (also written to ``summary.json``).
 
-    A ``--leap-program`` file is read into the PMTG settings first
-    (:func:`~train.stage_options.with_leap_program`).
+    A ``--leap-program`` file (``shipped`` resolved to one, or to none) is read into the PMTG
+    settings first (:func:`~train.stage_options.with_leap_program`).
     The stage's directory is held exclusively while it trains (:func:`train.run_lock.hold_stage`).
 
     Raises:
@@ -467,9 +472,11 @@ def _stopped(exc: Exception, run: _StageRun) -> RunStopped:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Command line: train one stage for the whole population and print its summary.
+    """Command line: train one stage for the whole population and print its result in one line.
 
-    A stage that finished with these options is not trained again: one line says so.
+    The line gives the best member's cleared and success rates over its evaluation episodes
+    (:func:`result_line`). A stage that finished with these options is not trained again: one line
+    says so.
     """
     args = tyro.cli(StageArgs, args=argv, description=__doc__.split("\n\n")[0])
     wp.config.log_level = wp.LOG_WARNING
@@ -483,10 +490,29 @@ def main(argv: list[str] | None = None) -> None:
             f"stage {args.stage} already finished: results in {args.stage_dir} (summary.json); nothing to do"
         )
         return
-    print(
-        f"stage {summary['stage']}: best member {summary['best_member']} "
-        f"eval return {summary['best_eval_return']:.3f}, {summary['env_steps']} env steps, "
-        f"results in {args.stage_dir}"
+    print(result_line(summary, episodes=args.eval_envs_per_member, where=args.stage_dir))
+
+
+def result_line(summary: dict, *, episodes: int, where: Path) -> str:
+    """The line that ends a stage: its best member's evaluation (cleared and success rates, return).
+
+    Args:
+        summary: The stage's summary (:func:`run_stage`).
+        episodes: Evaluation episodes of every member.
+        where: The stage's directory.
+    """
+    best = summary["best_member"]
+    gap = f"{summary['gap_size']:g} m gap"
+    obstacle = f"the {gap}" if summary["course"] == "gap" else f"the hurdle ({gap})"
+
+    def rate(key: str) -> str:
+        value = summary[key][best]
+        return f"{value:.0%}".replace("%", " %") if np.isfinite(value) else "-"
+
+    return (
+        f"stage {summary['stage']}: best member {best} over {episodes} evaluation episodes at {obstacle}: "
+        f"cleared rate {rate('eval_cleared_gap_rate')}, success rate {rate('eval_success_rate')}, "
+        f"return {summary['best_eval_return']:.3f}; {summary['env_steps']} env steps, results in {where}"
     )
 
 

@@ -3,7 +3,8 @@
 :class:`RunOptions` are the options a stage and the pipeline share, :class:`StageArgs` those of one
 stage (``python -m train.stage``). :func:`validate` refuses options that cannot work before any
 world is built; :func:`with_leap_program` reads the leap program file of ``--leap-program`` into
-the PMTG settings; :func:`stage_task` is the training task of a stage's options.
+the PMTG settings (``shipped``, the default, resolved by :func:`shipped_program`); :func:`stage_task`
+is the training task of a stage's options.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 import warp as wp
 
@@ -35,6 +36,9 @@ from train.tensorboard_log import Logger, check_logger
 
 PREVIOUS_STAGE: dict[str, str] = {"2": "1", "3": "2"}
 """The stage each later stage starts from (its ``best.pt``)."""
+SHIPPED = "shipped"
+"""``--leap-program shipped``: the program of the run a stage continues, else the course's
+registered one (:func:`shipped_program`)."""
 
 
 @dataclasses.dataclass(kw_only=True)
@@ -67,11 +71,15 @@ class RunOptions:
     """Simulation settings (physics step, contacts, robot inertia, PD, actuator)."""
     pmtg: PMTGConfig = PMTGConfig()
     """Trajectory-generator ranges (the action map)."""
-    leap_program: Path | None = None
-    """A leap program file to train over (a best.json of train.leap_search, or an --evaluate JSON
+    leap_program: Literal["shipped"] | Path | None = SHIPPED
+    """The leap program file to train over (a best.json of train.leap_search, or an --evaluate JSON
     of it): its gait, PMTG ranges and program are the --pmtg.* settings
-    (train.leap_search.prior_config), so a zero action runs the leap. config.json records the file;
-    a resumed run must give the same one."""
+    (train.leap_search.prior_config), so a zero action runs the leap. None: the plain PMTG gait (and
+    the --pmtg.* options). shipped: the program of the run this stage continues, its own config.json
+    (a resume, a finished stage given again) or for stages 2 and 3 the previous stage's (none where
+    that run recorded none), and in a new run the course's registered program (train.jump_tasks:
+    results/paper's 0.9 m program, results/paper_hurdle's hurdle program); with --pmtg.* options or
+    --init-from it is none. config.json records the file; a resumed run must give the same one."""
     running_start: float = 0.0
     """Fraction of training episodes that start 0.3-0.8 m before the gap at 0.8-1.5 m/s (a
     start-state curriculum; 0 is the paper's rule). Evaluations always start at rest at x = 0."""
@@ -141,16 +149,60 @@ class StageArgs(RunOptions):
 Options = TypeVar("Options", bound=RunOptions)
 
 
+def shipped_program(args: RunOptions, stage: Stage) -> Path | None:
+    """The file ``--leap-program shipped`` stands for in stage ``stage`` of ``args``' run (or none).
+
+    With ``--pmtg.*`` options other than the defaults, or ``--init-from``, none. Else the program
+    that the stage's own ``config.json`` records, or for stages 2 and 3 the previous stage's (none
+    where it records none, or no ``leap_program`` at all: a run from before the option, its settings
+    given as ``--pmtg.*`` options). With neither, the course's registered program
+    (:attr:`train.jump_tasks.JumpTask.shipped_program`), relative to the working directory where it
+    lies under it, as the ``results/`` scripts name their programs.
+    """
+    if args.pmtg != PMTGConfig() or getattr(args, "init_from", None) is not None:
+        return None
+    for recorded_stage in (stage, PREVIOUS_STAGE.get(stage)):
+        if recorded_stage is None:
+            continue
+        recorded = _recorded_program(args.run_dir / f"stage_{recorded_stage}" / "config.json")
+        if recorded != SHIPPED:
+            return recorded
+    from train.jump_tasks import TASKS  # the registered tasks are named after their courses
+
+    path = TASKS[args.course].shipped_program
+    try:
+        return path.relative_to(Path.cwd().resolve())
+    except ValueError:
+        return path
+
+
+def _recorded_program(config_path: Path) -> Path | str | None:
+    """The program a stage's ``config.json`` records (``None``: none); :data:`SHIPPED` where none is."""
+    try:
+        recorded = json.loads(config_path.read_text())["args"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return SHIPPED  # no stage there, or a file the stage's own checks report
+    if not isinstance(recorded, dict):
+        return SHIPPED
+    program = recorded.get("leap_program")
+    return Path(program) if isinstance(program, str) else None
+
+
 def with_leap_program(args: Options) -> Options:
     """``args`` with the PMTG settings of their ``--leap-program`` file (``args`` without one).
 
     They are :func:`train.leap_search.prior_config`'s: the file's gait, PMTG ranges and leg
-    offsets, with its program as :attr:`~agile_newton.pmtg.PMTGConfig.leap`.
+    offsets, with its program as :attr:`~agile_newton.pmtg.PMTGConfig.leap`. ``shipped`` is
+    resolved first (:func:`shipped_program`; for the pipeline's options, as its stage 1 resolves
+    it), so that the options returned name the file, or none.
 
     Raises:
         OptionError: The file cannot be read, is no leap program file or holds a number that is not
             finite, or ``--pmtg.*`` options other than the file's are given.
     """
+    if args.leap_program == SHIPPED:
+        stage = args.stage if isinstance(args, StageArgs) else "1"
+        args = dataclasses.replace(args, leap_program=shipped_program(args, stage))
     if args.leap_program is None:
         return args
     try:

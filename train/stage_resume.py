@@ -203,8 +203,9 @@ def warm_start(path: Path, args: StageArgs) -> PolicyCheckpoint:
     same = {"sim": source.sim.same_physics(args.sim), "pmtg": source.pmtg == args.pmtg}
     for key, equal in same.items():
         if not equal:
+            own = " (its --leap-program or --pmtg.* options)" if key == "pmtg" else ""
             raise checkpoint.CheckpointError(
-                f"{path} was trained with other --{key} settings than these; warm-start it with its own"
+                f"{path} was trained with other --{key} settings than these; warm-start it with its own{own}"
             )
     mean = source.policy.get("normalizer", {}).get("mean") if isinstance(source.policy, dict) else None
     width = mean.shape[-1] if hasattr(mean, "shape") else None
