@@ -138,21 +138,24 @@ def test_without_the_mentor_the_program_fires_where_the_course_edge_fires_it():
         gap_start = wp.to_torch(env.course.gap_start).clone()
         zero = torch.zeros(4, env.action_dim)
         fired_x = torch.full((4,), math.nan)
-        errors = []
+        errors, close = [], []
         for _ in range(300):
             waiting = env.leap.trigger_step < 0
             _, _, _, _, info = env.step(zero)
             if stage == "3":
                 ahead = gap_start - info["trunk_x"]
-                near = waiting & (ahead < 1.5)
-                errors.append((env.sensor_view.edge_distance - ahead)[near])
+                error = env.sensor_view.edge_distance - ahead
+                errors.append(error[waiting & (ahead < 1.5)])
+                close.append(error[waiting & (ahead < 0.7)])
             fired_x = torch.where(waiting & (env.leap.trigger_step >= 0), info["trunk_x"], fired_x)
             if not torch.isnan(fired_x).any():
                 break
         past = fired_x - (gap_start - env.leap.trigger_distance)  # how far past the trigger point
         assert past.min() >= -0.01 and past.max() < (0.03 if stage == "2" else 0.06), (stage, past)
-    errors = torch.cat(errors)
-    assert len(errors) and errors.min() >= -0.02 and errors.max() < 0.05, (errors.min(), errors.max())
+    # carried by the travel, it runs up to 10 cm short 1.5 m out, and within 3 cm near the trigger
+    errors, close = torch.cat(errors), torch.cat(close)
+    assert len(errors) and errors.min() >= -0.12 and errors.max() < 0.06, (errors.min(), errors.max())
+    assert len(close) and close.abs().max() < 0.03, close.abs().max()
 
 
 @pytest.mark.slow

@@ -322,3 +322,33 @@ def test_the_sims_graph_gives_the_same_episodes_through_resets_and_new_gaps():
     np.testing.assert_array_equal(gaps, gaps_plain)
     for a, b in zip(with_graph, without, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_physics_randomization_draws_friction_and_trunk_mass_per_env_at_its_reset():
+    from agile_newton.task import PhysicsRandomization
+
+    plain_task = make_task("1")
+    drawn = PhysicsRandomization(friction=(0.4, 1.0), trunk_mass=(-0.5, 1.0))
+    task = dataclasses.replace(plain_task, randomization=drawn)
+    plain, env = (MentorEnv(4, population=2, task=t, seed=3) for t in (plain_task, task))
+    plain.reset(seed=3)
+    env.reset(seed=3)
+    base = float(plain.trunk_mass[0])
+    assert torch.equal(plain.friction, torch.full((4,), 0.5)) and (plain.trunk_mass == base).all()
+    assert ((env.friction >= 0.4) & (env.friction <= 1.0)).all() and len(set(env.friction.tolist())) == 4
+    added = env.trunk_mass - base
+    assert ((added >= -0.5 - 1e-5) & (added <= 1.0 + 1e-5)).all()
+    # the solver simulates them: every geom of a world has its env's friction, its trunk its mass
+    geom = env.sim.solver.mjw_model.geom_friction.numpy()[..., 0]
+    np.testing.assert_allclose(geom, env.friction.numpy()[:, None].repeat(geom.shape[1], 1), rtol=1e-6)
+    np.testing.assert_allclose(env.sim.solver.mjw_model.body_mass.numpy()[:, 1], env.trunk_mass.numpy(), rtol=1e-6)
+    # their own stream: the gap layouts are the ones drawn without them
+    assert torch.equal(env._gap_start, plain._gap_start) and torch.equal(env._gap_size, plain._gap_size)
+    # an env's reset draws its own again, the others keep theirs
+    before = env.friction.clone()
+    env._mask.copy_(torch.tensor([True, False, False, False]))
+    env._reset_masked()
+    assert env.friction[0] != before[0] and torch.equal(env.friction[1:], before[1:])
+    assert final_task(task).randomization == PhysicsRandomization()  # evaluations keep the simulation's
+    with pytest.raises(ValueError, match="randomization.friction"):
+        PhysicsRandomization(friction=(1.0, 0.4))
