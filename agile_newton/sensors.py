@@ -5,7 +5,7 @@ and foot force sensors), the trajectory generator's state and the last action, a
 made from those alone: the forward speed from leg odometry (:class:`LegOdometry`) and the distance
 to the gap's near edge ahead from the LiDAR (:class:`~agile_newton.edge_sensing.LidarEdge`).
 :class:`Sensors` is the sensor model: after every physics step the env has it fill the view from
-the simulator. A leap program (:class:`~agile_newton.leap_program.LeapController`) reads only this
+the simulator. A leap program (:class:`~agile_newton.leap_controller.LeapController`) reads only this
 view where the mentor is dropped out, and in programs that read only the LiDAR's edge; the ground
 truth (the trunk's pose and velocity, the course's layout) stays with the rewards, terminations,
 statistics and the mentor.

@@ -1,8 +1,9 @@
 """Per-member ring buffers of env states, for episodes that start where earlier ones passed.
 
-:class:`~agile_newton.env.MentorEnv` stores one row of floats per episode as it passes a point
-before the gap (``TaskConfig.replay_starts``). Each member's rows go to its own buffer, and an
-episode of that member may start from one of them.
+The replayed starts of a :class:`~agile_newton.env.MentorEnv`
+(:class:`~agile_newton.replay_starts.ReplayStarts`) store one row of floats per episode as it passes
+a point before the gap (``TaskConfig.replay_starts``). Each member's rows go to its own buffer, and
+an episode of that member may start from one of them.
 """
 
 from __future__ import annotations

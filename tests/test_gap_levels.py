@@ -35,7 +35,7 @@ def test_an_env_moves_up_when_it_clears_down_when_it_falls_short_and_past_the_to
     assert torch.allclose(env._gap_size, torch.full((6,), levels.low))
     top = levels.count - 1
     env.gap_level = torch.tensor([3, 3, 3, 0, top, 5])
-    env._max_x = torch.tensor([9.0, 2.1, 1.0, 1.0, 9.0, 9.0])  # reached the gap but for envs 2 and 3
+    env.statistics.max_x = torch.tensor([9.0, 2.1, 1.0, 1.0, 9.0, 9.0])  # at the gap but for envs 2 and 3
     done = torch.tensor([True, True, True, True, True, False])
     cleared = torch.tensor([True, False, False, False, True, True])
     fell_into_gap = torch.tensor([False, True, False, False, False, False])
@@ -80,7 +80,7 @@ def test_levels_that_demote_only_on_a_fall_into_the_gap_keep_an_env_that_stopped
     env = MentorEnv(3, task=task, seed=0)
     env.reset(seed=0)
     env.gap_level = torch.tensor([3, 3, 3])
-    env._max_x = torch.tensor([1.0, 2.1, 9.0])  # env 0 never reached the gap
+    env.statistics.max_x = torch.tensor([1.0, 2.1, 9.0])  # env 0 never reached the gap
     done = torch.tensor([True, True, True])
     env._move_gap_levels(done, torch.tensor([False, False, True]), torch.tensor([False, True, False]))
     assert env.gap_level.tolist() == [3, 2, 4]
@@ -90,7 +90,8 @@ def test_episode_statistics_report_the_mean_gap_and_the_largest_cleared():
     env = MentorEnv(2, task=make_task("1"), seed=0)
     env.reset(seed=0)
     env._gap_size.copy_(torch.tensor([0.4, 0.7]))
-    env._tally_finished(torch.tensor([True, True]), torch.tensor([True, False]), torch.zeros(2))
+    done, cleared = torch.tensor([True, True]), torch.tensor([True, False])
+    env.statistics.tally(done, cleared, torch.zeros(2), env.collected)
     stats = env.episode_statistics()
     assert stats["gap_size_mean"][0] == pytest.approx(0.55) and stats["cleared_size_max"][0] == pytest.approx(
         0.4

@@ -9,13 +9,12 @@ import pytest
 import torch
 import warp as wp
 
+from agile_newton.leap_controller import MIN_FLIGHT_STEPS, LeapController
 from agile_newton.leap_program import (
     FEEDBACK_LAYOUT,
     HEADER_LAYOUT,
     KNOT_DIM,
     KNOT_LAYOUT,
-    MIN_FLIGHT_STEPS,
-    LeapController,
     LeapFamily,
     LeapPrior,
     with_attitude_feedback,

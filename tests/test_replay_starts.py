@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from agile_newton.leap_program import GAIT_DIM, LeapFamily
+from agile_newton.action_layout import GAIT_DIM
+from agile_newton.leap_program import LeapFamily
 from agile_newton.pmtg import LeapPrior, PMTGConfig
 from agile_newton.state_bank import StateBank
 from agile_newton.task import final_task, make_task
@@ -39,7 +40,8 @@ def test_evaluations_never_replay():
 
 @pytest.mark.slow
 def test_a_replayed_episode_starts_in_a_state_its_member_stored():
-    from agile_newton.env import _REPLAY, MentorEnv
+    from agile_newton.env import MentorEnv
+    from agile_newton.replay_starts import REPLAY_COLUMNS
 
     family = LeapFamily(knot_count=2, trigger_distance=(1.9, 1.9), knot_spacing=(0.05, 0.05), phase_sync=True)
     theta = np.zeros(family.dim)
@@ -61,14 +63,14 @@ def test_a_replayed_episode_starts_in_a_state_its_member_stored():
         stored = rows[e // 2]
         q = env._q[e].clone()
         q[0] -= gap_start[e]
-        match = (stored[:, _REPLAY["q"]] - q).abs().amax(dim=1) < 1e-5
+        match = (stored[:, REPLAY_COLUMNS["q"]] - q).abs().amax(dim=1) < 1e-5
         assert match.any(), e  # a state of its own member, moved onto this episode's gap
         row = stored[match][0]
-        assert torch.equal(env._qd[e], row[_REPLAY["qd"]])
-        assert env.episode_step[e] == round(float(row[_REPLAY["episode_step"]])) > 0
-        assert env.pmtg.phase[e] == row[_REPLAY["phase"]]
-        assert torch.equal(env.prev_action[e], row[_REPLAY["prev_action"]])
-        assert torch.equal(env.leap.run_up_state()[e], row[_REPLAY["run_up"]])
+        assert torch.equal(env._qd[e], row[REPLAY_COLUMNS["qd"]])
+        assert env.episode_step[e] == round(float(row[REPLAY_COLUMNS["episode_step"]])) > 0
+        assert env.pmtg.phase[e] == row[REPLAY_COLUMNS["phase"]]
+        assert torch.equal(env.prev_action[e], row[REPLAY_COLUMNS["prev_action"]])
+        assert torch.equal(env.leap.run_up_state()[e], row[REPLAY_COLUMNS["run_up"]])
         assert env.leap.trigger_step[e] == -1
     # the replayed episodes run on from their stored clocks, and store nothing again
     for _ in range(30 - int(env.episode_step.min())):

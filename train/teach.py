@@ -39,7 +39,7 @@ import warp as wp
 from tqdm import tqdm
 
 from agile_newton.errors import OptionError
-from agile_newton.leap_program import LeapController
+from agile_newton.leap_controller import LeapController
 from agile_newton.learn import PPOConfig, make_trainer
 from agile_newton.learn.imitation import ImitationConfig, discounted_returns, fit_demonstrations
 from agile_newton.search.program_file import load_leap

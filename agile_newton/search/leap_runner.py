@@ -20,7 +20,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from agile_newton.leap_program import LeapController, LeapFamily
+from agile_newton.leap_controller import LeapController
+from agile_newton.leap_program import LeapFamily
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.search.starts import PerturbedStarts, StartPerturbation
 from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
@@ -96,7 +97,7 @@ class LeapRunner:
         observers: Called after every step (:data:`Observer`); the list :attr:`observers` may
             be changed between runs.
         controller: Makes the programs' controller, called as
-            :class:`~agile_newton.leap_program.LeapController` is (a subclass of it, say).
+            :class:`~agile_newton.leap_controller.LeapController` is (a subclass of it, say).
     """
 
     def __init__(

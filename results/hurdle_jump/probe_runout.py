@@ -15,7 +15,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from agile_newton.leap_program import LeapController
+from agile_newton.leap_controller import LeapController
 from agile_newton.search.leap_runner import LeapRunner
 from agile_newton.search.starts import StartPerturbation
 from train import leap_search
