@@ -61,6 +61,13 @@ def test_a_failed_step_stops_the_plan_and_resumes_on_the_next_run(tmp_path):
     assert list(record["steps"]) == ["a", "b", "c"] and len(_calls(tmp_path, "a")) == 1
 
 
+def test_a_step_records_the_tools_own_wall_time_where_it_spans_more(tmp_path):
+    """A resumed step's tool counts the runs before the cut; the plan's clock only this one."""
+    record = plan.run_plan([_step("cut", "--wall", "5000"), _step("whole")], tmp_path)
+    assert record["steps"]["cut"]["wall_s"] == 5000.0
+    assert 0.001 < record["steps"]["whole"]["wall_s"] < 5000.0  # the plan's clock: the process' start
+
+
 def test_a_plan_refuses_unknown_outputs_and_stop_points(tmp_path):
     with pytest.raises(ValueError, match="has not run before it"):
         plan.run_plan([_step("a", "--start", Output("b")), _step("b")], tmp_path)

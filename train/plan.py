@@ -168,10 +168,12 @@ def run_plan(
                 rc = subprocess.call(cmd, env={**os.environ, "PYTHONUNBUFFERED": "1"})
                 if rc != 0:
                     raise RuntimeError(f"step {name} failed (exit code {rc}); run the plan again to resume it")
+                result = figures(out / step.result)
                 done = {
                     "command": " ".join(["python", *cmd[1:]]),
-                    "wall_s": time.perf_counter() - started,
-                    **{k: v for k, v in figures(out / step.result).items() if k != "wall_s"},
+                    **result,
+                    # the tool's own wall time spans the runs of a cut step before its resume
+                    "wall_s": max(time.perf_counter() - started, result.get("wall_s", 0.0)),
                 }
                 record["steps"][name] = done
                 ckpt.save_json(record, run_dir / PLAN_FILE)
