@@ -90,5 +90,8 @@ def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsy
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("python -m train.gait_search") and "--seed 5000" in lines[0]
     assert all(sys.executable not in line for line in lines)
+    searches = [line.split() for line in lines if "_search " in line]
+    seeds = [words[words.index("--seed") + 1] for words in searches]
+    assert len(set(seeds)) == len(seeds) == len(searches)  # every search, repeats too, at its own seed
     leaps = [s for s in TASKS[name].plan(seed=5, leap_algorithm="cma") if s.tool == "train.leap_search"]
     assert leaps and all(s.args[s.args.index("--algorithm") + 1] == "cma" for s in leaps)

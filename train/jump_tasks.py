@@ -105,6 +105,7 @@ class JumpTask:
                 "--seed", str(seed + offset), *options,
             )  # fmt: skip
 
+        n = len(self.run_up_gaps)  # the searches' seed offsets are 10 apart; a repeat adds its count
         steps = []
         start: tuple[str | Output, ...] = ("--gait", Output("gait"), "--sync-phase", str(SYNC_PHASE))
         if self.landing_reset:
@@ -123,7 +124,7 @@ class JumpTask:
                 Step(
                     name=name,
                     tool="train.leap_search",
-                    args=search(10 + i, *options),
+                    args=search(10 * (i + 1), *options),
                     repeat=Repeat(rate="cleared_rate", goal=0.5, most=2),
                 )
             )
@@ -136,7 +137,7 @@ class JumpTask:
                 name="leap_gx",
                 tool="train.leap_search",
                 args=search(
-                    30, *start, *random_starts, *wide, "--generations", "12", "--init-std", "0.1",
+                    10 * (n + 1), *start, *random_starts, *wide, "--generations", "12", "--init-std", "0.1",
                     "--attitude-feedback", "--feedback-terms", *FEEDBACK_TERMS, "--feedback-init-std", "0.3",
                 ),
             ),
@@ -144,7 +145,7 @@ class JumpTask:
                 name="leap_success",
                 tool="train.leap_search",
                 args=search(
-                    40, "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "10",
+                    10 * (n + 2), "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "10",
                     "--init-std", "0.05", "--score-success",
                 ),
                 repeat=Repeat(rate="success_rate", goal=0.8, most=2),
@@ -153,8 +154,8 @@ class JumpTask:
                 name="leap_closed",
                 tool="train.leap_search",
                 args=search(
-                    50, "--start", Output("leap_success"), *random_starts, *wide, "--generations", "10",
-                    "--init-std", "0.15", "--score-success", "--searched", *closed,
+                    10 * (n + 3), "--start", Output("leap_success"), *random_starts, *wide,
+                    "--generations", "10", "--init-std", "0.15", "--score-success", "--searched", *closed,
                 ),
             ),
         ]  # fmt: skip
