@@ -12,7 +12,8 @@ depend on the worker count.
 Members are ranked (:func:`rank_members`), for PBT and for the best member a stage keeps, by
 ``ranking``: ``return``, the paper's rule, or ``cleared``: the rate of clearing the gap first and
 the return second, so a mentor that pays its bonus at the near edge and then falls in does not
-win on return.
+win on return. The ranking and the step are :mod:`agile_newton.pbt`'s, which the leap search's
+mentor groups take too.
 """
 
 from __future__ import annotations
@@ -23,29 +24,10 @@ from typing import Literal
 import numpy as np
 
 from agile_newton.errors import OptionError
+from agile_newton.pbt import Exploit, Ranking, exploits, rank_members
 from agile_newton.task import MentorRanges
 
 __all__ = ["Exploit", "Ranking", "SearchConfig", "plan_exploits", "rank_members"]
-
-Ranking = Literal["return", "cleared"]
-"""How members are ranked: by return (the paper's), or by cleared rate first and return second."""
-
-
-def rank_members(returns: np.ndarray, cleared: np.ndarray | None, *, ranking: Ranking) -> np.ndarray:
-    """Member indices from worst to best.
-
-    Args:
-        returns: A return per member, ``(P,)``; NaN ranks last.
-        cleared: A cleared-gap rate per member, ``(P,)`` (NaN ranks last); needed for ``cleared``.
-        ranking: ``return`` or ``cleared`` (the rate first, the return among equal rates).
-    """
-    returns = np.nan_to_num(np.asarray(returns, dtype=np.float64), nan=-np.inf)
-    if ranking == "return":
-        return np.argsort(returns, kind="stable")
-    if cleared is None:
-        raise ValueError("ranking by cleared rate needs the cleared rates")
-    rate = np.nan_to_num(np.asarray(cleared, dtype=np.float64), nan=-np.inf)
-    return np.lexsort((returns, rate))  # the last key is the primary one
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -74,15 +56,6 @@ class SearchConfig:
             raise OptionError(f"--search.mentor-noise must be >= 0, got {self.mentor_noise}")
 
 
-@dataclasses.dataclass(frozen=True)
-class Exploit:
-    """Member ``target`` takes the policy of member ``source`` and the mentor ``mentor``."""
-
-    target: int
-    source: int
-    mentor: np.ndarray
-
-
 def plan_exploits(
     returns: np.ndarray,
     mentors: np.ndarray,
@@ -93,7 +66,7 @@ def plan_exploits(
     seed: int,
     iteration: int,
 ) -> list[Exploit]:
-    """The exploit-and-explore step of PBT.
+    """The exploit-and-explore step of PBT (:func:`agile_newton.pbt.exploits`).
 
     Args:
         returns: Mean training return of every member over the last interval, ``(P,)``; NaN
@@ -101,7 +74,7 @@ def plan_exploits(
         mentors: Current mentors, ``(P, 5)``.
         cleared: Mean cleared-gap rate of every member over the last interval, ``(P,)`` (for
             ``config.ranking == "cleared"``).
-        config: PBT settings.
+        config: PBT settings: the worst ``floor(fraction * P)`` are replaced.
         ranges: Mentor sampling ranges (the perturbation scale and bounds).
         seed: The run's seed.
         iteration: Iteration of the step (with ``seed``, seeds the draws).
@@ -109,19 +82,14 @@ def plan_exploits(
     Returns:
         One :class:`Exploit` per replaced member (none for a population below 2).
     """
-    population = len(returns)
-    count = int(np.floor(config.fraction * population))
-    if count < 1:
-        return []
-    order = rank_members(returns, cleared, ranking=config.ranking)  # worst first
-    worst, best = order[:count], order[::-1][:count]
-    rng = np.random.default_rng((seed, iteration))
-    bounds = np.array([ranges.m1, ranges.m2, ranges.m3, ranges.m4, ranges.m5], dtype=np.float64)
-    width = bounds[:, 1] - bounds[:, 0]
-    exploits = []
-    for target in worst:
-        source = int(rng.choice(best))
-        step = rng.normal(0.0, config.mentor_noise, size=5) * width
-        mentor = np.clip(mentors[source] + step, bounds[:, 0], bounds[:, 1]).astype(np.float32)
-        exploits.append(Exploit(target=int(target), source=source, mentor=mentor))
-    return exploits
+    return exploits(
+        returns,
+        mentors,
+        count=int(np.floor(config.fraction * len(returns))),
+        cleared=cleared,
+        ranking=config.ranking,
+        noise=config.mentor_noise,
+        ranges=ranges,
+        seed=seed,
+        iteration=iteration,
+    )
