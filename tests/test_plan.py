@@ -95,3 +95,20 @@ def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsy
     assert len(set(seeds)) == len(seeds) == len(searches)  # every search, repeats too, at its own seed
     leaps = [s for s in TASKS[name].plan(seed=5, leap_algorithm="cma") if s.tool == "train.leap_search"]
     assert leaps and all(s.args[s.args.index("--algorithm") + 1] == "cma" for s in leaps)
+
+
+def test_a_plan_over_a_given_program_trains_the_stages_and_the_baseline_at_their_env_steps():
+    task = TASKS["gap"]
+    steps = task.plan(seed=5, program=Path("given.json"), baseline=True)
+    names = [s.name for s in steps]
+    assert names == ["stage_1", "stage_2", "stage_3", "stage_baseline", "eval", "eval_baseline", "analysis"]
+    by_name = {s.name: s for s in steps}
+    for s in steps[:4]:
+        assert s.args[s.args.index("--leap-program") + 1] == "given.json"
+
+    def iterations(step: Step) -> int:
+        return int(step.args[step.args.index("--iterations") + 1])
+
+    assert iterations(by_name["stage_baseline"]) == sum(iterations(by_name[f"stage_{s}"]) for s in "123")
+    assert "--ppo.policy-output-gain" in by_name["stage_baseline"].args  # from the program alone, as stage 1
+    assert "baseline" in by_name["eval_baseline"].args

@@ -5,6 +5,7 @@ Example::
     python -m train.jump --task gap --seed 3 --run-dir results/jump/gap_seed3
     python -m train.jump --task hurdle --seed 4 --run-dir results/jump/hurdle_seed4
     python -m train.jump --task gap --seed 3 --dry-run          # print the steps' commands
+    python -m train.jump --task gap --seed 0 --program shipped --baseline   # the mentor's A/B
 
 The task (:data:`train.jump_tasks.TASKS`: ``gap``, ``hurdle``) declares the plan: the gait search,
 the leap searches in order, stages 1-3 over the last program, the evaluation and the analysis
@@ -47,10 +48,24 @@ class JumpArgs:
     """Course instead of the task's."""
     leap_algorithm: Literal["cem", "cma"] = "cem"
     """Algorithm of the leap searches (``train.leap_search --algorithm``); the gait search's is CEM."""
+    program: str | None = None
+    """Train the stages over this leap program file instead of searching one (``shipped``: the
+    task's program shipped in ``results/``, that of its stages there); the run starts at stage 1."""
+    baseline: bool = False
+    """Also train and evaluate the baseline (no mentor, random gap starts from the start) over the
+    same program at the stages' env steps: the mentor's A/B."""
     dry_run: bool = False
     """Print the steps' commands and run nothing."""
     stop_after: str | None = None
     """End after this step (e.g. ``gait``); run again without it to go on."""
+
+
+def _shipped(path: Path) -> Path:
+    """``path`` relative to the working directory where it lies under it (as the commands record it)."""
+    try:
+        return path.relative_to(Path.cwd().resolve())
+    except ValueError:
+        return path
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -61,11 +76,21 @@ def main(argv: list[str] | None = None) -> None:
     task = TASKS[args.task]
     run_dir = args.run_dir or Path("runs/jump") / f"{args.task}_seed{args.seed}"
     header = {"task": args.task, "seed": args.seed, "gap_size": args.gap_size, "course": args.course}
-    if args.leap_algorithm != "cem":  # the runs before the option recorded none: theirs is CEM
+    if args.leap_algorithm != "cem":  # the runs before these options recorded none
         header["leap_algorithm"] = args.leap_algorithm
+    program = _shipped(task.shipped_program) if args.program == "shipped" else args.program
+    if program is not None:
+        header["program"] = str(program)
+    if args.baseline:
+        header["baseline"] = True
     with exit_on_error(catch=(ValueError, RuntimeError)):
         steps = task.plan(
-            seed=args.seed, gap_size=args.gap_size, course=args.course, leap_algorithm=args.leap_algorithm
+            seed=args.seed,
+            gap_size=args.gap_size,
+            course=args.course,
+            leap_algorithm=args.leap_algorithm,
+            program=None if program is None else Path(program),
+            baseline=args.baseline,
         )
         run_plan(steps, run_dir, header=header, dry_run=args.dry_run, stop_after=args.stop_after)
 

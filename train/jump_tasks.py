@@ -74,6 +74,8 @@ class JumpTask:
         gap_size: float | None = None,
         course: CourseName | None = None,
         leap_algorithm: str = "cem",
+        program: Path | None = None,
+        baseline: bool = False,
     ) -> list[Step]:
         """The task's steps at ``seed`` (each tool's seed derived from it).
 
@@ -82,6 +84,10 @@ class JumpTask:
             gap_size: Another gap [m] (the run-up gaps below it kept).
             course: Another course.
             leap_algorithm: The leap searches' algorithm (``train.leap_search --algorithm``).
+            program: A leap program file to train the stages over, in place of the searches' (the
+                plan then starts at stage 1).
+            baseline: Also train the baseline (one stage, no mentor, random gap starts from the
+                start) over the same program at the stages' env steps, and evaluate it as stage 3.
         """
         task = self
         if gap_size is not None or course is not None:
@@ -89,12 +95,9 @@ class JumpTask:
             gaps = tuple(g for g in self.run_up_gaps if g < size) + (size,)
             task = dataclasses.replace(self, gap_size=size, run_up_gaps=gaps, course=course or self.course)
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
-        return [
-            _gait_step(base),
-            *task._leap_steps(base, leap_algorithm),
-            *task._stage_steps(seed),
-            *task._evaluation_steps(seed),
-        ]
+        searches = [] if program is not None else [_gait_step(base), *task._leap_steps(base, leap_algorithm)]
+        stages = task._stage_steps(seed, Output("leap_closed") if program is None else str(program), baseline)
+        return [*searches, *stages, *task._evaluation_steps(baseline)]
 
     def _leap_steps(self, seed: int, algorithm: str) -> list[Step]:
         def search(offset: int, *options: str | Output) -> tuple[str | Output, ...]:
@@ -161,16 +164,19 @@ class JumpTask:
         ]  # fmt: skip
         return steps
 
-    def _stage_steps(self, seed: int) -> list[Step]:
+    def _stage_steps(self, seed: int, program: str | Output, baseline: bool) -> list[Step]:
         common = (
-            "--run-dir", "{run_dir}", "--leap-program", Output("leap_closed"), "--course", self.course,
+            "--run-dir", "{run_dir}", "--leap-program", program, "--course", self.course,
             "--gap-size", f"{self.gap_size:g}", "--num-envs", "512", "--population", "4",
             "--eval-envs-per-member", "16", "--mentor-ranges.m1", "0.3", "0.7", "--mentor-ranges.m2", "0.25", "0.35",
             "--mentor-ranges.m3", "0.1", "0.3", "--mentor-ranges.m4", "0.0", "0.1", "--mentor-ranges.m5", "0.1", "0.15",
             "--search.ranking", "cleared", "--ppo.init-noise-std", "0.01", "--ppo.learning-rate", "1e-5",
             "--seed", str(seed),
         )  # fmt: skip
-        stages = (("1", 2, ("--ppo.policy-output-gain", "0")), ("2", 40, ()), ("3", self.stage3_iterations, ()))
+        first = ("--ppo.policy-output-gain", "0")  # the policy's action starts at zero: the program alone
+        stages = [("1", 2, first), ("2", 40, ()), ("3", self.stage3_iterations, ())]
+        if baseline:  # at the stages' env steps: the same envs per iteration, as many iterations
+            stages.append(("baseline", sum(iterations for _, iterations, _ in stages), first))
         return [
             Step(
                 name=f"stage_{s}",
@@ -181,17 +187,20 @@ class JumpTask:
             for s, iterations, extra in stages
         ]
 
-    def _evaluation_steps(self, seed: int) -> list[Step]:
+    def _evaluation_steps(self, baseline: bool) -> list[Step]:
         return [
-            Step(
-                name="eval",
-                tool="train.eval",
-                args=(
-                    "--checkpoint", "{run_dir}", "--stage", "3", "--gap-size", f"{self.gap_size:g}",
-                    "--episodes", "100", "--json", "{out}/eval_stage_3.json",
-                ),
-                result="eval_stage_3.json",
-                resumable=False,
+            *(
+                Step(
+                    name=name,
+                    tool="train.eval",
+                    args=(
+                        "--checkpoint", "{run_dir}", "--stage", stage, "--gap-size", f"{self.gap_size:g}",
+                        "--episodes", "100", "--json", f"{{out}}/eval_stage_{stage}.json",
+                    ),
+                    result=f"eval_stage_{stage}.json",
+                    resumable=False,
+                )
+                for name, stage in (("eval", "3"), *((("eval_baseline", "baseline"),) if baseline else ()))
             ),
             Step(
                 name="analysis",
