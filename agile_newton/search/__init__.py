@@ -8,5 +8,7 @@
   written;
 - :mod:`~agile_newton.search.starts`: the perturbed starts every program runs from;
 - :mod:`~agile_newton.search.gait_runner` and :mod:`~agile_newton.search.leap_runner`: gait and
-  leap programs run in one batched world, and scored.
+  leap programs run in one batched world, and scored;
+- :mod:`~agile_newton.search.mentor_checkpoint`: the mentor's checkpoint in the leap search, the
+  population in mentor groups under PBT.
 """

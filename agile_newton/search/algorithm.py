@@ -308,11 +308,17 @@ def make_algorithm(name: str, centre, std, **kwargs) -> SearchAlgorithm:
 def algorithm_from_state(state: Mapping) -> SearchAlgorithm:
     """The algorithm a :meth:`SearchAlgorithm.state_dict` describes, as it was.
 
+    A state of :class:`~agile_newton.search.mentor_checkpoint.MentorGroups` gives those groups.
+
     Raises:
         ValueError: The state is malformed or of an unknown algorithm.
     """
     classes = _algorithms()
     name = state.get("algorithm") if isinstance(state, Mapping) else None
+    if name == "mentor_groups":  # the leap search's mentor groups, each group an algorithm of its own
+        from agile_newton.search.mentor_checkpoint import MentorGroups
+
+        classes = {name: MentorGroups}
     if name not in classes:
         raise ValueError(f"not the state of a search algorithm (algorithm {name!r})")
     try:

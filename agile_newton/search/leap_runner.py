@@ -6,7 +6,9 @@ hurdle) layout, in one :class:`~agile_newton.env.MentorEnv` of the stage-1 task,
 the trunk got past the far edge, whether it cleared the gap, fell or touched the hurdle's top (see
 :meth:`LeapRunner.run`). Observers (``observers``) see every step, and ``controller`` makes the
 programs' controller, so that a probe can record or change an episode without patching the runner.
-:func:`summary` reduces one program's starts to rates and means.
+Given each program's mentor, a run also tells which starts' trunks passed the mentor's checkpoint
+(:mod:`agile_newton.search.mentor_checkpoint`). :func:`summary` reduces one program's starts to
+rates and means.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import warp as wp
 from agile_newton.leap_controller import LeapController
 from agile_newton.leap_program import LeapFamily
 from agile_newton.pmtg import PMTGConfig
+from agile_newton.search.mentor_checkpoint import CheckpointTally
 from agile_newton.search.starts import PerturbedStarts, StartPerturbation
 from agile_newton.task import CLEAR_MARGIN, CourseName, UniformCurriculum, fixed, make_task
 
@@ -131,6 +134,7 @@ class LeapRunner:
         self._torque = wp.to_torch(sim.drive.torque)
         self._demand = wp.to_torch(sim.drive.tau_demand)
         self._speed = wp.to_torch(sim.drive.speed)
+        self._trunk = wp.to_torch(sim.joint_q)[:, :3]  # the trunk's position, after each step
         self._zero = torch.zeros(num_envs, self.env.action_dim, device=self.env.device)
         self._imu = slice(*OBS_LAYOUT["imu"])
 
@@ -153,6 +157,7 @@ class LeapRunner:
         *,
         seed: int,
         episode: bool = False,
+        mentors: np.ndarray | None = None,
     ) -> dict[str, np.ndarray]:
         """Run ``programs`` ``(K, dim)``, each from ``len(layout)`` new perturbed starts.
 
@@ -166,6 +171,11 @@ class LeapRunner:
                 ``--evaluation-seconds``) and record the motors; otherwise search episodes (to a
                 fall or ``--settle-seconds`` past the clearing line, at most ``--seconds``; with
                 ``--score-success`` as evaluation episodes, without the motors).
+            mentors: Each program's mentor ``(K, 5)`` (``M1..M5``); the result then also holds
+                ``checkpoint``: whether the trunk came within ``M5`` of the mentor's target after
+                a step of the start's first episode, but the step that ended it
+                (:class:`~agile_newton.search.mentor_checkpoint.CheckpointTally`). The run is the
+                same with or without them.
 
         Returns:
             ``(K, starts)`` arrays: ``score``, ``cleared``, ``success`` (the track end reached
@@ -221,6 +231,10 @@ class LeapRunner:
         horizon = max(1, round(seconds / env.dt))
         noise = torch.Generator(device=dev).manual_seed(seed) if args.action_noise > 0.0 else None
         first = _FirstProgram(n, dev)  # an auto-reset restarts an env's program: keep the first's
+        checkpoint = None
+        if mentors is not None:
+            each = torch.as_tensor(np.repeat(mentors, starts, axis=0), dtype=torch.float32, device=dev)
+            checkpoint = CheckpointTally(each, gap_start, gap_size)
         for _ in range(horizon):
             first.keep(control, alive)
             program_time = control.program_time()
@@ -250,6 +264,8 @@ class LeapRunner:
             env_cleared |= done & info["cleared_gap"]
             success |= done & info["success"]
             alive &= ~done
+            if checkpoint is not None:  # the trunk after the step, of the episodes that go on
+                checkpoint.update(self._trunk, alive)
             settled = torch.where(alive & (max_x >= far + CLEAR_MARGIN), settled + 1.0, settled)
             if not alive.any() or (not to_end and bool(((~alive) | (settled >= settle_steps)).all())):
                 break
@@ -285,6 +301,8 @@ class LeapRunner:
             "fall_roll": fall_attitude[:, 0],
             "fall_pitch": fall_attitude[:, 1],
         }
+        if checkpoint is not None:
+            out["checkpoint"] = checkpoint.reached
         result = {key: v.cpu().numpy().reshape(k, starts) for key, v in out.items()}
         if motors is not None:
             result["motors"] = motors.summary()
