@@ -100,8 +100,13 @@ def _stop_after(generation: int):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "tool, argv",
-    [(leap_search, LEAP), (gait_search, GAIT), (gait_search, [*GAIT, "--algorithm", "cma"])],
-    ids=["leap", "gait", "gait-cma"],
+    [
+        (leap_search, LEAP),
+        (leap_search, [*LEAP, "--mentor-checkpoint", "--mentor.groups", "2", "--mentor.interval", "1"]),
+        (gait_search, GAIT),
+        (gait_search, [*GAIT, "--algorithm", "cma"]),
+    ],
+    ids=["leap", "leap-mentor", "gait", "gait-cma"],
 )
 def test_a_search_stopped_after_a_generation_resumes_to_the_result_of_one_never_stopped(
     tool, argv, tmp_path, capsys

@@ -70,6 +70,7 @@ from agile_newton.leap_program import (
     with_phase_sync,
 )
 from agile_newton.pmtg import PMTGConfig
+from agile_newton.search import mentor_checkpoint as mentor_search
 from agile_newton.search.algorithm import ALGORITHMS, SearchAlgorithm, make_algorithm
 from agile_newton.search.leap_runner import EPISODE_SECONDS, LeapRunner, layouts, phase_spread, summary
 from agile_newton.search.program_file import (
@@ -227,6 +228,11 @@ class Args:
     """Std of Gaussian noise on the action in every step (action units; the program runs at a zero
     action), drawn from the run's seed: like a policy's exploration noise over the program
     (``train.eval --action-noise``), so that a search scores how a program holds up under it."""
+    mentor_checkpoint: bool = False
+    """Add the mentor's checkpoint's bonus to the score, the mentors searched in groups as stage 1's PBT
+    does (``--mentor.*``, :mod:`agile_newton.search.mentor_checkpoint`); the result is chosen unshaped."""
+    mentor: mentor_search.MentorCheckpointConfig = mentor_search.MentorCheckpointConfig()
+    """The mentor groups of ``--mentor-checkpoint``."""
     device: str = "cpu"
     """Device: cpu or cuda:N."""
     seed: int = 0
@@ -293,6 +299,7 @@ class Args:
             raise ValueError(f"--algorithm must be one of {list(ALGORITHMS)}, got {self.algorithm!r}")
         if self.algorithm == "cma" and self.population < 3:
             raise ValueError(f"--algorithm cma needs a --population of at least 3, got {self.population}")
+        mentor_search.check_options(self)
 
 
 def _check_layout(gap_start: float, gap_size: float, family: LeapFamily) -> None:
@@ -417,6 +424,8 @@ def _new_algorithm(args: Args) -> tuple[SearchAlgorithm, PMTGConfig, LeapFamily]
         first=np.clip(mean, -1.0, 1.0),
         rngs={"layouts": np.random.default_rng([args.seed, 1])},  # apart from the starts' draws
     )
+    if args.mentor_checkpoint:  # the population in groups, each with its own mentor and search
+        algorithm = mentor_search.mentor_groups(algorithm, args.mentor, args.elite_fraction, args.seed)
     return algorithm, gait, family
 
 
@@ -460,13 +469,12 @@ def _search(args: Args, options: dict, saved: search_state.Saved | None, on_gene
     )
     for generation in bar:
         layout = _layouts(args, args.starts, layout_rng)  # new gap starts with --gap-start-range
-        programs = algorithm.ask()
-        result = runner.run(programs, layout, rng, seed=args.seed + generation)
-        fitness = result["score"].mean(1)
-        order = algorithm.tell(programs, fitness)
+        run = mentor_search.run_generation(algorithm, runner, layout, rng, seed=args.seed + generation)
+        result, fitness, order = run  # the fitness and order unshaped (the mentor groups learn shaped)
         wall = time.perf_counter() - start
         std = algorithm.std[searched]
         row = _fitness_row(generation, runner, wall, result, fitness, order, elite_count, std)
+        row.update(mentor_search.generation_columns(algorithm))  # none without the mentor
         algorithm.rows.append(row)
         search_state.save(args.out, algorithm, options=options, env_steps=runner.env_steps, wall_s=wall)
         bar.set_postfix(best=f"{row['best_fitness']:.2f}", cleared=f"{row['best_cleared']:.0%}")
@@ -475,7 +483,7 @@ def _search(args: Args, options: dict, saved: search_state.Saved | None, on_gene
             f"success {row['best_success']:.0%}, crossed {row['best_crossed']:.0%}, "
             f"{row['best_max_x']:+.2f} m past the far edge)  "
             f"elite {row['elite_fitness']:5.2f}  mean {row['mean_fitness']:5.2f}  std {row['std']:.3f}  "
-            f"{row['wall_s'] / 60:.1f} min",
+            f"{row['wall_s'] / 60:.1f} min{mentor_search.generation_line(algorithm)}",
             file=sys.stdout,
         )
         if on_generation is not None:
@@ -505,6 +513,7 @@ def _search(args: Args, options: dict, saved: search_state.Saved | None, on_gene
         "env_steps": runner.env_steps,
         "wall_s": time.perf_counter() - start,
         "search": options,
+        **mentor_search.result_fields(algorithm),
     }
     ckpt.save_json(result, args.out / "best.json")
     steps, wall = runner.env_steps, result["wall_s"]
