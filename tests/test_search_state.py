@@ -4,12 +4,14 @@ import csv
 import fcntl
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from agile_newton.errors import OptionError
 from agile_newton.search.algorithm import algorithm_from_state, make_algorithm
-from train import gait_search, leap_search
+from train import gait_search, leap_search, search_state
 from train.search_state import STATE_FILE
 
 LEAP = [
@@ -133,6 +135,8 @@ def test_a_search_stopped_after_a_generation_resumes_to_the_result_of_one_never_
     err = _messages(capsys.readouterr())
     assert differs.value.code == 2 and len(err) == 1 and "--seed" in err[0]
 
+    del state["options"]["device"]  # as an older version saved it: an option added since is at its default
+    (parted / STATE_FILE).write_text(json.dumps(state))
     tool.main([*argv, "--out", str(parted), "--resume"])
     assert "gen   2" in capsys.readouterr().out
     assert _rows(parted / "generations.csv") == _rows(whole / "generations.csv")
@@ -144,6 +148,13 @@ def test_a_search_stopped_after_a_generation_resumes_to_the_result_of_one_never_
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and "finished" in out[0]
     assert json.loads(report.read_text()) == json.loads((parted / "best.json").read_text())
+
+
+def test_an_option_a_saved_search_lacks_counts_as_its_default():
+    defaults = {"seed": 0, "added": False}
+    search_state._check_options(Path("s.json"), {"seed": 3}, {"seed": 3, "added": False}, defaults)
+    with pytest.raises(OptionError, match="--added True"):
+        search_state._check_options(Path("s.json"), {"seed": 3}, {"seed": 3, "added": True}, defaults)
 
 
 def test_a_second_writer_of_an_output_directory_is_refused(tmp_path, capsys):

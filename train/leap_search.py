@@ -441,7 +441,8 @@ def search(args: Args, *, on_generation=None) -> dict:
     """
     args.validate()
     options = search_state.options_of(args)
-    with search_state.hold(args.out, resume=args.resume, options=options) as saved:
+    defaults = search_state.options_of(type(args)())
+    with search_state.hold(args.out, resume=args.resume, options=options, defaults=defaults) as saved:
         if saved is not None and saved.finished:
             print(f"{args.out}: the search is finished; its result is {args.out / 'best.json'}", flush=True)
             return saved.result

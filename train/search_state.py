@@ -81,7 +81,7 @@ def options_of(args) -> dict:
 
 
 @contextlib.contextmanager
-def hold(out: Path, *, resume: bool, options: dict) -> Iterator[Saved | None]:
+def hold(out: Path, *, resume: bool, options: dict, defaults: dict | None = None) -> Iterator[Saved | None]:
     """Hold the output directory ``out`` of a search for the ``with`` block; the saved state, if any.
 
     Args:
@@ -89,6 +89,8 @@ def hold(out: Path, *, resume: bool, options: dict) -> Iterator[Saved | None]:
         resume: ``--resume``: take the saved state. Without it, a directory that holds a search is
             refused.
         options: The search's options (:func:`options_of`), compared with the saved ones.
+        defaults: The options' defaults (:func:`options_of` of the default ``Args``): an option that
+            a saved search does not record (one added since) counts as its default there.
 
     Yields:
         The saved state of ``out`` with ``resume`` (``None`` where none was saved: the search starts
@@ -113,7 +115,7 @@ def hold(out: Path, *, resume: bool, options: dict) -> Iterator[Saved | None]:
                 )
             yield None
             return
-        yield _load(out, options) if (out / STATE_FILE).exists() else _nothing_saved(out, held)
+        yield _load(out, options, defaults or {}) if (out / STATE_FILE).exists() else _nothing_saved(out, held)
 
 
 def _nothing_saved(out: Path, held: list[str]) -> None:
@@ -122,7 +124,7 @@ def _nothing_saved(out: Path, held: list[str]) -> None:
     return None
 
 
-def _load(out: Path, options: dict) -> Saved:
+def _load(out: Path, options: dict, defaults: dict) -> Saved:
     path = out / STATE_FILE
     try:
         state = json.loads(path.read_text())
@@ -132,7 +134,7 @@ def _load(out: Path, options: dict) -> Saved:
         raise CheckpointError(f"search state {path} is corrupt ({exc})") from None
     if not isinstance(state, dict) or state.get("version") != _VERSION or "algorithm" not in state:
         raise CheckpointError(f"{path} is not a search state of this version")
-    _check_options(path, state.get("options", {}), options)
+    _check_options(path, state.get("options", {}), options, defaults)
     try:
         algorithm = algorithm_from_state(state["algorithm"])
     except ValueError as exc:
@@ -152,7 +154,8 @@ def _load(out: Path, options: dict) -> Saved:
     )
 
 
-def _check_options(path: Path, saved: dict, options: dict) -> None:
+def _check_options(path: Path, saved: dict, options: dict, defaults: dict) -> None:
+    saved = {**defaults, **saved}
     differ = [
         key
         for key in sorted(set(saved) | set(options))
