@@ -13,6 +13,13 @@ Prints one JSON object on stdout. Every figure is timed in this run:
   of policy steps, wall time; :func:`measure_buffers`).
 * ``policy_steps_per_s``: env-steps per second of :meth:`agile_newton.env.MentorEnv.step`
   with random actions (PMTG, 10 physics steps, reward, resets, observations with LiDAR).
+* ``env_over_physics``: the env's step rate over the physics step's (a policy step of the standing
+  robots of ``physics_steps_per_s``), both timed in turn in the same rounds (:func:`measure_env`);
+  ``_cpu``, the same in this thread's CPU time, which leaves out the time other processes of a
+  shared machine hold the core. ``env_physics_steps_per_s`` and ``env_over_own_physics`` time the
+  env's own physics step instead, in the states the random actions lead to (the robots stumble
+  and fall, which costs the solver more: ``own_physics_over_standing_cpu``, the CPU time of the
+  env's physics step over the standing one's): what the env's work beside its physics costs.
 * ``lidar_rays_per_s`` and ``lidar_fraction``: LiDAR rays cast per second, and the LiDAR's
   share of the policy step's wall time (one full scan per step plus the masked rescan of the
   envs that auto-reset, timed here as a launch with no env selected).
@@ -195,28 +202,59 @@ def measure_buffers(args: Args, *, use_mujoco_contacts: bool) -> dict:
 
 
 def measure_env(args: Args, *, use_mujoco_contacts: bool) -> dict[str, float]:
-    """Time :meth:`MentorEnv.step` with random actions, and the LiDAR scan alone."""
+    """Time :meth:`MentorEnv.step` with random actions against the physics, and the LiDAR scan alone.
+
+    Three steps are timed in turn, ``--policy-steps`` rounds of one each, so that all three see the
+    same load of the machine: the env's step, a standing :class:`A1Sim` of the same size on flat
+    ground (as ``physics_steps_per_s`` times it) and the env's own physics step
+    (:meth:`A1Sim.step` of the env's sim, in the states its random actions lead to, with the
+    course). Each on the wall clock and in this thread's CPU time (torch is pinned to one thread
+    here; Warp's CPU kernels run in the calling thread).
+    """
     import torch
 
     from agile_newton.env import MentorEnv
+    from agile_newton.sim import A1Sim
 
+    torch.set_num_threads(1)
     config = dataclasses.replace(args.sim, use_mujoco_contacts=use_mujoco_contacts)
     env = MentorEnv(args.num_envs, device=args.device, sim_config=config)
     env.reset(seed=0)
+    standing = A1Sim(args.num_envs, device=args.device, config=config)
     generator = torch.Generator(device=env.device).manual_seed(0)
 
     def env_step():
         env.step(torch.rand(env.num_envs, env.action_dim, generator=generator, device=env.device) * 2.0 - 1.0)
 
-    step_s = _time(env_step, steps=args.policy_steps, warmup=args.warmup_steps)
+    steps = {"env": env_step, "standing": standing.step, "own": env.sim.step}
+    for _ in range(args.warmup_steps):
+        for step in steps.values():
+            step()
+    wall = dict.fromkeys(steps, 0.0)
+    cpu = dict.fromkeys(steps, 0.0)
+    for _ in range(args.policy_steps):
+        for key, step in steps.items():
+            wp.synchronize()
+            wall0, cpu0 = time.perf_counter(), time.thread_time()
+            step()
+            wp.synchronize()
+            wall[key] += time.perf_counter() - wall0
+            cpu[key] += time.thread_time() - cpu0
     scans = 10 * args.policy_steps
     lidar_s = _time(lambda: env.lidar.compute(env.sim.state.body_q), steps=scans, warmup=1)
     none = wp.zeros(env.num_envs, dtype=bool, device=env.sim.device)
     rescan_s = _time(lambda: env.lidar.compute(env.sim.state.body_q, env_mask=none), steps=scans, warmup=1)
+    env_steps = args.num_envs * args.policy_steps
     return {
-        "policy_steps_per_s": args.num_envs * args.policy_steps / step_s,
+        "policy_steps_per_s": env_steps / wall["env"],
+        "env_physics_steps_per_s": env_steps * config.action_repeat / wall["own"],
+        "env_over_physics": wall["standing"] / wall["env"],
+        "env_over_physics_cpu": cpu["standing"] / cpu["env"],
+        "env_over_own_physics": wall["own"] / wall["env"],
+        "env_over_own_physics_cpu": cpu["own"] / cpu["env"],
+        "own_physics_over_standing_cpu": cpu["own"] / cpu["standing"],
         "lidar_rays_per_s": args.num_envs * env.lidar.ray_count * scans / lidar_s,
-        "lidar_fraction": ((lidar_s + rescan_s) / scans) / (step_s / args.policy_steps),
+        "lidar_fraction": ((lidar_s + rescan_s) / scans) / (wall["env"] / args.policy_steps),
     }
 
 
