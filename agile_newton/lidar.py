@@ -27,7 +27,7 @@ import newton
 import numpy as np
 import warp as wp
 
-from kernels.lidar import lidar_scan
+from kernels.lidar import lidar_frames, lidar_scan
 
 MOUNT_OFFSET = (0.15, 0.0, 0.06)
 """Default sensor position in the trunk frame [m]: front top edge of the A1 trunk."""
@@ -70,7 +70,7 @@ def ray_directions(
 
 
 class Lidar:
-    """Per-env LiDAR scans of the course, computed in one kernel launch.
+    """Per-env LiDAR scans of the course, computed in two kernel launches (the frames, the rays).
 
     Each env's rays are tested against the course boxes listed for that env only (the
     other envs' boxes and the robot's bodies are not seen). The boxes must be static
@@ -145,6 +145,11 @@ class Lidar:
         self.depth = wp.ones((num_envs, self.ray_directions.shape[0]), dtype=wp.float32, device=device)
         """Latest scans, normalised depth in [0, 1], shape [num_envs, ray_count]; torch-viewable."""
         self._all_envs = wp.full(num_envs, True, dtype=wp.bool, device=device)
+        box_count = course_shape_ids.shape[1]
+        self._sensor_rotation = wp.zeros(num_envs, dtype=wp.quat, device=device)
+        self._box_rotation = wp.zeros((num_envs, box_count), dtype=wp.quat, device=device)
+        self._box_origin = wp.zeros((num_envs, box_count), dtype=wp.vec3, device=device)
+        self._aligned = wp.zeros(num_envs, dtype=wp.int32, device=device)
 
     @property
     def ray_count(self) -> int:
@@ -170,21 +175,21 @@ class Lidar:
                 f"body_q must be a transform array of shape ({self.model.body_count},), "
                 f"got {body_q.dtype.__name__} {body_q.shape}"
             )
+        mask = self._all_envs if env_mask is None else env_mask
+        model, shapes = self.model, self.course_shape_ids
+        frames = [self._sensor_rotation, self._box_rotation, self._box_origin, self._aligned]
+        wp.launch(
+            lidar_frames,
+            dim=self.depth.shape[0],
+            inputs=[body_q, self.sensor_bodies, self.mount, shapes, model.shape_transform, mask],
+            outputs=frames,
+            device=model.device,
+        )
         wp.launch(
             lidar_scan,
             dim=self.depth.shape,
-            inputs=[
-                body_q,
-                self.sensor_bodies,
-                self.mount,
-                self.ray_directions,
-                self.course_shape_ids,
-                self.model.shape_transform,
-                self.model.shape_scale,
-                self.max_range,
-                self._all_envs if env_mask is None else env_mask,
-            ],
+            inputs=[*frames, self.ray_directions, shapes, model.shape_scale, self.max_range, mask],
             outputs=[self.depth],
-            device=self.model.device,
+            device=model.device,
         )
         return self.depth

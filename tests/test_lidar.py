@@ -170,6 +170,29 @@ def test_masked_scan_updates_only_masked_envs(device):
     assert d[1, DOWN] == pytest.approx((0.5 + MOUNT[2]) / MAX_RANGE, abs=1e-4)
 
 
+def test_boxes_with_the_worlds_axes_share_the_rays_divisions_to_the_bit(device):
+    """The course's boxes have the world's axes: the scan's shortcut for them (no turn into each
+    box's frame, one set of divisions per ray) reads every depth as the box-by-box path does."""
+    from kernels.lidar import lidar_scan
+
+    _, model, _, lidar, body_state = build("hurdle", 64, device)
+    rng = np.random.default_rng(0)
+    x, y, z = rng.uniform(-0.5, 6.5, 64), rng.uniform(-1.0, 1.0, 64), rng.uniform(0.05, 0.6, 64)
+    positions = np.column_stack([x, y, z])
+    quats = rng.normal(size=(64, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    quats[:8] = [0.0, 0.0, 0.0, 1.0]  # level, so that rays run parallel to the boxes' faces
+    shortcut = scan(lidar, body_state, positions, quats)
+    assert lidar._aligned.numpy().all()
+    box_by_box = wp.zeros_like(lidar.depth)
+    frames = [lidar._sensor_rotation, lidar._box_rotation, lidar._box_origin, wp.zeros_like(lidar._aligned)]
+    shape = [lidar.course_shape_ids, model.shape_scale, lidar.max_range, lidar._all_envs]
+    wp.launch(lidar_scan, dim=lidar.depth.shape, inputs=[*frames, lidar.ray_directions, *shape],
+              outputs=[box_by_box], device=device)
+    assert 0.0 < (shortcut < 1.0).mean() < 1.0
+    np.testing.assert_array_equal(shortcut, box_by_box.numpy())
+
+
 def test_rejects_bad_options():
     _, model, state, _, _ = build("gap", 2, "cpu")
     with pytest.raises(ValueError, match="course_shape_ids"):
