@@ -427,7 +427,7 @@ class MentorEnv:
         self.statistics.tally(done, cleared, longest_flight, self.collected, overflow=ending.overflow)
         self._move_gap_levels(done, cleared, ending.fell_into_gap)
         info = {
-            "final_obs": torch.nan_to_num(self.obs.clone(), nan=0.0, posinf=0.0, neginf=0.0),
+            "final_obs": self.obs.clone(),  # finite: the observations are written so
             **ending.info(),
             "nonfinite_action": nonfinite_action,
             "mentor_target_reached": reached,
@@ -468,11 +468,14 @@ class MentorEnv:
         self.leap.sense(view, self.pmtg.phase, edge_distance=near, far_edge_distance=far)
 
     def _reset_done(self, done: torch.Tensor, dropped: torch.Tensor) -> None:
-        """Reset the envs whose episode is ``done``; their observations become their next episodes' first."""
+        """Reset the envs whose episode is ``done``; their observations become their next episodes' first.
+
+        In a step that ends no episode nothing is read or scanned again (the reset's draws are made).
+        """
         self._mask.copy_(done)
-        self._reset_masked()
-        self.sensors.read(self._mask)
-        self._write_observations(dropped, reset_only=True)
+        if self._reset_masked():
+            self.sensors.read(self._mask)
+            self._write_observations(dropped, reset_only=True)
 
     def _episode_info(self, trunk: Trunk, cleared: torch.Tensor, longest_flight: torch.Tensor) -> dict:
         """The step info's figures of the episodes (copies: the auto-reset does not change them)."""
@@ -545,8 +548,15 @@ class MentorEnv:
         step = torch.where(cleared, 1, torch.where(short, -1, 0))
         self.gap_level = torch.where(done, (self.gap_level + step).clamp(min=0), self.gap_level)
 
-    def _reset_masked(self) -> None:
-        """Reset the envs in ``self._mask``: course layout, robot, task state."""
+    def _reset_masked(self) -> bool:
+        """Reset the envs in ``self._mask``: course layout, robot, task state.
+
+        The draws of a reset are made whether or not the mask holds an env, so that every env's
+        stream moves on the same in every step.
+
+        Returns:
+            Whether the mask held an env (a host sync on a GPU); with none, only the draws are made.
+        """
         mask = self._mask
         cur = self.curriculum
         task = self.task
@@ -569,6 +579,8 @@ class MentorEnv:
             start_x = self._new_gap_start - (d_lo + u[3] * (d_hi - d_lo))
             self._initial_q[:, 0] = torch.where(running, start_x, self._standing_start_x)
             self._initial_qd[:, 0] = torch.where(running, v_lo + u[4] * (v_hi - v_lo), 0.0)
+        if not bool(mask.any()):
+            return False
         starts = None
         if self.replay is None:
             self.sim.reset_envs(self._mask_wp)
@@ -579,7 +591,7 @@ class MentorEnv:
             self._new_gap_start_wp, self._new_gap_size_wp, env_mask=self._mask_wp, validate=False
         )
         flags = newton.ModelFlags.SHAPE_PROPERTIES
-        if task.randomization.enabled and bool(mask.any()):
+        if task.randomization.enabled:
             flags |= self.physics.draw(mask)
         self.sim.solver.notify_model_changed(flags)
         self.pmtg.reset(mask)
@@ -600,6 +612,7 @@ class MentorEnv:
         )
         if starts is not None:
             self.replay.continue_episodes(mask, starts, self.leap)
+        return True
 
     def _draw_dropout(self) -> torch.Tensor:
         """Draw the envs whose goal vector reads :data:`GOAL_DUMMY` in this step's observations.
