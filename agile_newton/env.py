@@ -468,10 +468,7 @@ class MentorEnv:
         self.leap.sense(view, self.pmtg.phase, edge_distance=near, far_edge_distance=far)
 
     def _reset_done(self, done: torch.Tensor, dropped: torch.Tensor) -> None:
-        """Reset the envs whose episode is ``done``; their observations become their next episodes' first.
-
-        In a step that ends no episode nothing is read or scanned again (the reset's draws are made).
-        """
+        """Reset the envs whose episode is ``done``; their observations become their next episodes' first."""
         self._mask.copy_(done)
         if self._reset_masked():
             self.sensors.read(self._mask)
@@ -549,13 +546,9 @@ class MentorEnv:
         self.gap_level = torch.where(done, (self.gap_level + step).clamp(min=0), self.gap_level)
 
     def _reset_masked(self) -> bool:
-        """Reset the envs in ``self._mask``: course layout, robot, task state.
+        """Reset the envs in ``self._mask``: course layout, robot, task state; whether it held one.
 
-        The draws of a reset are made whether or not the mask holds an env, so that every env's
-        stream moves on the same in every step.
-
-        Returns:
-            Whether the mask held an env (a host sync on a GPU); with none, only the draws are made.
+        The draws are made in every step (every stream moves on alike); with no env, nothing else.
         """
         mask = self._mask
         cur = self.curriculum

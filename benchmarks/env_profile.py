@@ -17,7 +17,8 @@ nothing beyond its physics).
 Usage::
 
     python -m benchmarks.env_profile --num-envs 1024
-    python -m benchmarks.env_profile --num-envs 1024 --leap-program results/score_success/search_0.9_success/best.json
+    python -m benchmarks.env_profile --num-envs 1024 \
+        --leap-program results/score_success/search_0.9_success/best.json
 """
 
 from __future__ import annotations

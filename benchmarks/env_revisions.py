@@ -75,7 +75,8 @@ def _export(revision: str, into: Path) -> Path:
 def _start(tree: Path, args: Args) -> subprocess.Popen:
     """A process that runs :func:`child` on the code of ``tree``."""
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
-    command = [sys.executable, __file__, "--child", str(args.num_envs), str(args.warmup_steps), str(args.seed)]
+    numbers = (args.num_envs, args.warmup_steps, args.seed)
+    command = [sys.executable, __file__, "--child", *(str(n) for n in numbers)]
     return subprocess.Popen(
         command, cwd=tree, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
     )

@@ -61,7 +61,8 @@ def make_env(course: str) -> MentorEnv:
         replay_starts=0.5 if course == "hurdle" else 0.0,
         replay_start_distance=0.65,  # before the program's trigger
     )
-    env = MentorEnv(NUM_ENVS, population=POPULATION, task=task, seed=7, pmtg_config=prior_config(PROGRAMS[course]))
+    pmtg = prior_config(PROGRAMS[course])
+    env = MentorEnv(NUM_ENVS, population=POPULATION, task=task, seed=7, pmtg_config=pmtg)
     env.set_progress(0.5)  # half the mentor observations dropped
     env.reset(seed=7)
     return env
