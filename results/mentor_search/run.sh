@@ -4,13 +4,13 @@
 # and 2, with the options of the gap task's first leap search (train/jump_tasks.py, leap_0.7: 48
 # programs x 4 starts x 12 generations, init std 0.5, the phase sync at 3.9 rad, 1.5-6 Hz, floors
 # of friction 0.4-1.0, 2.6 s episodes settled 0.3 s). One search a line; each writes its own folder.
-#   bash results/mentor_search/run.sh [GAIT]   # GAIT: a gait program file (results/gait/best.json)
+#   bash results/mentor_search/run.sh [GAIT]   # GAIT: a gait program file under the repository root
+#                                              # (results/gait/best.json)
 # Run again, it reports the finished searches and resumes one that was cut short (--resume). OUT
 # (default results/mentor_search) and EXTRA (options appended to every search) may be set.
 set -euo pipefail
-ROOT=$(cd "$(dirname "$0")/../.." && pwd)
-GAIT=$(realpath "${1:-$ROOT/results/gait/best.json}")
-cd "$ROOT"
+cd "$(dirname "$0")/../.."
+GAIT=${1:-results/gait/best.json}  # relative to the repository root, as the searches record it
 OUT=${OUT:-results/mentor_search}
 EXTRA=${EXTRA:-}
 FIRST="--gait $GAIT --sync-phase 3.9 --course gap --gap-size 0.9 --fall-cost 0.5 --frequency 1.5 6.0 \
