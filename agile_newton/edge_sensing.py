@@ -46,6 +46,9 @@ import math
 
 import numpy as np
 import torch
+import warp as wp
+
+from kernels.edge_sensing import EdgeRules, edge_scan, edge_update
 
 from .lidar import Lidar
 from .sensors import level_rotation
@@ -84,6 +87,9 @@ FACE_HOLD_STEPS = 30
 
 class ScanBounds:
     """What one scan says, per env, in distances ahead of the trunk [m] (the module docstring)."""
+
+    FIELDS = ("upper", "lower", "beyond", "last_hole", "face")
+    """The fields, in the constructor's order."""
 
     def __init__(self, upper, lower, beyond, last_hole, face):
         self.upper = upper
@@ -142,6 +148,36 @@ class LidarEdge:
         """Forward speed from the faces' range rate [m/s], ``(E,)``, measured over the last two scans or
         held from one of the last :data:`FACE_HOLD_STEPS`; NaN where none was."""
         self._face_age = torch.full((e,), FACE_HOLD_STEPS + 1, dtype=torch.int64, device=device)
+        self._device = wp.device_from_torch(torch.device(device))
+        self._rules = EdgeRules()
+        rules = dict(max_range=self.max_range, drop=DROP, min_descent=MIN_DESCENT, max_lateral=MAX_LATERAL)
+        rules.update(face_foot=FACE_FOOT, level_agreement=LEVEL_AGREEMENT, level_share=LEVEL_SHARE)
+        rules.update(max_face_step=MAX_FACE_STEP, face_step_tolerance=FACE_STEP_TOLERANCE)
+        rules.update(face_reacquire_steps=FACE_REACQUIRE_STEPS, face_hold_steps=FACE_HOLD_STEPS)
+        for name, value in rules.items():
+            setattr(self._rules, name, value)
+        r, s = len(self.rays), len(self.steep_rays)
+        self._u = torch.zeros(e, r, 3, device=device)
+        self._sensor = torch.zeros(e, 3, device=device)
+        self._steep_z = torch.zeros(e, s, device=device)
+        self._travel = torch.zeros(e, device=device)
+        self._envs = torch.ones(e, dtype=torch.bool, device=device)
+        self._scan_bounds = {name: torch.zeros(e, device=device) for name in ScanBounds.FIELDS[:-1]}
+        self._scan_bounds["face"] = torch.zeros(e, r, device=device)
+        """The last scan's :class:`ScanBounds`, which :func:`~kernels.edge_sensing.edge_scan` writes."""
+        view = wp.from_torch
+        scan = [view(self._scan_bounds[name]) for name in ScanBounds.FIELDS]
+        envs = view(self._envs)
+        rays = [view(self.rays.to(torch.int32)), view(self.steep_rays.to(torch.int32))]
+        vectors = [view(self._u, dtype=wp.vec3), view(self._sensor, dtype=wp.vec3), view(self._steep_z)]
+        drops = view(torch.zeros(e, s, device=device))
+        self._scan_args = (vectors, [*rays, envs, self._rules], [*scan, drops])
+        state = (self.distance, self.far_distance, self.face, self.face_speed, self._face_age)
+        self._update_args = (
+            [scan[-1], *scan[:-1], view(self._travel), envs, self.dt, self._rules],
+            [*(view(t) for t in state), view(torch.zeros(e, r, device=device))],
+        )
+        """The kernels' arguments: Warp views (zero copy, each holding its tensor)."""
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Forget what the envs in ``mask`` saw (``(E,)`` bool; default: all)."""
@@ -162,6 +198,9 @@ class LidarEdge:
     ) -> None:
         """Take one scan per env (or of the envs in ``mask``) into the estimates.
 
+        Two kernel launches (:func:`kernels.edge_sensing.edge_scan`, then
+        :func:`~kernels.edge_sensing.edge_update`), after the rays are placed in the level frame.
+
         Args:
             imu: IMU readings of the scan, ``(E, 5)``: roll and pitch [rad] first
                 (:attr:`agile_newton.sensors.SensorView.imu`).
@@ -171,106 +210,34 @@ class LidarEdge:
                 (the leg odometry's), taken where the faces' range does not give it.
             mask: ``(E,)`` bool, the envs whose scan is new; default: all.
         """
-        scan = self.bounds(imu, depth)
-        step = self.face - scan.face  # per ray
-        expected = (self.face_speed * self.dt)[:, None]
-        raw = torch.isfinite(step) & (step.abs() <= MAX_FACE_STEP)
-        consistent = raw & ((step - expected).abs() <= FACE_STEP_TOLERANCE)
-        # with no speed held, or none of the rays consistent with it for FACE_REACQUIRE_STEPS scans
-        # (a wrong one held), every ray that saw a face again counts
-        lost = (self._face_age >= FACE_REACQUIRE_STEPS)[:, None]
-        fresh = (torch.isnan(expected) | lost) & ~consistent.any(dim=1, keepdim=True)
-        same = torch.where(fresh, raw, consistent)
-        seen = same.any(dim=1)
-        face_travel = torch.nanmedian(torch.where(same, step, math.nan), dim=1).values
-        age = torch.where(seen, 0, self._face_age + 1)
-        held = torch.where(age <= FACE_HOLD_STEPS, self.face_speed, math.nan)
-        face_speed = torch.where(seen, face_travel / self.dt, held)
-        # the travel: the faces' range change, else at the speed held from them, else the other source's
-        other = torch.nan_to_num(travel, nan=0.0, posinf=0.0, neginf=0.0)
-        moved = torch.where(seen, face_travel, torch.where(torch.isfinite(held), held * self.dt, other))
-
-        carried = self.distance - moved
-        bounded = torch.minimum(carried, scan.upper)
-        bounded = torch.where(torch.isfinite(bounded), torch.maximum(bounded, scan.lower), bounded)
-        # once the trunk has passed an edge, what the scan sees ahead is not that edge
-        distance = torch.where(self.distance > 0.0, bounded, carried)
-        far_carried = self.far_distance - moved
-        # beyond every hole seen short of ground beyond the gap (the course's end is a hole too)
-        last_hole = torch.where(torch.isfinite(scan.beyond), scan.last_hole, -math.inf)
-        far_bounded = torch.maximum(torch.nan_to_num(far_carried, nan=-math.inf, posinf=-math.inf), last_hole)
-        far_bounded = torch.maximum(far_bounded, bounded)  # and beyond the near edge
-        far_bounded = torch.where(torch.isfinite(bounded), far_bounded, math.inf)
-        far = torch.where(self.far_distance > 0.0, far_bounded, far_carried)
-
         if mask is None:
-            mask = torch.ones_like(seen)
-        for value, new in (
-            (self.distance, distance),
-            (self.far_distance, far),
-            (self.face_speed, face_speed),
-            (self._face_age, age),
-        ):
-            value.copy_(torch.where(mask, new, value))
-        self.face.copy_(torch.where(mask[:, None], scan.face, self.face))
-
-    def sensor_height(self, rotation: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The sensor's height over the course surface from the steep rays [m], ``(E,)``.
-
-        Returns:
-            ``(height, level)``: the median drop of the steep rays (NaN where none hit), and whether
-            at least :data:`LEVEL_SHARE` of them agree with it within :data:`LEVEL_AGREEMENT` (the
-            scan sees level ground below the robot).
-        """
-        u_z = torch.einsum("ej,rj->er", rotation[:, 2], self._directions[self.steep_rays])
-        reading = depth[:, self.steep_rays]
-        drop = reading * self.max_range * -u_z
-        drop = torch.where((reading < 1.0) & (u_z < -MIN_DESCENT), drop, math.nan)
-        height = torch.nanmedian(drop, dim=1).values
-        agree = ((drop - height[:, None]).abs() <= LEVEL_AGREEMENT).float().mean(dim=1)
-        return height, agree >= LEVEL_SHARE
+            self._envs.fill_(True)
+        else:
+            self._envs.copy_(mask)
+        self._scan(imu, depth)
+        self._travel.copy_(travel)
+        inputs, outputs = self._update_args
+        wp.launch(edge_update, dim=len(self._envs), inputs=inputs, outputs=outputs, device=self._device)
 
     def bounds(self, imu: torch.Tensor, depth: torch.Tensor) -> ScanBounds:
-        """What one scan says about the edges and the faces ahead (:class:`ScanBounds`)."""
+        """What one scan per env says about the edges and the faces ahead (:class:`ScanBounds`, copies)."""
+        self._envs.fill_(True)
+        self._scan(imu, depth)
+        return ScanBounds(*(self._scan_bounds[name].clone() for name in ScanBounds.FIELDS))
+
+    def _scan(self, imu: torch.Tensor, depth: torch.Tensor) -> None:
+        """Read the scans of the envs in ``self._envs`` into ``self._scan_bounds``.
+
+        The rays' directions and the sensor's position in the level frame of the trunk's heading, from
+        the IMU's roll and pitch, in torch; the rest per env in :func:`kernels.edge_sensing.edge_scan`.
+        """
+        shape = (len(self._envs), len(self._directions))
+        if imu.shape[0] != shape[0] or depth.shape != shape:
+            raise ValueError(f"scans of shape {shape}, got {tuple(depth.shape)}, IMU of {imu.shape[0]}")
         rotation = level_rotation(imu[:, 0], imu[:, 1])  # (E, 3, 3), trunk to level frame
-        u = torch.einsum("eij,rj->eri", rotation, self._directions[self.rays])  # (E, R, 3)
-        mount = (rotation @ self._mount)[:, None]  # the sensor relative to the trunk, (E, 1, 3)
-        height, level = self.sensor_height(rotation, depth)
-        height = height[:, None]
-        reading = depth[:, self.rays]
-        depth_m = reading * self.max_range
-        hit_ahead = mount[..., 0] + depth_m * u[..., 0]
-        hit_z = height - depth_m * -u[..., 2]  # above the surface
-        to_surface = height / (-u[..., 2]).clamp(min=MIN_DESCENT)  # along the ray to the surface level
-        # a ray that would reach the surface level within range (a miss beyond it says nothing)
-        # (the edges only from a scan over level ground, whose height is sure)
-        descends = (u[..., 2] < -MIN_DESCENT) & (height > 0.0) & (to_surface < self.max_range) & level[:, None]
-        hit = reading < 1.0
-        crossing = mount[..., 0] + to_surface * u[..., 0]
-        aside = mount[..., 1] + to_surface * u[..., 1]
-        # a hole straight ahead: the course's sides, seen by the outer rays far ahead, are none
-        hole = descends & (~hit | (hit_z < -DROP)) & (aside.abs() <= MAX_LATERAL)
-        inf = torch.full_like(crossing, math.inf)
-        upper = torch.where(hole, crossing, inf).amin(dim=1)
-        upper = torch.nan_to_num(upper, nan=math.inf, posinf=math.inf)
-        face = torch.where(hit & (height > 0.0) & (hit_z.abs() > DROP), hit_ahead, inf)
-        ground = descends & hit & (hit_z.abs() <= DROP)
-        seen_hole = torch.isfinite(upper)[:, None]
-        before = ground & seen_hole & (hit_ahead < upper[:, None])
-        # ground beyond the hole, but not a face's foot at the surface level (the hurdle's near face)
-        on_face = ((hit_ahead[:, :, None] - face[:, None, :]).abs() <= FACE_FOOT).any(dim=2)
-        after = ground & seen_hole & (hit_ahead > upper[:, None]) & ~on_face
-        lower = torch.where(before, hit_ahead, -inf).amax(dim=1)
-        beyond = torch.where(after, hit_ahead, inf).amin(dim=1)
-        last_hole = torch.where(hole & (crossing < beyond[:, None]), crossing, -inf).amax(dim=1)
-
-        def clean(value: torch.Tensor, nan: float) -> torch.Tensor:
-            return torch.nan_to_num(value, nan=nan, posinf=math.inf, neginf=-math.inf)
-
-        return ScanBounds(
-            clean(upper, math.inf),
-            clean(lower, -math.inf),
-            clean(beyond, math.inf),
-            clean(last_hole, -math.inf),
-            clean(face, math.inf),
-        )
+        self._u.copy_(torch.einsum("eij,rj->eri", rotation, self._directions[self.rays]))
+        self._sensor.copy_(rotation @ self._mount)
+        self._steep_z.copy_(torch.einsum("ej,rj->er", rotation[:, 2], self._directions[self.steep_rays]))
+        vectors, rest, outputs = self._scan_args
+        inputs = [*vectors, wp.from_torch(depth.contiguous()), *rest]
+        wp.launch(edge_scan, dim=len(self._envs), inputs=inputs, outputs=outputs, device=self._device)

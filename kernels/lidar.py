@@ -98,7 +98,7 @@ def lidar_frames(
     sensor = wp.transform_multiply(body_q[sensor_body[e]], mount)
     origin = wp.transform_get_translation(sensor)
     sensor_rotation[e] = wp.transform_get_rotation(sensor)
-    axes = int(1)  # noqa: UP018 (a variable, not a constant, for Warp)
+    axes = wp.int32(1)
     for k in range(course_shape.shape[1]):
         box = shape_transform[course_shape[e, k]]
         rotation = wp.transform_get_rotation(box)

@@ -186,3 +186,74 @@ def test_a_program_on_the_lidar_edge_fires_with_the_mentor_where_it_fires_withou
     assert (fired["stage2"] >= 0).all()
     assert torch.equal(fired["stage2"], fired["stage3"])
     assert not torch.equal(fired["course"], fired["stage3"])
+
+
+def _same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
+    """Whether ``a`` and ``b`` hold the same floats to the bit (NaN as NaN, whatever its payload)."""
+    nan = torch.isnan(a)
+    if not torch.equal(nan, torch.isnan(b)):
+        return False
+    if not a.dtype.is_floating_point:
+        return torch.equal(a, b)
+    return torch.equal(torch.where(nan, 0.0, a).view(torch.int32), torch.where(nan, 0.0, b).view(torch.int32))
+
+
+def _state(edge: LidarEdge) -> dict[str, torch.Tensor]:
+    names = ("distance", "far_distance", "face", "face_speed", "_face_age")
+    return {name: getattr(edge, name).clone() for name in names}
+
+
+def _assert_same(kernels: LidarEdge, reference: LidarEdge, imu, depth, where: str) -> None:
+    for name, value in _state(kernels).items():
+        assert _same_bits(value, getattr(reference, name)), (where, name)
+    ours, theirs = kernels.bounds(imu, depth), reference.bounds(imu, depth)
+    for name in ("upper", "lower", "beyond", "last_hole", "face"):
+        assert _same_bits(getattr(ours, name), getattr(theirs, name)), (where, "bounds", name)
+
+
+def test_the_kernels_carry_the_estimate_as_the_torch_formulation_does_to_the_bit():
+    """The Warp kernels against the torch formulation they replaced (``tests/edge_sensing_reference.py``),
+    on the same scans: drawn ones over gaps with and without a far wall, pitched, rolled, with misses,
+    NaN and infinite readings, masked updates and resets, and a trotting env's own scans over the gap
+    and the hurdle with their IMU and odometry."""
+    from agile_newton.env import MentorEnv
+    from agile_newton.task import make_task
+    from tests.edge_sensing_reference import TorchLidarEdge
+
+    rng = np.random.default_rng(0)
+    n = 24
+    kernels, reference = (cls(_scanner(), n, dt=DT, device="cpu") for cls in (LidarEdge, TorchLidarEdge))
+    start = rng.uniform(0.0, 1.5, n)
+    for k in range(60):
+        x = start + 0.015 * k
+        scans = [_scan(float(x[i]), 0.3 + 0.05 * (i % 3), (2.0, 2.3 + 0.1 * (i % 7)), wall=i % 2 == 0)
+                 for i in range(n)]
+        depth = torch.cat(scans)
+        depth[3, rng.integers(0, 400, 20)] = torch.tensor([math.nan, math.inf] * 10)
+        depth[5] = torch.where(torch.rand(400) < 0.2, 1.0, depth[5])
+        imu = torch.as_tensor(rng.normal(0.0, 0.05, (n, 5)), dtype=torch.float32)
+        imu[:4] = 0.0
+        travel = torch.as_tensor(rng.normal(0.015, 0.01, n), dtype=torch.float32)
+        travel[7] = math.nan
+        mask = None if k % 5 else torch.as_tensor(rng.random(n) < 0.5)
+        for edge in (kernels, reference):
+            edge.update(imu, depth, travel, mask)
+            if k == 30:
+                edge.reset(torch.arange(n) % 4 == 1)
+        _assert_same(kernels, reference, imu, depth, f"drawn scan {k}")
+    assert torch.isfinite(kernels.distance).sum() > n // 2 and torch.isfinite(kernels.face_speed).any()
+    for course in ("gap", "hurdle"):
+        env = MentorEnv(8, task=make_task("2", course), seed=1)
+        env.set_progress(1.0)
+        env.reset(seed=1)
+        pair = (LidarEdge, TorchLidarEdge)
+        kernels, reference = (cls(env.lidar, 8, dt=env.dt, device="cpu") for cls in pair)
+        action = torch.zeros(8, env.action_dim)
+        for k in range(120):
+            env.step(action)
+            view = env.sensor_view
+            travel = env.sensors.odometry.speed * env.dt
+            for edge in (kernels, reference):
+                edge.update(view.imu, view.lidar, travel)
+            _assert_same(kernels, reference, view.imu, view.lidar, f"{course} step {k}")
+        assert torch.isfinite(kernels.distance).all()
