@@ -181,7 +181,8 @@ class Lidar:
         wp.launch(
             lidar_frames,
             dim=self.depth.shape[0],
-            inputs=[body_q, self.sensor_bodies, self.mount, shapes, model.shape_transform, mask],
+            inputs=[body_q, self.sensor_bodies, self.mount, shapes, model.shape_transform, model.shape_scale]
+            + [mask],
             outputs=frames,
             device=model.device,
         )

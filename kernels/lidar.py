@@ -4,6 +4,13 @@ import warp as wp
 
 _PARALLEL_EPS = wp.constant(1.0e-12)
 _FAR = wp.constant(1.0e30)
+FRAME_ROTATED = wp.constant(0)
+"""An env whose boxes are not all aligned with the world's axes: each ray is turned into each box's frame."""
+FRAME_ALIGNED = wp.constant(1)
+"""An env whose boxes all have the world's axes."""
+FRAME_ALIGNED_BELOW = wp.constant(2)
+"""An env whose boxes all have the world's axes and lie below its sensor: a ray that does not point
+down hits none of them."""
 
 
 @wp.func
@@ -68,6 +75,7 @@ def lidar_frames(
     mount: wp.transform,
     course_shape: wp.array2d[wp.int32],
     shape_transform: wp.array[wp.transform],
+    shape_scale: wp.array[wp.vec3],
     env_mask: wp.array[wp.bool],
     # outputs
     sensor_rotation: wp.array[wp.quat],
@@ -85,12 +93,15 @@ def lidar_frames(
         mount: Sensor pose in that body's frame [m, unitless quaternion].
         course_shape: Global shape index of each env's course boxes, shape [num_envs, box_count].
         shape_transform: Model shape transforms [m, unitless quaternion], shape [shape_count].
+        shape_scale: Model shape scales (box half extents) [m], shape [shape_count].
         env_mask: Which envs to scan, shape [num_envs]; the others are left as they are.
         sensor_rotation: Output orientation of each env's sensor in the world frame, shape [num_envs].
         box_rotation: Output inverse orientation of each box, shape [num_envs, box_count].
         box_origin: Output sensor position in each box's frame [m], shape [num_envs, box_count].
-        aligned: Output 1 where every box of the env has the world's axes (the identity
-            orientation, as the course's boxes are built), else 0, shape [num_envs].
+        aligned: Output frame of each env's boxes: :data:`FRAME_ALIGNED` where every box has the
+            world's axes (the identity orientation, as the course's boxes are built),
+            :data:`FRAME_ALIGNED_BELOW` where they also lie below the sensor (its height over each
+            box's centre above the box's half height), else :data:`FRAME_ROTATED`; shape [num_envs].
     """
     e = wp.tid()
     if not env_mask[e]:
@@ -99,15 +110,25 @@ def lidar_frames(
     origin = wp.transform_get_translation(sensor)
     sensor_rotation[e] = wp.transform_get_rotation(sensor)
     axes = wp.int32(1)
+    below = wp.int32(1)
     for k in range(course_shape.shape[1]):
-        box = shape_transform[course_shape[e, k]]
+        s = course_shape[e, k]
+        box = shape_transform[s]
         rotation = wp.transform_get_rotation(box)
         q_inv = wp.quat_inverse(rotation)
         box_rotation[e, k] = q_inv
-        box_origin[e, k] = wp.quat_rotate(q_inv, origin - wp.transform_get_translation(box))
+        local_origin = wp.quat_rotate(q_inv, origin - wp.transform_get_translation(box))
+        box_origin[e, k] = local_origin
         if rotation[0] != 0.0 or rotation[1] != 0.0 or rotation[2] != 0.0 or rotation[3] != 1.0:
             axes = 0
-    aligned[e] = axes
+        if not (local_origin[2] > shape_scale[s][2]):
+            below = 0
+    frame = FRAME_ROTATED
+    if axes != 0:
+        frame = FRAME_ALIGNED
+        if below != 0:
+            frame = FRAME_ALIGNED_BELOW
+    aligned[e] = frame
 
 
 @wp.kernel
@@ -131,13 +152,16 @@ def lidar_scan(
     ray is turned into each box's frame (its direction by the box's inverse orientation), unless
     every box of the env has the world's axes: there a box's frame turns nothing (a rotation by
     the identity gives its vector back, to the bit, but for a zero's sign, which no test of the
-    slab method reads), and the boxes share the ray's direction and its reciprocals.
+    slab method reads), and the boxes share the ray's direction and its reciprocals. Where the
+    boxes also lie below the sensor, a ray that does not point down misses them all, as the slab
+    method finds (on the z axis both distances come out negative, or the ray runs parallel above
+    the box), and reads 1 without the tests.
 
     Args:
         sensor_rotation: Each env's sensor orientation in the world frame, shape [num_envs].
         box_rotation: Each box's inverse orientation, shape [num_envs, box_count].
         box_origin: The sensor's position in each box's frame [m], shape [num_envs, box_count].
-        aligned: 1 where every box of the env has the world's axes, shape [num_envs].
+        aligned: The frame of each env's boxes (:func:`lidar_frames`), shape [num_envs].
         ray_direction: Unit ray directions in the sensor frame, shape [ray_count].
         course_shape: Global shape index of each env's course boxes (static boxes, so
             their shape transforms are world-frame poses), shape [num_envs, box_count].
@@ -152,17 +176,18 @@ def lidar_scan(
         return
     direction = wp.quat_rotate(sensor_rotation[e], ray_direction[r])
     nearest = float(max_range)
-    if aligned[e] != 0:
+    frame = aligned[e]
+    if frame == FRAME_ROTATED:
+        for k in range(course_shape.shape[1]):
+            local_direction = wp.quat_rotate(box_rotation[e, k], direction)
+            t = ray_box_distance(box_origin[e, k], local_direction, shape_scale[course_shape[e, k]])
+            if t >= 0.0 and t < nearest:
+                nearest = t
+    elif frame == FRAME_ALIGNED or not direction[2] >= 0.0:
         inv_direction = wp.vec3(1.0 / direction[0], 1.0 / direction[1], 1.0 / direction[2])
         for k in range(course_shape.shape[1]):
             half = shape_scale[course_shape[e, k]]
             t = ray_aligned_box_distance(box_origin[e, k], direction, inv_direction, half)
-            if t >= 0.0 and t < nearest:
-                nearest = t
-    else:
-        for k in range(course_shape.shape[1]):
-            local_direction = wp.quat_rotate(box_rotation[e, k], direction)
-            t = ray_box_distance(box_origin[e, k], local_direction, shape_scale[course_shape[e, k]])
             if t >= 0.0 and t < nearest:
                 nearest = t
     depth[e, r] = wp.clamp(nearest / max_range, 0.0, 1.0)

@@ -171,9 +171,10 @@ def test_masked_scan_updates_only_masked_envs(device):
 
 
 def test_boxes_with_the_worlds_axes_share_the_rays_divisions_to_the_bit(device):
-    """The course's boxes have the world's axes: the scan's shortcut for them (no turn into each
-    box's frame, one set of divisions per ray) reads every depth as the box-by-box path does."""
-    from kernels.lidar import lidar_scan
+    """The course's boxes have the world's axes: the scan's shortcuts for them (no turn into each
+    box's frame, one set of divisions per ray; no test at all of a ray that does not point down
+    where the boxes lie below the sensor) read every depth as the box-by-box path does."""
+    from kernels.lidar import FRAME_ALIGNED, FRAME_ALIGNED_BELOW, lidar_scan
 
     _, model, _, lidar, body_state = build("hurdle", 64, device)
     rng = np.random.default_rng(0)
@@ -183,7 +184,8 @@ def test_boxes_with_the_worlds_axes_share_the_rays_divisions_to_the_bit(device):
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)
     quats[:8] = [0.0, 0.0, 0.0, 1.0]  # level, so that rays run parallel to the boxes' faces
     shortcut = scan(lidar, body_state, positions, quats)
-    assert lidar._aligned.numpy().all()
+    frames = lidar._aligned.numpy()
+    assert set(frames) == {FRAME_ALIGNED, FRAME_ALIGNED_BELOW}  # some sensors under the hurdle's top
     box_by_box = wp.zeros_like(lidar.depth)
     frames = [lidar._sensor_rotation, lidar._box_rotation, lidar._box_origin, wp.zeros_like(lidar._aligned)]
     shape = [lidar.course_shape_ids, model.shape_scale, lidar.max_range, lidar._all_envs]
