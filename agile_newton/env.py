@@ -48,7 +48,7 @@ from .physics_draws import PhysicsDraws
 from .pmtg import ACTION_DIM, ACTION_LAYOUT, PMTG, TG_STATE_DIM, PMTGConfig
 from .replay_starts import ReplayStarts
 from .robot import MOTOR_COUNT, TRUNK_BODY, toe_spheres
-from .rotation import quat_to_rpy, transform_points
+from .rotation import quat_to_yaw, transform_points
 from .seeding import MemberStreams
 from .sensors import Sensors, SensorView
 from .sim import A1Sim, SimConfig
@@ -631,7 +631,7 @@ class MentorEnv:
         view = self.sensors.view
         # the goal vector (the mentor's) from the ground truth
         pos, quat = self._q[:, :3], self._q[:, 3:7]
-        _, _, yaw = quat_to_rpy(quat)
+        yaw = quat_to_yaw(quat)
         delta = self.target - pos
         heading = torch.atan2(delta[:, 1], delta[:, 0]) - yaw
         heading = torch.remainder(heading + math.pi, 2.0 * math.pi) - math.pi

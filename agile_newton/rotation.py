@@ -33,14 +33,24 @@ def transform_points(pose: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
     return pose[..., :3] + quat_rotate(pose[..., 3:7], local)
 
 
+def quat_to_roll_pitch(quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Roll and pitch [rad] of :func:`quat_to_rpy`, without the yaw (what an IMU's attitude reads)."""
+    x, y, z, w = quat.unbind(-1)
+    roll = torch.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = torch.asin(torch.clamp(2.0 * (w * y - z * x), -1.0, 1.0))
+    return roll, pitch
+
+
+def quat_to_yaw(quat: torch.Tensor) -> torch.Tensor:
+    """Yaw [rad] of :func:`quat_to_rpy`, without the roll and pitch (the heading)."""
+    x, y, z, w = quat.unbind(-1)
+    return torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def quat_to_rpy(quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Roll, pitch and yaw [rad] (intrinsic z-y'-x'' angles) of unit quaternions (xyzw, ``(..., 4)``).
 
     Returns:
         ``(roll, pitch, yaw)``, each of shape ``(...)``; pitch in [-pi/2, pi/2].
     """
-    x, y, z, w = quat.unbind(-1)
-    roll = torch.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = torch.asin(torch.clamp(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    return (*quat_to_roll_pitch(quat), quat_to_yaw(quat))

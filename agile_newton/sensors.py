@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from .robot import BASE_COORD_COUNT, BASE_DOF_COUNT, LEG_NAMES, MOTOR_COUNT, urdf_path
-from .rotation import quat_rotate_inverse, quat_to_rpy
+from .rotation import quat_rotate_inverse, quat_to_roll_pitch
 
 FOOT_CONTACT_FORCE = 10.0
 """Contact force on a foot above which it counts as in contact [N]: 8 % of the A1's weight (122 N;
@@ -161,23 +161,35 @@ class LegOdometry:
         self.speed = torch.zeros(num_envs, device=device)
         """Forward speed estimate [m/s], ``(E,)``."""
 
-    def feet(self, imu: torch.Tensor, joint_angles: torch.Tensor) -> torch.Tensor:
-        """The toe-sphere centres relative to the trunk in the level frame of its heading, ``(E, 4, 3)`` [m]."""
-        rotation = level_rotation(imu[:, 0], imu[:, 1])
-        return torch.einsum("eij,efj->efi", rotation, foot_positions(joint_angles, self.geometry))
+    def feet(self, imu: torch.Tensor, joint_angles: torch.Tensor, *, frames=None) -> torch.Tensor:
+        """The toe-sphere centres relative to the trunk in the level frame of its heading, ``(E, 4, 3)`` [m].
+
+        ``frames``: :meth:`frames` of these readings, if taken already.
+        """
+        rotation, feet = self.frames(imu, joint_angles) if frames is None else frames
+        return torch.einsum("eij,efj->efi", rotation, feet)
+
+    def frames(self, imu: torch.Tensor, joint_angles: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The rotation to the level frame ``(E, 3, 3)`` and the feet in the trunk frame ``(E, 4, 3)`` [m].
+
+        What :meth:`feet` and :meth:`trunk_velocity` both take from a reading.
+        """
+        return level_rotation(imu[:, 0], imu[:, 1]), foot_positions(joint_angles, self.geometry)
 
     def trunk_velocity(
-        self, imu: torch.Tensor, joint_angles: torch.Tensor, joint_velocities: torch.Tensor
+        self, imu: torch.Tensor, joint_angles: torch.Tensor, joint_velocities: torch.Tensor, *, frames=None
     ) -> torch.Tensor:
-        """The trunk's velocity in the level frame of its heading were each foot standing still, ``(E, 4, 3)`` [m/s]."""
+        """The trunk's velocity in the level frame were each foot standing still, ``(E, 4, 3)`` [m/s].
+
+        ``frames``: :meth:`frames` of these readings, if taken already.
+        """
         step = _VELOCITY_STEP
-        feet = foot_positions(joint_angles, self.geometry)
+        rotation, feet = self.frames(imu, joint_angles) if frames is None else frames
         ahead = foot_positions(joint_angles + step * joint_velocities, self.geometry)
         behind = foot_positions(joint_angles - step * joint_velocities, self.geometry)
         relative = (ahead - behind) / (2.0 * step)  # the feet's velocity in the trunk frame
         omega = imu[:, None, 2:5].expand_as(feet)
         body = torch.linalg.cross(omega, feet) + relative
-        rotation = level_rotation(imu[:, 0], imu[:, 1])
         return -torch.einsum("eij,efj->efi", rotation, body)
 
     def update(
@@ -187,6 +199,8 @@ class LegOdometry:
         joint_velocities: torch.Tensor,
         contact: torch.Tensor,
         mask: torch.Tensor | None = None,
+        *,
+        frames=None,
     ) -> torch.Tensor:
         """Take one reading into :attr:`speed` (of the envs in ``mask``; default all) and return it.
 
@@ -196,8 +210,9 @@ class LegOdometry:
             joint_velocities: Motor velocities ``(E, 12)`` [rad/s].
             contact: Feet in contact ``(E, 4)`` bool; with none, the estimate holds.
             mask: ``(E,)`` bool, the envs whose reading is new.
+            frames: :meth:`frames` of these readings, if taken already.
         """
-        forward = self.trunk_velocity(imu, joint_angles, joint_velocities)[..., 0]
+        forward = self.trunk_velocity(imu, joint_angles, joint_velocities, frames=frames)[..., 0]
         stance = contact.float()
         count = stance.sum(dim=1)
         mean = (forward * stance).sum(dim=1) / count.clamp(min=1.0)
@@ -273,7 +288,7 @@ class Sensors:
         """
         q, qd = self._q, self._qd
         quat = q[:, 3:7]
-        roll, pitch, _ = quat_to_rpy(quat)
+        roll, pitch = quat_to_roll_pitch(quat)
         omega = quat_rotate_inverse(quat, qd[:, 3:6])
         readings = {
             "imu": torch.stack((roll, pitch, omega[:, 0], omega[:, 1], omega[:, 2]), dim=1),
@@ -287,13 +302,15 @@ class Sensors:
             value = torch.nan_to_num(value, nan=0.0, posinf=0.0, neginf=0.0)
             target = getattr(view, name)
             target.copy_(value if mask is None else torch.where(_rows(mask, value), value, target))
-        feet = self.odometry.feet(view.imu, view.joint_angles)
+        frames = self.odometry.frames(view.imu, view.joint_angles)
+        feet = self.odometry.feet(view.imu, view.joint_angles, frames=frames)
         view.foot_positions.copy_(feet if mask is None else torch.where(mask[:, None, None], feet, view.foot_positions))
         contact = view.foot_force > FOOT_CONTACT_FORCE
         view.foot_contact.copy_(contact if mask is None else torch.where(mask[:, None], contact, view.foot_contact))
         if mask is not None:
             self.odometry.reset(mask)
-        self.odometry.update(view.imu, view.joint_angles, view.joint_velocities, view.foot_contact, mask)
+        readings = (view.imu, view.joint_angles, view.joint_velocities, view.foot_contact)
+        self.odometry.update(*readings, mask, frames=frames)
         speed = self._speed()
         # the edges' distances from the last scan, carried to the trunk's position now
         travel = 0.0 if mask is not None else speed * self.dt
