@@ -13,6 +13,9 @@ stepped by :meth:`agile_newton.sim.A1Sim.step` alone with a fixed action (the st
 PD targets; no env, no learner), in as many processes at once as there are workers.
 ``physics_share`` is training env steps/s over that rate. ``machine_scaling`` is what the
 machine gives right now: bare physics in 2 processes against 1 (the ceiling of ``speedup``).
+With 1 worker (in process) the same figures are also taken in CPU time (``env_steps_per_cpu_s``,
+``physics_steps_per_cpu_s``, ``physics_share_cpu``), which leave out the time other processes of a
+shared machine hold the core.
 
 Printed as a table and written with ``--json``::
 
@@ -33,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -100,12 +104,13 @@ def measure(args: Args, worker_count: int) -> dict[str, float]:
         for iteration in range(args.warmup):
             group.call("train_iteration", progress=iteration / total, seed=args.seed + iteration)
         steps, update_s = 0, 0.0
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         for iteration in range(args.warmup, total):
             results = group.call("train_iteration", progress=iteration / total, seed=args.seed + iteration)
             steps += sum(int(r["env_steps"]) for r in results)
             update_s += max(float(r["update_s"]) for r in results)
         train_s = time.perf_counter() - t0
+        train_cpu_s = time.process_time() - cpu0
         t0 = time.perf_counter()
         group.call("evaluate")
         first_eval_s = time.perf_counter() - t0
@@ -117,6 +122,8 @@ def measure(args: Args, worker_count: int) -> dict[str, float]:
     iteration_s = train_s / args.iterations
     return {
         "env_steps_per_s": steps / train_s,
+        # in process only: Ray actors' CPU time is not this process's
+        "env_steps_per_cpu_s": steps / train_cpu_s if worker_count == 1 else None,
         "iteration_s": iteration_s,
         "update_s": update_s / args.iterations,
         "setup_s": setup_s,
@@ -140,15 +147,20 @@ def _step_physics(num_envs: int, device: str, warmup: int, steps: int, barrier, 
         sim.step()
     wp.synchronize()
     barrier.wait()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         sim.step()
     wp.synchronize()
-    queue.put(time.perf_counter() - t0)
+    queue.put((time.perf_counter() - t0, time.process_time() - cpu0))
 
 
-def physics_rate(args: Args, *, envs_per_process: int, processes: int) -> float:
-    """Policy env-steps/s of bare physics in ``processes`` processes at once, ``envs_per_process`` each."""
+def physics_rate(args: Args, *, envs_per_process: int, processes: int) -> tuple[float, float]:
+    """Policy env-steps/s of bare physics in ``processes`` processes at once, ``envs_per_process`` each.
+
+    Returns:
+        ``(per_s, per_cpu_s)``: on the wall clock (the slowest process) and per second of CPU time
+        (each process's own, summed).
+    """
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")
@@ -162,12 +174,13 @@ def physics_rate(args: Args, *, envs_per_process: int, processes: int) -> float:
     ]
     for w in workers:
         w.start()
-    seconds = [queue.get() for _ in workers]
+    times = [queue.get() for _ in workers]
     for w in workers:
         w.join()
         if w.exitcode != 0:
             raise RuntimeError(f"a physics process failed with exit code {w.exitcode}")
-    return processes * envs_per_process * args.physics_steps / max(seconds)
+    env_steps = processes * envs_per_process * args.physics_steps
+    return env_steps / max(wall for wall, _ in times), env_steps / sum(cpu for _, cpu in times)
 
 
 def run(args: Args) -> dict:
@@ -180,12 +193,15 @@ def run(args: Args) -> dict:
     for w in args.workers:
         training = measure(args, w)
         envs = max(len(r) for r in split_members(args.population, w)) * args.envs_per_member
-        physics = physics_rate(args, envs_per_process=envs, processes=w)
+        physics, physics_cpu = physics_rate(args, envs_per_process=envs, processes=w)
         by_workers[str(w)] = {
             **training,
             "physics_steps_per_s": physics,
             "physics_share": training["env_steps_per_s"] / physics,
+            "physics_steps_per_cpu_s": physics_cpu,
         }
+        if training["env_steps_per_cpu_s"] is not None:
+            by_workers[str(w)]["physics_share_cpu"] = training["env_steps_per_cpu_s"] / physics_cpu
     result: dict = {
         "device": args.device,
         "population": args.population,
@@ -208,14 +224,14 @@ def format_table(result: dict) -> str:
         f"{result['population']} members x {result['envs_per_member']} envs, PPO, "
         f"{result['num_steps_per_env']} steps per env per iteration, "
         f"{result['timed_iterations']} timed iterations",
-        f"{'workers':>7} {'env steps/s':>12} {'physics':>8} {'share':>6} "
+        f"{'workers':>7} {'env steps/s':>12} {'physics':>8} {'share':>6} {'cpu share':>9} "
         f"{'iteration [s]':>14} {'update [s]':>11} "
         f"{'eval (first) [s]':>17} {'eval [s]':>9} {'eval share':>11}",
     ]
     for workers, r in result["by_workers"].items():
         lines.append(
             f"{workers:>7} {r['env_steps_per_s']:12.0f} {r['physics_steps_per_s']:8.0f} "
-            f"{r['physics_share']:6.2f} "
+            f"{r['physics_share']:6.2f} {r.get('physics_share_cpu', math.nan):9.2f} "
             f"{r['iteration_s']:14.2f} {r['update_s']:11.2f} "
             f"{r['first_evaluation_s']:17.1f} {r['evaluation_s']:9.1f} {r['evaluation_share']:11.1%}"
         )
