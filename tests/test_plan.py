@@ -112,3 +112,11 @@ def test_a_plan_over_a_given_program_trains_the_stages_and_the_baseline_at_their
     assert iterations(by_name["stage_baseline"]) == sum(iterations(by_name[f"stage_{s}"]) for s in "123")
     assert "--ppo.policy-output-gain" in by_name["stage_baseline"].args  # from the program alone, as stage 1
     assert "baseline" in by_name["eval_baseline"].args
+
+
+def test_a_stage_summary_reports_its_best_members_rates(tmp_path):
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps({"env_steps": 9, "best_member": 2, "eval_success_rate": [0.1, 0.2, 0.9, 0.4]}))
+    assert plan.figures(path) == {"env_steps": 9, "eval_success_rate": 0.9}
+    line = plan.table({"steps": {"stage_2": {**plan.figures(path), "wall_s": 60.0}}}).splitlines()[1]
+    assert "eval_success 90%" in line

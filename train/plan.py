@@ -94,6 +94,9 @@ def figures(path: Path) -> dict:
     data = json.loads(path.read_text())
     keep = {"env_steps", "wall_s", "mean_speed"}  # and a gait search's speed [m/s]
     rates = {k: v for k, v in data.items() if k.endswith("_rate") and isinstance(v, int | float)}
+    if isinstance(data.get("best_member"), int):  # a stage's summary: its best member's rates
+        member = data["best_member"]
+        rates |= {k: v[member] for k, v in data.items() if k.endswith("_rate") and isinstance(v, list)}
     if "upright" in data and data.get("final_starts"):  # a gait search: upright starts of its final runs
         rates["upright_rate"] = data["upright"] / data["final_starts"]
     return {**{k: data[k] for k in keep if k in data}, **rates}
@@ -218,7 +221,9 @@ def _restart(step: Step, previous: str, count: int) -> tuple[str | Output, ...]:
 def table(record: dict) -> str:
     """The table of a record's finished steps: env steps, wall time and the rates they reached."""
     rows = record["steps"]
-    rates = ("success_rate", "cleared_rate", "crossed_rate", "cleared_gap_rate", "eval_success_rate")
+    rates = (
+        "success_rate", "cleared_rate", "crossed_rate", "cleared_gap_rate", "eval_success_rate", "eval_cleared_gap_rate"
+    )  # fmt: skip
     lines = [f"{'step':<22} {'env steps':>12} {'wall [min]':>10}  rates"]
     total_steps = total_wall = 0.0
     for name, row in rows.items():
