@@ -95,6 +95,39 @@ def lower_median(values: wp.array2d[float], row: int, count: int) -> float:
     return values[row, k]
 
 
+@wp.struct
+class RayReading:
+    """What one edge ray of a scan reads, in the level frame (:func:`read_ray`)."""
+
+    hit: wp.bool
+    hit_ahead: float
+    hit_z: float
+    descends: wp.bool
+    crossing: float
+    hole: wp.bool
+
+
+@wp.func
+def read_ray(u: wp.vec3, reading: float, sensor: wp.vec3, height: float, level: wp.bool, rules: EdgeRules):
+    """One edge ray's reading (:class:`RayReading`).
+
+    Its hit ahead and above the surface, where it crosses the surface level, and whether it descends
+    to it within range (over level ground) and passes over a hole there.
+    """
+    out = RayReading()
+    depth_m = reading * rules.max_range
+    out.hit = reading < 1.0
+    out.hit_ahead = sensor[0] + depth_m * u[0]
+    out.hit_z = height - depth_m * -u[2]
+    to_surface = height / wp.where(-u[2] < rules.min_descent, rules.min_descent, -u[2])
+    out.descends = u[2] < -rules.min_descent and height > 0.0 and to_surface < rules.max_range and level
+    out.crossing = sensor[0] + to_surface * u[0]
+    aside = sensor[1] + to_surface * u[1]
+    below = not out.hit or out.hit_z < -rules.drop  # a miss, or a hit under the surface
+    out.hole = out.descends and below and wp.abs(aside) <= rules.max_lateral
+    return out
+
+
 @wp.kernel
 def edge_scan(
     direction: wp.array2d[wp.vec3],
@@ -136,14 +169,13 @@ def edge_scan(
     e = wp.tid()
     if not env_mask[e]:
         return
-    max_range = rules.max_range
     # the sensor's height: the median drop of the steep rays that hit the surface
     count = wp.int32(0)
     for s in range(steep_rays.shape[0]):
         reading = depth[e, steep_rays[s]]
         u_z = steep_z[e, s]
         if reading < 1.0 and u_z < -rules.min_descent:
-            drops[e, count] = reading * max_range * -u_z
+            drops[e, count] = reading * rules.max_range * -u_z
             count += 1
     height = lower_median(drops, e, count)
     agree = wp.int32(0)
@@ -155,33 +187,21 @@ def edge_scan(
     # the holes' nearest crossing, and each ray's face
     nearest = float(wp.inf)
     for r in range(rays.shape[0]):
-        u = direction[e, r]
-        reading = depth[e, rays[r]]
-        depth_m = reading * max_range
-        hit_z = height - depth_m * -u[2]
-        to_surface = height / wp.where(-u[2] < rules.min_descent, rules.min_descent, -u[2])
-        descends = u[2] < -rules.min_descent and height > 0.0 and to_surface < max_range and level
-        hit = reading < 1.0
-        aside = sensor[1] + to_surface * u[1]
-        if descends and (not hit or hit_z < -rules.drop) and wp.abs(aside) <= rules.max_lateral:
-            nearest = nan_min(nearest, sensor[0] + to_surface * u[0])
+        ray = read_ray(direction[e, r], depth[e, rays[r]], sensor, height, level, rules)
+        if ray.hole:
+            nearest = nan_min(nearest, ray.crossing)
         face[e, r] = wp.inf
-        if hit and height > 0.0 and wp.abs(hit_z) > rules.drop:
-            face[e, r] = finite_or(sensor[0] + depth_m * u[0], wp.inf, wp.inf, -wp.inf)
+        if ray.hit and height > 0.0 and wp.abs(ray.hit_z) > rules.drop:
+            face[e, r] = finite_or(ray.hit_ahead, wp.inf, wp.inf, -wp.inf)
     nearest = finite_or(nearest, wp.inf, wp.inf, -_FLOAT_MAX)
     seen_hole = wp.isfinite(nearest)
     # the ground before the nearest crossing and beyond it (not a face's foot)
     farthest_before = float(-wp.inf)
     nearest_after = float(wp.inf)
     for r in range(rays.shape[0]):
-        u = direction[e, r]
-        reading = depth[e, rays[r]]
-        depth_m = reading * max_range
-        hit_ahead = sensor[0] + depth_m * u[0]
-        hit_z = height - depth_m * -u[2]
-        to_surface = height / wp.where(-u[2] < rules.min_descent, rules.min_descent, -u[2])
-        descends = u[2] < -rules.min_descent and height > 0.0 and to_surface < max_range and level
-        ground = descends and reading < 1.0 and wp.abs(hit_z) <= rules.drop and seen_hole
+        ray = read_ray(direction[e, r], depth[e, rays[r]], sensor, height, level, rules)
+        hit_ahead = ray.hit_ahead
+        ground = ray.descends and ray.hit and wp.abs(ray.hit_z) <= rules.drop and seen_hole
         if ground and hit_ahead < nearest:
             farthest_before = nan_max(farthest_before, hit_ahead)
         if ground and hit_ahead > nearest:
@@ -194,17 +214,9 @@ def edge_scan(
     # the farthest hole short of the ground beyond
     farthest_hole = float(-wp.inf)
     for r in range(rays.shape[0]):
-        u = direction[e, r]
-        reading = depth[e, rays[r]]
-        depth_m = reading * max_range
-        hit_z = height - depth_m * -u[2]
-        to_surface = height / wp.where(-u[2] < rules.min_descent, rules.min_descent, -u[2])
-        descends = u[2] < -rules.min_descent and height > 0.0 and to_surface < max_range and level
-        aside = sensor[1] + to_surface * u[1]
-        crossing = sensor[0] + to_surface * u[0]
-        hole = descends and (not reading < 1.0 or hit_z < -rules.drop) and wp.abs(aside) <= rules.max_lateral
-        if hole and crossing < nearest_after:
-            farthest_hole = nan_max(farthest_hole, crossing)
+        ray = read_ray(direction[e, r], depth[e, rays[r]], sensor, height, level, rules)
+        if ray.hole and ray.crossing < nearest_after:
+            farthest_hole = nan_max(farthest_hole, ray.crossing)
     upper[e] = nearest
     lower[e] = finite_or(farthest_before, -wp.inf, wp.inf, -wp.inf)
     beyond[e] = finite_or(nearest_after, wp.inf, wp.inf, -wp.inf)
