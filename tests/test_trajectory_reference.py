@@ -6,7 +6,9 @@ falls and time-outs, on the hurdle replayed starts) must give every step's obser
 endings, joint state and step info with the same bytes as when it was recorded. The env's step is
 one fixed sequence of float operations on the CPU (torch with one thread, Warp's CPU kernels), so
 any change of an operation, of its order or of a kernel's rounding shows here; a change meant to
-change the trajectories rewrites the reference (``python -m tests.trajectory_reference``).
+change the trajectories rewrites the reference (``python -m tests.trajectory_reference``). The bits
+are the recording machine's: on another machine (another CPU, torch or Warp) trajectories that part
+skip the test with what to do.
 """
 
 import numpy as np
@@ -21,6 +23,7 @@ def test_the_env_gives_the_recorded_trajectories_to_the_bit(course):
     frames = reference.record(course)
     recorded = reference.stored(frames)
     assert sorted(recorded) == sorted(expected)
+    here, there = str(recorded.pop("machine")), str(expected.pop("machine"))
     for name, value in recorded.items():
         if name.endswith("@reset"):
             np.testing.assert_array_equal(value, expected[name], err_msg=f"{course}: {name}")
@@ -29,6 +32,8 @@ def test_the_env_gives_the_recorded_trajectories_to_the_bit(course):
         differs = np.flatnonzero(recorded[key] != expected[key])
         if differs.size:
             parted[key.removesuffix("@sha256")] = int(differs[0])
+    if parted and here != there:
+        pytest.skip(f"recorded on {there}, this is {here}: record it here (tests/trajectory_reference.py)")
     if parted:
         first = min(parted.values())
         name = min(parted, key=parted.get)

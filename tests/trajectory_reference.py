@@ -9,7 +9,10 @@ joint state and step info are kept: a SHA-256 digest of each array's bytes (the 
 and, to keep the file small, the values of all but the LiDAR part of the observations and the
 final observations, from which a failing check reports where the trajectories part.
 
-Rewrite the reference (only where a change is meant to change the trajectories)::
+The bits are those of the machine and the torch and Warp versions that recorded them
+(:func:`machine`, kept in the file): another CPU may round a transcendental function or a matrix
+product otherwise. Rewrite the reference (where a change is meant to change the trajectories, or on
+another machine, at the revision before a change)::
 
     python -m tests.trajectory_reference
 """
@@ -18,10 +21,12 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import platform
 from pathlib import Path
 
 import numpy as np
 import torch
+import warp as wp
 
 from agile_newton.env import OBS_LAYOUT, MentorEnv
 from agile_newton.search.program_file import prior_config
@@ -47,6 +52,17 @@ LIDAR = slice(*OBS_LAYOUT["lidar"])
 def path(course: str) -> Path:
     """The reference file of ``course``."""
     return DATA / f"trajectory_{course}.npz"
+
+
+def machine() -> str:
+    """The machine and the libraries whose float code paths the bits are those of."""
+    model = ""
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        lines = cpuinfo.read_text().splitlines()
+        model = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), "")
+    capability = torch.backends.cpu.get_cpu_capability()
+    return f"{platform.machine()} {model} ({capability}), torch {torch.__version__}, warp {wp.__version__}"
 
 
 def make_env(course: str) -> MentorEnv:
@@ -109,6 +125,7 @@ def stored(frames: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
             out[name] = np.stack(steps)
     for name, array in frames[0].items():
         out[f"{name}@reset"] = array
+    out["machine"] = np.array(machine())
     return out
 
 
