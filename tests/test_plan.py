@@ -120,3 +120,18 @@ def test_a_stage_summary_reports_its_best_members_rates(tmp_path):
     assert plan.figures(path) == {"env_steps": 9, "eval_success_rate": 0.9}
     line = plan.table({"steps": {"stage_2": {**plan.figures(path), "wall_s": 60.0}}}).splitlines()[1]
     assert "eval_success 90%" in line
+
+
+def test_the_stages_train_with_the_learner_asked_for_and_the_baseline_with_the_same_one():
+    steps = TASKS["gap"].plan(seed=5, program=Path("given.json"), baseline=True, algo="ars")
+    stages = [s for s in steps if s.tool == "train.stage"]
+    assert [s.name for s in stages] == ["stage_1", "stage_2", "stage_3", "stage_baseline"]
+    for s in stages:
+        assert s.args[s.args.index("--algo") + 1] == "ars"
+        assert not any(str(a).startswith("--ppo.") for a in s.args)
+        # the batch is the members' perturbation pairs: 4 members x 2 x 16 directions
+        assert int(s.args[s.args.index("--num-envs") + 1]) == 4 * 2 * 16
+    ppo = [s for s in TASKS["gap"].plan(seed=5, program=Path("given.json")) if s.tool == "train.stage"]
+    assert all("--algo" not in s.args for s in ppo)  # train.stage's default learner
+    with pytest.raises(ValueError, match="learner"):
+        TASKS["gap"].plan(seed=5, algo="sac")

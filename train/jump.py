@@ -6,6 +6,7 @@ Example::
     python -m train.jump --task hurdle --seed 4 --run-dir results/jump/hurdle_seed4
     python -m train.jump --task gap --seed 3 --dry-run          # print the steps' commands
     python -m train.jump --task gap --seed 0 --program shipped --baseline   # the mentor's A/B
+    python -m train.jump --task gap --seed 0 --program shipped --baseline --algo ars   # ... with ARS
 
 The task (:data:`train.jump_tasks.TASKS`: ``gap``, ``hurdle``) declares the plan: the gait search,
 the leap searches in order, stages 1-3 over the last program, the evaluation and the analysis
@@ -48,6 +49,8 @@ class JumpArgs:
     """Course instead of the task's."""
     leap_algorithm: Literal["cem", "cma"] = "cem"
     """Algorithm of the leap searches (``train.leap_search --algorithm``); the gait search's is CEM."""
+    algo: Literal["ppo", "ars"] = "ppo"
+    """The stages' learner (``train.stage --algo``; :data:`train.jump_tasks.LEARNERS`)."""
     program: str | None = None
     """Train the stages over this leap program file instead of searching one (``shipped``: the
     task's program shipped in ``results/``, that of its stages there); the run starts at stage 1."""
@@ -78,6 +81,8 @@ def main(argv: list[str] | None = None) -> None:
     header = {"task": args.task, "seed": args.seed, "gap_size": args.gap_size, "course": args.course}
     if args.leap_algorithm != "cem":  # the runs before these options recorded none
         header["leap_algorithm"] = args.leap_algorithm
+    if args.algo != "ppo":
+        header["algo"] = args.algo
     program = _shipped(task.shipped_program) if args.program == "shipped" else args.program
     if program is not None:
         header["program"] = str(program)
@@ -89,6 +94,7 @@ def main(argv: list[str] | None = None) -> None:
             gap_size=args.gap_size,
             course=args.course,
             leap_algorithm=args.leap_algorithm,
+            algo=args.algo,
             program=None if program is None else Path(program),
             baseline=args.baseline,
         )

@@ -37,6 +37,39 @@ SYNC_PHASE = 3.9
 """Trigger phase [rad] the phase sync starts at (then searched)."""
 LANDING_PHASE = 1.0
 """Landing phase [rad] the landing reset starts at (then searched)."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Learner:
+    """How the stages train with one learner (``train.stage --algo``).
+
+    Attributes:
+        envs: The batch's options (``--algo``, ``--num-envs``).
+        options: The learner's options in every stage.
+        first: Stage 1's and the baseline's options beyond ``options``.
+        iterations: Iterations of stages 1, 2 and 3 (the baseline runs their sum).
+    """
+
+    envs: tuple[str, ...]
+    options: tuple[str, ...] = ()
+    first: tuple[str, ...] = ()
+    iterations: tuple[int, int, int]
+
+
+LEARNERS: dict[str, Learner] = {
+    # PPO at 512 envs x 24 steps an iteration; its action starts at zero (the program alone) and
+    # explores at std 0.01
+    "ppo": Learner(
+        envs=("--num-envs", "512"),
+        options=("--ppo.init-noise-std", "0.01", "--ppo.learning-rate", "1e-5"),
+        first=("--ppo.policy-output-gain", "0"),
+        iterations=(2, 40, 80),
+    ),
+    # ARS with the paper's 2 x 32 network: 4 members x 2 x 16 directions, a first episode each an
+    # iteration (about 50,000 env steps: the stages' total near PPO's); its policy starts at zero
+    "ars": Learner(envs=("--algo", "ars", "--num-envs", "128"), iterations=(1, 10, 20)),
+}
+"""The stages' learners by name (``train.jump --algo``)."""
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 """The repository's ``results/`` (the shipped programs are found there whatever the working directory)."""
 
@@ -53,7 +86,6 @@ class JumpTask:
             ``gap_size``.
         landing_reset: Programs reset the gait phase at the landing.
         fall_cost: A fall's score cost in the searches [m].
-        stage3_iterations: Stage 3's PPO iterations.
         shipped_program: The task's program shipped in ``results/`` (that of its stages there): what
             ``train.stage --course <name>`` trains over by default (``--leap-program shipped``).
     """
@@ -65,7 +97,6 @@ class JumpTask:
     shipped_program: Path
     landing_reset: bool = False
     fall_cost: float = 0.5
-    stage3_iterations: int = 80
 
     def plan(
         self,
@@ -74,6 +105,7 @@ class JumpTask:
         gap_size: float | None = None,
         course: CourseName | None = None,
         leap_algorithm: str = "cem",
+        algo: str = "ppo",
         program: Path | None = None,
         baseline: bool = False,
     ) -> list[Step]:
@@ -84,11 +116,14 @@ class JumpTask:
             gap_size: Another gap [m] (the run-up gaps below it kept).
             course: Another course.
             leap_algorithm: The leap searches' algorithm (``train.leap_search --algorithm``).
+            algo: The stages' learner (``train.stage --algo``, :data:`LEARNERS`).
             program: A leap program file to train the stages over, in place of the searches' (the
                 plan then starts at stage 1).
             baseline: Also train the baseline (one stage, no mentor, random gap starts from the
                 start) over the same program at the stages' env steps, and evaluate it as stage 3.
         """
+        if algo not in LEARNERS:
+            raise ValueError(f"the stages' learner must be one of {sorted(LEARNERS)}, got {algo!r}")
         task = self
         if gap_size is not None or course is not None:
             size = self.gap_size if gap_size is None else gap_size
@@ -96,7 +131,7 @@ class JumpTask:
             task = dataclasses.replace(self, gap_size=size, run_up_gaps=gaps, course=course or self.course)
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
         searches = [] if program is not None else [_gait_step(base), *task._leap_steps(base, leap_algorithm)]
-        stages = task._stage_steps(seed, Output("leap_closed") if program is None else str(program), baseline)
+        stages = task._stage_steps(seed, Output("leap_closed") if program is None else str(program), baseline, algo)
         return [*searches, *stages, *task._evaluation_steps(baseline)]
 
     def _leap_steps(self, seed: int, algorithm: str) -> list[Step]:
@@ -164,19 +199,18 @@ class JumpTask:
         ]  # fmt: skip
         return steps
 
-    def _stage_steps(self, seed: int, program: str | Output, baseline: bool) -> list[Step]:
+    def _stage_steps(self, seed: int, program: str | Output, baseline: bool, algo: str) -> list[Step]:
+        learner = LEARNERS[algo]
         common = (
             "--run-dir", "{run_dir}", "--leap-program", program, "--course", self.course,
-            "--gap-size", f"{self.gap_size:g}", "--num-envs", "512", "--population", "4",
+            "--gap-size", f"{self.gap_size:g}", *learner.envs, "--population", "4",
             "--eval-envs-per-member", "16", "--mentor-ranges.m1", "0.3", "0.7", "--mentor-ranges.m2", "0.25", "0.35",
             "--mentor-ranges.m3", "0.1", "0.3", "--mentor-ranges.m4", "0.0", "0.1", "--mentor-ranges.m5", "0.1", "0.15",
-            "--search.ranking", "cleared", "--ppo.init-noise-std", "0.01", "--ppo.learning-rate", "1e-5",
-            "--seed", str(seed),
+            "--search.ranking", "cleared", *learner.options, "--seed", str(seed),
         )  # fmt: skip
-        first = ("--ppo.policy-output-gain", "0")  # the policy's action starts at zero: the program alone
-        stages = [("1", 2, first), ("2", 40, ()), ("3", self.stage3_iterations, ())]
+        stages = [(s, iterations, learner.first if s == "1" else ()) for s, iterations in zip("123", learner.iterations)]
         if baseline:  # at the stages' env steps: the same envs per iteration, as many iterations
-            stages.append(("baseline", sum(iterations for _, iterations, _ in stages), first))
+            stages.append(("baseline", sum(learner.iterations), learner.first))
         return [
             Step(
                 name=f"stage_{s}",
