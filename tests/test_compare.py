@@ -51,3 +51,18 @@ def test_episodes_that_differ_or_files_without_them_are_refused_in_one_line(tmp_
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "per-episode" in err and len(err.splitlines()) == 1
+
+
+def test_a_programs_evaluation_compares_start_by_start_with_a_policys(tmp_path):
+    program = tmp_path / "program.json"  # train.leap_search --evaluate: the outcomes by start
+    by_start = {"gap_start": [2.0, 2.01, 2.02], "success": [True, False, True], "touched_hurdle": [True, False, False]}
+    program.write_text(json.dumps({"success_rate": 2 / 3, "by_start": by_start}))
+    policy = _eval(tmp_path / "policy.json", ["success", "success", "fell_over"])
+    out = compare([(program, policy)])
+    assert out["a_rate"] == pytest.approx(2 / 3) and (out["only_a"], out["only_b"]) == (1, 1)
+    clean = compare([(program, policy)], metric="clean_success")
+    assert clean["a_rate"] == pytest.approx(1 / 3)
+    shifted = tmp_path / "shifted.json"
+    shifted.write_text(json.dumps({"by_start": {**by_start, "gap_start": [2.0, 2.5, 3.0]}}))
+    with pytest.raises(UserError, match="not evaluated on the same episodes"):
+        compare([(program, shifted)])

@@ -1,7 +1,8 @@
 """Paired comparison of evaluations: success rates with 95 % intervals and the exact McNemar test.
 
 Two results evaluated over the same episodes (``train.eval`` at the same ``--seed``, episodes and
-gap range: the same gap starts) are compared episode by episode. Given several pairs (one per
+gap range: the same gap starts; or two programs' ``train.leap_search --evaluate`` at the same
+``--seed`` and starts) are compared episode by episode. Given several pairs (one per
 training seed, say), the episodes pool: the rates and the test are over all of them.
 
 Example::
@@ -37,7 +38,7 @@ class CompareArgs:
     """Options of the comparison."""
 
     results: tyro.conf.Positional[tuple[Path, ...]]
-    """Evaluation JSONs of arm A (``train.eval --json``), one per pair."""
+    """Evaluation JSONs of arm A (``train.eval --json`` or ``train.leap_search --evaluate --json``), one per pair."""
     against: tuple[Path, ...]
     """Evaluation JSONs of arm B, in the same order, each over the same episodes as its A."""
     metric: Metric = "success"
@@ -67,11 +68,20 @@ def mcnemar_exact(only_a: int, only_b: int) -> float:
 
 
 def _scores(result: dict, metric: Metric, path: Path) -> tuple[list[bool], list[float]]:
-    episodes = result.get("per_episode")
-    if not episodes:
-        raise UserError(f"{path} holds no per-episode results: evaluate it again with train.eval --json")
-    won = [e["outcome"] == "success" and (metric == "success" or not e["hurdle_touched"]) for e in episodes]
-    return won, [e["gap_start"] for e in episodes]
+    """Each episode's score and gap start: from ``train.eval``'s ``per_episode`` or a program's
+    evaluation (``train.leap_search --evaluate``), whose ``by_start`` lists them by start."""
+    if result.get("per_episode"):
+        episodes = result["per_episode"]
+        won = [e["outcome"] == "success" and (metric == "success" or not e["hurdle_touched"]) for e in episodes]
+        return won, [e["gap_start"] for e in episodes]
+    starts = result.get("by_start")
+    if not starts:
+        raise UserError(
+            f"{path} holds no per-episode results: evaluate it again with train.eval --json "
+            "(or train.leap_search --evaluate --json)"
+        )
+    touched = starts["touched_hurdle"] if metric == "clean_success" else [False] * len(starts["success"])
+    return [bool(won) and not bool(t) for won, t in zip(starts["success"], touched, strict=True)], starts["gap_start"]
 
 
 def compare(pairs: list[tuple[Path, Path]], *, metric: Metric = "success") -> dict:
