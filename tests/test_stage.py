@@ -377,3 +377,14 @@ def test_a_finished_stage_run_again_says_so_in_one_line(tmp_path, capsys, monkey
         stage.main([*argv, "--iterations", "2"])
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--resume" in err[0]
+
+
+@pytest.mark.slow
+def test_the_baseline_trains_with_ars_too(tmp_path, monkeypatch):
+    monkeypatch.setattr(stage_options, "make_task", short_task)
+    ars = ["--algo", "ars", "--population", "2", "--ars.num-directions", "1", "--ars.num-top-directions", "1",
+           "--num-envs", "4", "--iterations", "2", "--eval-envs-per-member", "1"]  # fmt: skip
+    stage.main(["--stage", "baseline", *ars, "--run-dir", str(tmp_path)])
+    summary = json.loads((tmp_path / "stage_baseline" / "summary.json").read_text())
+    assert summary["algo"] == "ars" and summary["iterations"] == 2 and summary["env_steps"] > 0
+    assert checkpoint.load(tmp_path / "stage_baseline" / "best.pt")["algo"] == "ars"

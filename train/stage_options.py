@@ -271,8 +271,6 @@ def validate(args: StageArgs) -> None:
         raise OptionError(
             f"--workers must be between 1 and --population {args.population}, got {args.workers}"
         )
-    if args.stage == "baseline" and args.algo != "ppo":
-        raise OptionError("the baseline trains with PPO (--algo ppo)")
     if args.init_from is not None and args.stage in PREVIOUS_STAGE:
         raise OptionError(
             f"--init-from warm-starts stage 1 or the baseline; stage {args.stage} starts from the "
