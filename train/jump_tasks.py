@@ -7,7 +7,7 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
 1. ``gait``: the open-loop gait search from the zero program (:mod:`train.gait_search`);
 2. ``leap_<g>``: leap searches (:mod:`train.leap_search`) over the task's gap sizes in turn, each
    from the last one's program, from fixed gap starts, with the phase sync in the wide frequency
-   range, each repeated until it clears enough of its starts;
+   range (the first one twice as long as the others: it starts from the bare gait);
 3. ``leap_gx``: random gap starts, the LiDAR's edge and the attitude feedback added;
 4. ``leap_success``: scored on the task's success (the track end in time) instead of the clear;
 5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases);
@@ -15,9 +15,11 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
 7. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`);
 8. ``analysis``: :mod:`train.analyze`'s paths and motors.
 
-Every search draws its starts' friction from ``floor_friction`` (the floors a result has to
-hold on), and the settings are those that the hand-steered chains of ``results/`` found, written
-once here.
+The gait and the fixed-start searches start from perturbed starts (the searches' default: joint
+offsets, pushes, floors of friction U(0.4, 0.6)); from ``leap_gx`` on, the searches start from rest
+on the simulation's floor (:data:`FROM_REST`, :data:`NOMINAL_FLOOR`), the gap start the only draw,
+as the hand-steered chains of ``results/`` searched. The settings are the ones those chains found,
+written once here.
 """
 
 from __future__ import annotations
@@ -29,8 +31,12 @@ from agile_newton.leap_program import FEEDBACK_TERMS
 from agile_newton.task import CourseName
 from train.plan import Output, Repeat, Step
 
-FLOOR_FRICTION = (0.4, 1.0)
-"""Friction coefficients [-] the searches' starts draw from (uniformly)."""
+FROM_REST = (
+    "--perturbation.joint-noise", "0", "--perturbation.push-speed", "0", "--perturbation.yaw-rate", "0",
+)  # fmt: skip
+"""A search's starts from rest, as the stages' evaluation starts: no joint offsets, pushes or yaw."""
+NOMINAL_FLOOR = ("--perturbation.friction", "0.5", "0.5")
+"""The simulation's own floor (friction 0.5, robot and course)."""
 WIDE_FREQUENCY = (1.5, 6.0)
 """PMTG frequency range [Hz] of the leap searches: room above the gait for the run-up and the sync."""
 SYNC_PHASE = 3.9
@@ -139,8 +145,7 @@ class JumpTask:
             return (
                 "--out", "{out}", "--course", self.course, "--gap-size", f"{self.gap_size:g}",
                 "--fall-cost", f"{self.fall_cost:g}", "--frequency", *map(str, WIDE_FREQUENCY),
-                "--perturbation.friction", *map(str, FLOOR_FRICTION), "--algorithm", algorithm,
-                "--seed", str(seed + offset), *options,
+                "--algorithm", algorithm, "--seed", str(seed + offset), *options,
             )  # fmt: skip
 
         n = len(self.run_up_gaps)  # the searches' seed offsets are 10 apart; a repeat adds its count
@@ -154,20 +159,16 @@ class JumpTask:
             name = f"leap_{g:g}"
             options = (
                 *start, "--gap-sizes", *sizes, "--population", "48", "--starts", "4" if first else "8",
-                "--generations", "12", "--init-std", "0.5" if first else "0.2",
+                "--generations", "24" if first else "12", "--init-std", "0.5" if first else "0.2",
             )  # fmt: skip
             if first:
                 options += ("--seconds", "2.6", "--settle-seconds", "0.3")
-            steps.append(
-                Step(
-                    name=name,
-                    tool="train.leap_search",
-                    args=search(10 * (i + 1), *options),
-                    repeat=Repeat(rate="cleared_rate", goal=0.5, most=2),
-                )
-            )
+            steps.append(Step(name=name, tool="train.leap_search", args=search(10 * (i + 1), *options)))
             start = ("--start", Output(name))
-        random_starts = ("--gap-sizes", f"{self.gap_size:g}", "--gap-start-range", "2.0", "3.0", "--lidar-edge")
+        random_starts = (
+            "--gap-sizes", f"{self.gap_size:g}", "--gap-start-range", "2.0", "3.0", "--lidar-edge",
+            *FROM_REST, *NOMINAL_FLOOR,
+        )  # fmt: skip
         wide = ("--population", "32", "--starts", "16", "--final-candidates", "4")
         closed = ("trigger_phase", *(("landing_phase",) if self.landing_reset else ()), *FEEDBACK_TERMS)
         steps += [
@@ -250,7 +251,7 @@ def _gait_step(seed: int) -> Step:
     return Step(
         name="gait",
         tool="train.gait_search",
-        args=("--out", "{out}", "--seed", str(seed), "--perturbation.friction", *map(str, FLOOR_FRICTION)),
+        args=("--out", "{out}", "--seed", str(seed)),
     )
 
 
