@@ -51,13 +51,15 @@ def test_steps_pass_outputs_on_repeat_to_their_goal_and_skip_when_finished(tmp_p
         plan.run_plan(steps, tmp_path, header={"task": "other"})
 
 
-def test_a_failed_step_stops_the_plan_and_resumes_on_the_next_run(tmp_path):
-    steps = [_step("a"), _step("b", "--fail-once"), _step("c")]
+@pytest.mark.parametrize("cut, resumed", [("--fail-once", True), ("--fail-early", False)], ids=["saved", "unsaved"])
+def test_a_failed_step_stops_the_plan_and_resumes_on_the_next_run_where_it_saved_its_state(tmp_path, cut, resumed):
+    steps = [_step("a"), _step("b", cut), _step("c")]
     with pytest.raises(RuntimeError, match="step b failed"):
         plan.run_plan(steps, tmp_path)
     assert not (tmp_path / "c").exists()
     record = plan.run_plan(steps, tmp_path)
-    assert [c["resume"] for c in _calls(tmp_path, "b")] == [False, True]
+    # cut before it saved a state (its folder there but empty of one), it runs again from the start
+    assert [c["resume"] for c in _calls(tmp_path, "b")] == [False, resumed]
     assert list(record["steps"]) == ["a", "b", "c"] and len(_calls(tmp_path, "a")) == 1
 
 
@@ -85,6 +87,9 @@ def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsy
     assert len(set(names)) == len(names)
     by_name = {s.name: s for s in steps}
     assert Output("leap_closed") in by_name["stage_1"].args
+    # what --resume continues from: a search's state, a stage's last.pt; an evaluation runs again
+    assert {s.state for s in steps if s.tool.endswith("_search")} == {"search_state.json"}
+    assert by_name["stage_3"].state == "last.pt" and by_name["eval"].state is None
     plan.run_plan(steps, tmp_path / "run", dry_run=True)  # resolves every output, writes nothing
     assert not (tmp_path / "run").exists()
     lines = capsys.readouterr().out.splitlines()

@@ -218,6 +218,7 @@ class JumpTask:
                 tool="train.stage",
                 args=(*common, "--stage", s, "--iterations", str(iterations), *extra),
                 result="summary.json",
+                state="last.pt",
             )
             for s, iterations, extra in stages
         ]
@@ -233,7 +234,7 @@ class JumpTask:
                         "--episodes", "100", "--json", f"{{out}}/eval_stage_{stage}.json",
                     ),
                     result=f"eval_stage_{stage}.json",
-                    resumable=False,
+                    state=None,
                 )
                 for name, stage in (("eval", "3"), *((("eval_baseline", "baseline"),) if baseline else ()))
             ),
@@ -242,7 +243,7 @@ class JumpTask:
                 tool="train.analyze",
                 args=("--checkpoint", "{run_dir}", "--stage", "3", "--out-dir", "{out}"),
                 result="summary.json",
-                resumable=False,
+                state=None,
             ),
         ]  # fmt: skip
 

@@ -5,8 +5,9 @@ A :class:`Step` is one command-line tool of ``train/`` (``train.gait_search``, `
 stands for a file an earlier step wrote. :func:`run_plan` runs the steps in order, each as
 ``python -m TOOL ARGS`` in a process of its own, and records each finished one in
 ``RUN_DIR/plan.json`` with its env steps, wall time and the rates it reached: a finished step is
-skipped, one cut short is run again with ``--resume`` (every tool of a plan continues from its
-own saved state), and the end prints the table of every step.
+skipped, one cut short is run again with ``--resume`` where it saved a state to continue from
+(:attr:`Step.state`) and from its start where it had not, and the end prints the table of every
+step.
 
 A :class:`Step` with ``repeat`` runs again from its own result until a rate reaches its goal
 (``Repeat.rate`` >= ``Repeat.goal``) or it has run ``Repeat.most`` times; each repeat is a step of
@@ -64,7 +65,10 @@ class Step:
             ``"{out}"`` the step's folder and ``"{run_dir}"`` the run directory.
         result: The file, relative to the step's folder, whose figures the table reports.
         repeat: Run the step again from its own result until a rate reaches a goal.
-        resumable: The tool continues a cut run with ``--resume``; otherwise it runs again.
+        state: The file, relative to the step's folder, in which the tool keeps the state that
+            ``--resume`` continues a cut run from (a search's ``search_state.json``, a stage's
+            ``last.pt``); a step cut short before it wrote one, or whose tool keeps none
+            (``None``), runs again from its start.
     """
 
     name: str
@@ -72,7 +76,7 @@ class Step:
     args: tuple[str | Output, ...]
     result: str = "best.json"
     repeat: Repeat | None = None
-    resumable: bool = True
+    state: str | None = "search_state.json"
 
 
 def _resolve(arg: str | Output, out: Path, outputs: dict[str, Path]) -> str:
@@ -163,7 +167,7 @@ def run_plan(
             out = run_dir / name
             done = record["steps"].get(name)
             if done is None and not dry_run:
-                if out.exists() and step.resumable:
+                if step.state is not None and (out / step.state).exists():
                     cmd.append("--resume")
                 out.mkdir(parents=True, exist_ok=True)
                 print(f"[plan] {name}: {' '.join(cmd[1:])}", flush=True)
