@@ -12,10 +12,12 @@ from pathlib import Path
 
 import pytest
 import torch
+import tyro
 from short_task import short_task
 
 from agile_newton.learn import runner
 from agile_newton.learn.ppo import PPO, PPOConfig
+from agile_newton.task import PhysicsRandomization, final_task
 from train import checkpoint, pipeline, stage, stage_options
 from train.jump_tasks import TASKS
 from train.plot import read_metrics
@@ -388,3 +390,11 @@ def test_the_baseline_trains_with_ars_too(tmp_path, monkeypatch):
     summary = json.loads((tmp_path / "stage_baseline" / "summary.json").read_text())
     assert summary["algo"] == "ars" and summary["iterations"] == 2 and summary["env_steps"] > 0
     assert checkpoint.load(tmp_path / "stage_baseline" / "best.pt")["algo"] == "ars"
+
+
+def test_the_training_floors_are_an_option_and_the_evaluations_keep_the_simulations():
+    args = tyro.cli(stage_options.StageArgs, args=["--stage", "2", "--randomization.friction", "0.4", "1.0"])
+    task = stage_options.stage_task(args)
+    assert task.randomization.friction == (0.4, 1.0) and task.randomization.trunk_mass is None
+    assert final_task(task).randomization == PhysicsRandomization()
+    assert stage_options.stage_task(tyro.cli(stage_options.StageArgs, args=[])).randomization == PhysicsRandomization()

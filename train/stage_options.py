@@ -26,6 +26,7 @@ from agile_newton.task import (
     GapCurriculum,
     GapLevels,
     MentorRanges,
+    PhysicsRandomization,
     Stage,
     TaskConfig,
     make_task,
@@ -106,6 +107,10 @@ class RunOptions:
     gap_levels: GapLevels = GapLevels()
     """Levels of ``--gap-curriculum levels``. Their top is the final gap (``--gap-size``), or with
     ``--gap-levels.quantity start`` the stage's last gap start (3 m in stages 2 and 3)."""
+    randomization: PhysicsRandomization = PhysicsRandomization()
+    """Contact and mass parameters drawn per training env at each reset, e.g. ``--randomization.friction
+    0.4 1.0`` (floors of every friction in the range, robot and course alike); none by default, the
+    simulation's. Evaluations keep the simulation's (``train.eval --friction`` evaluates on another)."""
     workers: int = 1
     """Worker processes the population is split over; 1 trains in this process, more start a
     local Ray (one CPU and one torch thread each), or use the cluster of --ray-address."""
@@ -293,6 +298,7 @@ def stage_task(args: StageArgs) -> TaskConfig:
         training_episode_seconds=args.training_episode_seconds,
         gap_curriculum=args.gap_curriculum,
         gap_levels=args.gap_levels,
+        randomization=args.randomization,
     )
 
 
