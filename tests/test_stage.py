@@ -397,4 +397,5 @@ def test_the_training_floors_are_an_option_and_the_evaluations_keep_the_simulati
     task = stage_options.stage_task(args)
     assert task.randomization.friction == (0.4, 1.0) and task.randomization.trunk_mass is None
     assert final_task(task).randomization == PhysicsRandomization()
-    assert stage_options.stage_task(tyro.cli(stage_options.StageArgs, args=[])).randomization == PhysicsRandomization()
+    plain = stage_options.stage_task(tyro.cli(stage_options.StageArgs, args=[]))
+    assert plain.randomization == PhysicsRandomization()
