@@ -1,4 +1,4 @@
-"""Paired comparison of evaluations: success rates with 95 % intervals and the exact McNemar test.
+r"""Paired comparison of evaluations: success rates with 95 % intervals and the exact McNemar test.
 
 Two results evaluated over the same episodes (``train.eval`` at the same ``--seed``, episodes and
 gap range: the same gap starts; or two programs' ``train.leap_search --evaluate`` at the same
@@ -68,8 +68,11 @@ def mcnemar_exact(only_a: int, only_b: int) -> float:
 
 
 def _scores(result: dict, metric: Metric, path: Path) -> tuple[list[bool], list[float]]:
-    """Each episode's score and gap start: from ``train.eval``'s ``per_episode`` or a program's
-    evaluation (``train.leap_search --evaluate``), whose ``by_start`` lists them by start."""
+    """Each episode's score and gap start.
+
+    From ``train.eval``'s ``per_episode``, or from a program's evaluation (``train.leap_search
+    --evaluate``), whose ``by_start`` lists them by start.
+    """
     if result.get("per_episode"):
         episodes = result["per_episode"]
         won = [e["outcome"] == "success" and (metric == "success" or not e["hurdle_touched"]) for e in episodes]
@@ -99,8 +102,8 @@ def compare(pairs: list[tuple[Path, Path]], *, metric: Metric = "success") -> di
         a_wins += a
         b_wins += b
     n = len(a_wins)
-    only_a = sum(x and not y for x, y in zip(a_wins, b_wins))
-    only_b = sum(y and not x for x, y in zip(a_wins, b_wins))
+    only_a = sum(x and not y for x, y in zip(a_wins, b_wins, strict=True))
+    only_b = sum(y and not x for x, y in zip(a_wins, b_wins, strict=True))
     rate_a, rate_b = sum(a_wins) / n, sum(b_wins) / n
     return {
         "metric": metric,
@@ -123,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     with exit_on_error(catch=(UserError, OSError, ValueError, KeyError)):
         if len(args.results) != len(args.against) or not args.results:
             raise UserError(f"{len(args.results)} results against {len(args.against)}: give one B per A")
-        out = compare(list(zip(args.results, args.against)), metric=args.metric)
+        out = compare(list(zip(args.results, args.against, strict=True)), metric=args.metric)
         lo_a, hi_a = out["a_interval"]
         lo_b, hi_b = out["b_interval"]
         print(

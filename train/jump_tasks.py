@@ -209,7 +209,7 @@ class JumpTask:
             "--mentor-ranges.m3", "0.1", "0.3", "--mentor-ranges.m4", "0.0", "0.1", "--mentor-ranges.m5", "0.1", "0.15",
             "--search.ranking", "cleared", *learner.options, "--seed", str(seed),
         )  # fmt: skip
-        stages = [(s, iterations, learner.first if s == "1" else ()) for s, iterations in zip("123", learner.iterations)]
+        stages = [(s, iterations, learner.first if s == "1" else ()) for s, iterations in zip("123", learner.iterations, strict=True)]
         if baseline:  # at the stages' env steps: the same envs per iteration, as many iterations
             stages.append(("baseline", sum(learner.iterations), learner.first))
         return [
