@@ -1,4 +1,6 @@
-"""The gap's edges located with the trunk LiDAR, in the robot's frame: what a leap program reads without the mentor.
+"""The gap's edges located with the trunk LiDAR, in the robot's frame.
+
+What a leap program reads without the mentor.
 
 Everything here is in the *level frame* of the trunk's heading: its origin at the trunk, x ahead
 along the heading, z up; the trunk's roll and pitch from the IMU place the rays in it, and nothing
@@ -11,9 +13,10 @@ else of the trunk's pose is needed. One scan is read so:
   with the median (the robot over the gap or the hurdle) locates no edge.
 * **Holes.** A forward ray (within :data:`HALF_ANGLE` of the heading, pointing below the horizon and
   reaching the surface level within range and within :data:`MAX_LATERAL` aside of the heading) that
-  reads no hit, or hits more than :data:`DROP` below the surface, has passed over a hole in it: the point where it crossed the surface level lies
-  beyond the near edge, at a distance ahead that the sensor's height and the ray's direction give.
-  The nearest such crossing bounds the near edge's distance from beyond.
+  reads no hit, or hits more than :data:`DROP` below the surface, has passed over a hole in it: the
+  point where it crossed the surface level lies beyond the near edge, at a distance ahead that the
+  sensor's height and the ray's direction give. The nearest such crossing bounds the near edge's
+  distance from beyond.
 * **Ground.** A forward ray that hits the surface (within :data:`DROP` of it) nearer than the
   nearest hole crossing shows ground up to its hit: the farthest such hit bounds the near edge's
   distance from below. Ground beyond the nearest crossing (not within :data:`FACE_FOOT` of a face
@@ -106,7 +109,9 @@ class ScanBounds:
 
 
 class LidarEdge:
-    """Per-env distances ahead of the trunk to the gap's near and far edges [m], from the LiDAR and the travel.
+    """Per-env distances ahead of the trunk to the gap's near and far edges [m].
+
+    From the LiDAR and the travel.
 
     Args:
         lidar: The scanner whose scans :meth:`update` reads (its ray layout, mount and range).

@@ -317,7 +317,10 @@ class MentorEnv:
         return torch.stack((cx, torch.zeros_like(cx), cz), dim=1)
 
     def com_position(self) -> torch.Tensor:
-        """The robot's centre of mass per env in the world frame, ``(E, 3)`` [m] (ground truth, for statistics)."""
+        """The robot's centre of mass per env in the world frame, ``(E, 3)`` [m].
+
+        Ground truth, for statistics.
+        """
         if not hasattr(self, "_body_com"):
             model, b = self.sim.model, self.sim.bodies_per_env
             self._body_com = wp.to_torch(model.body_com).view(self.num_envs, b, 3)

@@ -108,7 +108,9 @@ def leg_geometry() -> np.ndarray:
 
     rows = []
     for leg in LEG_NAMES:
-        rows.append([offset(f"{leg}_{part}") for part in ("hip_joint", "upper_joint", "lower_joint", "toe_fixed")])
+        rows.append(
+            [offset(f"{leg}_{part}") for part in ("hip_joint", "upper_joint", "lower_joint", "toe_fixed")]
+        )
     return np.array(rows, dtype=np.float64)
 
 
@@ -136,7 +138,11 @@ def foot_positions(joint_angles: torch.Tensor, geometry: torch.Tensor) -> torch.
 
 
 def level_rotation(roll: torch.Tensor, pitch: torch.Tensor) -> torch.Tensor:
-    """Rotations from the trunk frame to the level frame of its heading, ``Ry(pitch) Rx(roll)``: ``(..., 3, 3)``."""
+    """Rotations from the trunk frame to the level frame of its heading, ``Ry(pitch) Rx(roll)``.
+
+    Returns:
+        ``(..., 3, 3)``.
+    """
     cr, sr, cp, sp = torch.cos(roll), torch.sin(roll), torch.cos(pitch), torch.sin(pitch)
     zero = torch.zeros_like(roll)
     rows = (
@@ -304,9 +310,13 @@ class Sensors:
             target.copy_(value if mask is None else torch.where(_rows(mask, value), value, target))
         frames = self.odometry.frames(view.imu, view.joint_angles)
         feet = self.odometry.feet(view.imu, view.joint_angles, frames=frames)
-        view.foot_positions.copy_(feet if mask is None else torch.where(mask[:, None, None], feet, view.foot_positions))
+        view.foot_positions.copy_(
+            feet if mask is None else torch.where(mask[:, None, None], feet, view.foot_positions)
+        )
         contact = view.foot_force > FOOT_CONTACT_FORCE
-        view.foot_contact.copy_(contact if mask is None else torch.where(mask[:, None], contact, view.foot_contact))
+        view.foot_contact.copy_(
+            contact if mask is None else torch.where(mask[:, None], contact, view.foot_contact)
+        )
         if mask is not None:
             self.odometry.reset(mask)
         readings = (view.imu, view.joint_angles, view.joint_velocities, view.foot_contact)
@@ -318,7 +328,10 @@ class Sensors:
                   far_edge_distance=self.edge.far_distance - travel)
 
     def scan(self, mask: torch.Tensor | None = None) -> None:
-        """Take the LiDAR's new scan (of the envs in ``mask``; default all) into the edges' distances and the speed."""
+        """Take the LiDAR's new scan into the edges' distances and the speed.
+
+        Of the envs in ``mask``; default all.
+        """
         view = self.view
         self.edge.update(view.imu, view.lidar, self.odometry.speed * self.dt, mask)
         self._set(mask, speed=self._speed(), edge_distance=self.edge.distance,
@@ -331,7 +344,10 @@ class Sensors:
             target.copy_(value if mask is None else torch.where(mask, value, target))
 
     def _speed(self) -> torch.Tensor:
-        """The forward speed: the LiDAR's range rate of a face ahead where it has one, else the leg odometry's."""
+        """The forward speed.
+
+        The LiDAR's range rate of a face ahead where it has one, else the leg odometry's.
+        """
         face = self.edge.face_speed
         return torch.where(torch.isfinite(face), face, self.odometry.speed)
 

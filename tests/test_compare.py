@@ -34,7 +34,11 @@ def test_pairs_pool_episode_by_episode_and_clean_success_drops_the_touches(tmp_p
     a1 = _eval(tmp_path / "a1.json", ["success", "success"])
     b1 = _eval(tmp_path / "b1.json", ["fell_over", "fell_over"])
     out = compare([(a0, b0), (a1, b1)])
-    assert out["episodes"] == 5 and out["a_rate"] == pytest.approx(4 / 5) and out["b_rate"] == pytest.approx(2 / 5)
+    assert (
+        out["episodes"] == 5
+        and out["a_rate"] == pytest.approx(4 / 5)
+        and out["b_rate"] == pytest.approx(2 / 5)
+    )
     assert (out["only_a"], out["only_b"]) == (3, 1)
     clean = compare([(a0, b0)], metric="clean_success")
     assert clean["a_rate"] == pytest.approx(1 / 3) and (clean["only_a"], clean["only_b"]) == (1, 2)
@@ -55,7 +59,9 @@ def test_episodes_that_differ_or_files_without_them_are_refused_in_one_line(tmp_
 
 def test_a_programs_evaluation_compares_start_by_start_with_a_policys(tmp_path):
     program = tmp_path / "program.json"  # train.leap_search --evaluate: the outcomes by start
-    by_start = {"gap_start": [2.0, 2.01, 2.02], "success": [True, False, True], "touched_hurdle": [True, False, False]}
+    by_start = {
+        "gap_start": [2.0, 2.01, 2.02], "success": [True, False, True], "touched_hurdle": [True, False, False]
+    }
     program.write_text(json.dumps({"success_rate": 2 / 3, "by_start": by_start}))
     policy = _eval(tmp_path / "policy.json", ["success", "success", "fell_over"])
     out = compare([(program, policy)])

@@ -341,7 +341,9 @@ def test_physics_randomization_draws_friction_and_trunk_mass_per_env_at_its_rese
     # the solver simulates them: every geom of a world has its env's friction, its trunk its mass
     geom = env.sim.solver.mjw_model.geom_friction.numpy()[..., 0]
     np.testing.assert_allclose(geom, env.friction.numpy()[:, None].repeat(geom.shape[1], 1), rtol=1e-6)
-    np.testing.assert_allclose(env.sim.solver.mjw_model.body_mass.numpy()[:, 1], env.trunk_mass.numpy(), rtol=1e-6)
+    np.testing.assert_allclose(
+        env.sim.solver.mjw_model.body_mass.numpy()[:, 1], env.trunk_mass.numpy(), rtol=1e-6
+    )
     # their own stream: the gap layouts are the ones drawn without them
     assert torch.equal(env._gap_start, plain._gap_start) and torch.equal(env._gap_size, plain._gap_size)
     # an env's reset draws its own again, the others keep theirs

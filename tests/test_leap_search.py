@@ -379,12 +379,16 @@ def test_landing_reset_sets_the_phase_once_at_the_first_front_touchdown_past_the
     # with no far bound (the edge's corner), then past both: env 0 lands
     assert step([0.1, 0.1, 1.0], [front, flight, front], feet=0.3).tolist() == [0.25] * 3
     assert step([0.1, 0.1, 1.0], [front, flight, front], feet=0.15, far=0.1).tolist() == [0.25] * 3
-    assert step([0.0, 0.0, 1.0], [front, flight, front], feet=0.45).tolist() == pytest.approx([4.0, 0.25, 0.25])
+    assert step([0.0, 0.0, 1.0], [front, flight, front], feet=0.45).tolist() == pytest.approx(
+        [4.0, 0.25, 0.25]
+    )
     assert control.landed.tolist() == [True, False, False]
     assert control.landed_phase[0] == pytest.approx(0.25) and control.landed_phase[1:].isnan().all()
     rear = [False, False, True, True]  # a rear foot is no landing; env 1's front then is, once
     assert step([0.0, 0.0, 1.0], [front, rear, front], feet=0.45).tolist() == pytest.approx([0.25] * 3)
-    assert step([0.0, 0.0, 1.0], [front, front, front], feet=0.45).tolist() == pytest.approx([0.25, 4.0, 0.25])
+    assert step([0.0, 0.0, 1.0], [front, front, front], feet=0.45).tolist() == pytest.approx(
+        [0.25, 4.0, 0.25]
+    )
     control.reset(torch.tensor([True, False, False]))
     assert control.landed.tolist() == [False, True, False] and control.landed_phase[0].isnan()
 
@@ -615,7 +619,9 @@ def test_env_with_a_leap_prior_runs_the_program_at_zero_action(tmp_path, monkeyp
         fed |= bool(executed.abs().max() > 1e-3)
         _, _, hand_terminated, hand_truncated, hand = by_hand.step(executed)
         near = gap_start - hand["trunk_x"]  # the course's edges: the mentor is observed (stage 1)
-        control.sense(by_hand.sensor_view, by_hand.pmtg.phase, edge_distance=near, far_edge_distance=near + gap_size)
+        control.sense(
+            by_hand.sensor_view, by_hand.pmtg.phase, edge_distance=near, far_edge_distance=near + gap_size
+        )
         control.reset(hand_terminated | hand_truncated)  # the env's reset episodes
         _, _, _, _, info = by_prior.step(zero)
         assert torch.equal(info["trunk_x"], hand["trunk_x"])

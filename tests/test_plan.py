@@ -30,7 +30,9 @@ def _tool_as_a_script(monkeypatch):
 def test_steps_pass_outputs_on_repeat_to_their_goal_and_skip_when_finished(tmp_path):
     steps = [
         _step("a"),
-        _step("b", "--start", Output("a"), "--seed", "7", repeat=Repeat(rate="success_rate", goal=0.8, most=4)),
+        _step(
+            "b", "--start", Output("a"), "--seed", "7", repeat=Repeat(rate="success_rate", goal=0.8, most=4)
+        ),
         _step("c", "--start", Output("b")),
     ]
     record = plan.run_plan(steps, tmp_path, header={"task": "t"})
@@ -51,8 +53,12 @@ def test_steps_pass_outputs_on_repeat_to_their_goal_and_skip_when_finished(tmp_p
         plan.run_plan(steps, tmp_path, header={"task": "other"})
 
 
-@pytest.mark.parametrize("cut, resumed", [("--fail-once", True), ("--fail-early", False)], ids=["saved", "unsaved"])
-def test_a_failed_step_stops_the_plan_and_resumes_on_the_next_run_where_it_saved_its_state(tmp_path, cut, resumed):
+@pytest.mark.parametrize(
+    "cut, resumed", [("--fail-once", True), ("--fail-early", False)], ids=["saved", "unsaved"]
+)
+def test_a_failed_step_stops_the_plan_and_resumes_on_the_next_run_where_it_saved_its_state(
+    tmp_path, cut, resumed
+):
     steps = [_step("a"), _step("b", cut), _step("c")]
     with pytest.raises(RuntimeError, match="step b failed"):
         plan.run_plan(steps, tmp_path)

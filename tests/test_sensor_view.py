@@ -27,7 +27,9 @@ def test_forward_kinematics_and_the_view_match_the_simulated_robot():
         view, q = env.sensor_view, env._q
         feet = env.toe_positions()  # world frame, from the simulator's bodies
         local = quat_rotate_inverse(q[:, None, 3:7].expand(2, 4, 4), feet - q[:, None, :3])
-        assert torch.allclose(foot_positions(view.joint_angles, env.sensors.odometry.geometry), local, atol=1e-5)
+        assert torch.allclose(
+            foot_positions(view.joint_angles, env.sensors.odometry.geometry), local, atol=1e-5
+        )
         level = torch.einsum("eij,efj->efi", level_rotation(view.imu[:, 0], view.imu[:, 1]), local)
         assert torch.allclose(view.foot_positions, level, atol=1e-5)
         # the observation's sensor parts are the view's
@@ -108,7 +110,9 @@ def test_a_stage3_evaluation_runs_the_same_episodes_with_its_ground_truth_poison
     policy = load_checkpoint(ROOT / "results" / result, stage="3")
     assert policy.pmtg.leap.theta and policy.pmtg.leap.family.landing_reset == (result == "paper_hurdle")
     task = evaluation_task("3", policy.course)
-    task = dataclasses.replace(task, gap_start=UniformCurriculum(low=2.0, high=fixed(2.2)))  # near: short runs
+    task = dataclasses.replace(
+        task, gap_start=UniformCurriculum(low=2.0, high=fixed(2.2))  # near: short runs
+    )
     runs = {}
     for poison in (False, True):
         cls = PoisonedEnv if poison else MentorEnv

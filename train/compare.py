@@ -38,11 +38,13 @@ class CompareArgs:
     """Options of the comparison."""
 
     results: tyro.conf.Positional[tuple[Path, ...]]
-    """Evaluation JSONs of arm A (``train.eval --json`` or ``train.leap_search --evaluate --json``), one per pair."""
+    """Evaluation JSONs of arm A (``train.eval --json`` or ``train.leap_search --evaluate --json``),
+    one per pair."""
     against: tuple[Path, ...]
     """Evaluation JSONs of arm B, in the same order, each over the same episodes as its A."""
     metric: Metric = "success"
-    """What an episode scores: ``success``, or ``clean_success`` (a success with no toe on the hurdle's top)."""
+    """What an episode scores: ``success``, or ``clean_success`` (a success with no toe on the
+    hurdle's top)."""
     json: Path | None = None
     """Also write the comparison to this JSON file."""
 
@@ -75,7 +77,9 @@ def _scores(result: dict, metric: Metric, path: Path) -> tuple[list[bool], list[
     """
     if result.get("per_episode"):
         episodes = result["per_episode"]
-        won = [e["outcome"] == "success" and (metric == "success" or not e["hurdle_touched"]) for e in episodes]
+        won = [
+            e["outcome"] == "success" and (metric == "success" or not e["hurdle_touched"]) for e in episodes
+        ]
         return won, [e["gap_start"] for e in episodes]
     starts = result.get("by_start")
     if not starts:
@@ -84,7 +88,10 @@ def _scores(result: dict, metric: Metric, path: Path) -> tuple[list[bool], list[
             "(or train.leap_search --evaluate --json)"
         )
     touched = starts["touched_hurdle"] if metric == "clean_success" else [False] * len(starts["success"])
-    return [bool(won) and not bool(t) for won, t in zip(starts["success"], touched, strict=True)], starts["gap_start"]
+    return (
+        [bool(won) and not bool(t) for won, t in zip(starts["success"], touched, strict=True)],
+        starts["gap_start"],
+    )
 
 
 def compare(pairs: list[tuple[Path, Path]], *, metric: Metric = "success") -> dict:
@@ -98,7 +105,9 @@ def compare(pairs: list[tuple[Path, Path]], *, metric: Metric = "success") -> di
         a, starts_a = _scores(json.loads(path_a.read_text()), metric, path_a)
         b, starts_b = _scores(json.loads(path_b.read_text()), metric, path_b)
         if starts_a != starts_b:
-            raise UserError(f"{path_a} and {path_b} were not evaluated on the same episodes (gap starts differ)")
+            raise UserError(
+                f"{path_a} and {path_b} were not evaluated on the same episodes (gap starts differ)"
+            )
         a_wins += a
         b_wins += b
     n = len(a_wins)

@@ -174,7 +174,9 @@ def run_plan(
                 started = time.perf_counter()
                 rc = subprocess.call(cmd, env={**os.environ, "PYTHONUNBUFFERED": "1"})
                 if rc != 0:
-                    raise RuntimeError(f"step {name} failed (exit code {rc}); run the plan again to resume it")
+                    raise RuntimeError(
+                        f"step {name} failed (exit code {rc}); run the plan again to resume it"
+                    )
                 result = figures(out / step.result)
                 done = {
                     "command": " ".join(["python", *cmd[1:]]),
@@ -226,7 +228,8 @@ def table(record: dict) -> str:
     """The table of a record's finished steps: env steps, wall time and the rates they reached."""
     rows = record["steps"]
     rates = (
-        "success_rate", "cleared_rate", "crossed_rate", "cleared_gap_rate", "eval_success_rate", "eval_cleared_gap_rate"
+        "success_rate", "cleared_rate", "crossed_rate", "cleared_gap_rate",
+        "eval_success_rate", "eval_cleared_gap_rate",
     )  # fmt: skip
     lines = [f"{'step':<22} {'env steps':>12} {'wall [min]':>10}  rates"]
     total_steps = total_wall = 0.0
@@ -234,7 +237,9 @@ def table(record: dict) -> str:
         steps = row.get("env_steps", 0) or 0
         total_steps += steps
         total_wall += row["wall_s"]
-        shown = "  ".join(f"{k.removesuffix('_rate')} {row[k]:.0%}" for k in (*rates, "upright_rate") if k in row)
+        shown = "  ".join(
+            f"{k.removesuffix('_rate')} {row[k]:.0%}" for k in (*rates, "upright_rate") if k in row
+        )
         if "mean_speed" in row:
             shown += f"  speed {row['mean_speed']:.2f} m/s"
         lines.append(f"{name:<22} {steps:>12,} {row['wall_s'] / 60:>10.1f}  {shown}")

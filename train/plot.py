@@ -495,7 +495,9 @@ def plot_run(run_dir: Path, out: Path | None = None, *, replicates: tuple[Path, 
         runs = [stages, *(read_run(path) for path in replicates)]
         paths += [
             plot_seeds(runs, "return", ylabel="return", path=out / "seeds_returns.png"),
-            plot_seeds(runs, "success", ylabel="success rate", path=out / "seeds_success.png", ylim=(-0.05, 1.05)),
+            plot_seeds(
+                runs, "success", ylabel="success rate", path=out / "seeds_success.png", ylim=(-0.05, 1.05)
+            ),
         ]
     return [*paths, *(path for path in optional if path is not None)]
 

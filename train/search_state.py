@@ -115,7 +115,9 @@ def hold(out: Path, *, resume: bool, options: dict, defaults: dict | None = None
                 )
             yield None
             return
-        yield _load(out, options, defaults or {}) if (out / STATE_FILE).exists() else _nothing_saved(out, held)
+        yield (
+            _load(out, options, defaults or {}) if (out / STATE_FILE).exists() else _nothing_saved(out, held)
+        )
 
 
 def _nothing_saved(out: Path, held: list[str]) -> None:
