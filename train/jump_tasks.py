@@ -137,7 +137,8 @@ class JumpTask:
             task = dataclasses.replace(self, gap_size=size, run_up_gaps=gaps, course=course or self.course)
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
         searches = [] if program is not None else [_gait_step(base), *task._leap_steps(base, leap_algorithm)]
-        stages = task._stage_steps(seed, Output("leap_closed") if program is None else str(program), baseline, algo)
+        trained = Output("leap_closed") if program is None else str(program)
+        stages = task._stage_steps(seed, trained, baseline, algo)
         return [*searches, *stages, *task._evaluation_steps(baseline)]
 
     def _leap_steps(self, seed: int, algorithm: str) -> list[Step]:
@@ -205,11 +206,15 @@ class JumpTask:
         common = (
             "--run-dir", "{run_dir}", "--leap-program", program, "--course", self.course,
             "--gap-size", f"{self.gap_size:g}", *learner.envs, "--population", "4",
-            "--eval-envs-per-member", "16", "--mentor-ranges.m1", "0.3", "0.7", "--mentor-ranges.m2", "0.25", "0.35",
-            "--mentor-ranges.m3", "0.1", "0.3", "--mentor-ranges.m4", "0.0", "0.1", "--mentor-ranges.m5", "0.1", "0.15",
+            "--eval-envs-per-member", "16", "--mentor-ranges.m1", "0.3", "0.7",
+            "--mentor-ranges.m2", "0.25", "0.35", "--mentor-ranges.m3", "0.1", "0.3",
+            "--mentor-ranges.m4", "0.0", "0.1", "--mentor-ranges.m5", "0.1", "0.15",
             "--search.ranking", "cleared", *learner.options, "--seed", str(seed),
         )  # fmt: skip
-        stages = [(s, iterations, learner.first if s == "1" else ()) for s, iterations in zip("123", learner.iterations, strict=True)]
+        stages = [
+            (s, iterations, learner.first if s == "1" else ())
+            for s, iterations in zip("123", learner.iterations, strict=True)
+        ]
         if baseline:  # at the stages' env steps: the same envs per iteration, as many iterations
             stages.append(("baseline", sum(learner.iterations), learner.first))
         return [
