@@ -92,7 +92,7 @@ def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsy
     assert names[0] == "gait" and names[-5:] == ["stage_1", "stage_2", "stage_3", "eval", "analysis"]
     assert len(set(names)) == len(names)
     by_name = {s.name: s for s in steps}
-    assert Output("leap_closed") in by_name["stage_1"].args
+    assert Output("leap_floors") in by_name["stage_1"].args
     # what --resume continues from: a search's state, a stage's last.pt; an evaluation runs again
     assert {s.state for s in steps if s.tool.endswith("_search")} == {"search_state.json"}
     assert by_name["stage_3"].state == "last.pt" and by_name["eval"].state is None

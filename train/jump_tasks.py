@@ -11,15 +11,17 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
 3. ``leap_gx``: random gap starts, the LiDAR's edge and the attitude feedback added;
 4. ``leap_success``: scored on the task's success (the track end in time) instead of the clear;
 5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases);
-6. ``stage_1`` .. ``stage_3``: the paper's stages over the program (:mod:`train.stage`);
-7. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`);
-8. ``analysis``: :mod:`train.analyze`'s paths and motors.
+6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`;
+7. ``stage_1`` .. ``stage_3``: the paper's stages over the program (:mod:`train.stage`);
+8. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`);
+9. ``analysis``: :mod:`train.analyze`'s paths and motors.
 
 The gait and the fixed-start searches start from perturbed starts (the searches' default: joint
-offsets, pushes, floors of friction U(0.4, 0.6)); from ``leap_gx`` on, the searches start from rest
-on the simulation's floor (:data:`FROM_REST`, :data:`NOMINAL_FLOOR`), the gap start the only draw,
-as the hand-steered chains of ``results/`` searched. The settings are the ones those chains found,
-written once here.
+offsets, pushes, floors of friction U(0.4, 0.6)); from ``leap_gx`` on, the searches start from
+rest (:data:`FROM_REST`), the gap start the only draw, as the hand-steered chains of ``results/``
+searched: on the simulation's floor (:data:`NOMINAL_FLOOR`), then in ``leap_floors`` on every
+floor. The settings are the ones those chains and ``results/floors_search`` found, written once
+here.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ FROM_REST = (
 """A search's starts from rest, as the stages' evaluation starts: no joint offsets, pushes or yaw."""
 NOMINAL_FLOOR = ("--perturbation.friction", "0.5", "0.5")
 """The simulation's own floor (friction 0.5, robot and course)."""
+FLOOR_FRICTION = (0.4, 1.0)
+"""Friction coefficients [-] of the floors a result has to hold on (drawn uniformly per start)."""
 WIDE_FREQUENCY = (1.5, 6.0)
 """PMTG frequency range [Hz] of the leap searches: room above the gait for the run-up and the sync."""
 SYNC_PHASE = 3.9
@@ -137,7 +141,7 @@ class JumpTask:
             task = dataclasses.replace(self, gap_size=size, run_up_gaps=gaps, course=course or self.course)
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
         searches = [] if program is not None else [_gait_step(base), *task._leap_steps(base, leap_algorithm)]
-        trained = Output("leap_closed") if program is None else str(program)
+        trained = Output("leap_floors") if program is None else str(program)
         stages = task._stage_steps(seed, trained, baseline, algo)
         return [*searches, *stages, *task._evaluation_steps(baseline)]
 
@@ -166,10 +170,12 @@ class JumpTask:
                 options += ("--seconds", "2.6", "--settle-seconds", "0.3")
             steps.append(Step(name=name, tool="train.leap_search", args=search(10 * (i + 1), *options)))
             start = ("--start", Output(name))
-        random_starts = (
+        random_gaps = (
             "--gap-sizes", f"{self.gap_size:g}", "--gap-start-range", "2.0", "3.0", "--lidar-edge",
-            *FROM_REST, *NOMINAL_FLOOR,
+            *FROM_REST,
         )  # fmt: skip
+        random_starts = (*random_gaps, *NOMINAL_FLOOR)
+        floors = (*random_gaps, "--perturbation.friction", *map(str, FLOOR_FRICTION))
         wide = ("--population", "32", "--starts", "16", "--final-candidates", "4")
         closed = ("trigger_phase", *(("landing_phase",) if self.landing_reset else ()), *FEEDBACK_TERMS)
         steps += [
@@ -196,6 +202,14 @@ class JumpTask:
                 args=search(
                     10 * (n + 3), "--start", Output("leap_success"), *random_starts, *wide,
                     "--generations", "10", "--init-std", "0.15", "--score-success", "--searched", *closed,
+                ),
+            ),
+            Step(
+                name="leap_floors",
+                tool="train.leap_search",
+                args=search(
+                    10 * (n + 4), "--start", Output("leap_closed"), *floors, *wide, "--generations", "10",
+                    "--init-std", "0.05", "--score-success",
                 ),
             ),
         ]  # fmt: skip
