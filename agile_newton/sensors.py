@@ -330,7 +330,7 @@ class Sensors:
     def scan(self, mask: torch.Tensor | None = None) -> None:
         """Take the LiDAR's new scan into the edges' distances and the speed.
 
-        Of the envs in ``mask``; default all.
+        Only the envs in ``mask`` take it (default: all).
         """
         view = self.view
         self.edge.update(view.imu, view.lidar, self.odometry.speed * self.dt, mask)
