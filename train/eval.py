@@ -55,6 +55,9 @@ class EvalArgs(EpisodeOptions):
     friction: float | None = None
     """Sliding friction of every shape, robot and course (so of every contact) [-]: the result on a
     floor of this friction. Default: the friction it was trained with (0.5)."""
+    program_alone: bool = False
+    """Act with the zero action instead of the policy's (``--action-noise`` still added): the
+    checkpoint's PMTG and leap program alone, on its env, the floor its policy trained from."""
 
 
 def summarize(results: EpisodeResults) -> dict[str, float | int]:
@@ -119,8 +122,8 @@ def evaluate(args: EvalArgs) -> dict:
     Returns:
         The :func:`summarize` figures plus what was evaluated: ``checkpoint``, ``algo``,
         ``trained_stage``, ``stage`` (protocol), ``course``, ``gap_start_range``, ``gap_size``,
-        ``mentor_target_observed``, ``episode_seconds``, ``action_noise``, ``friction`` (of every
-        contact), ``seed`` and ``code``
+        ``mentor_target_observed``, ``episode_seconds``, ``action_noise``, ``program_alone``,
+        ``friction`` (of every contact), ``seed`` and ``code``
         (the revision of the code that trained it, :func:`~train.checkpoint.recorded_code`;
         ``None`` for results of versions that did not record it); and ``per_episode``, a list of
         ``gap_start`` [m], ``outcome``, ``return``, ``length`` [policy steps], ``max_x`` [m],
@@ -152,11 +155,17 @@ def evaluate(args: EvalArgs) -> dict:
     env = policy.env(batch, task=task, device=args.device, seed=args.seed)
     trainer = policy.trainer(env.device)
     act = trainer.act_deterministic
-    if args.action_noise > 0.0:
-        noise = torch.Generator(device=env.device).manual_seed(args.seed)
+    if args.program_alone:
 
         def act(obs: torch.Tensor) -> torch.Tensor:
-            mean = trainer.act_deterministic(obs)
+            return torch.zeros(obs.shape[0], env.action_dim, device=obs.device)
+
+    if args.action_noise > 0.0:
+        noise = torch.Generator(device=env.device).manual_seed(args.seed)
+        policy_mean = act
+
+        def act(obs: torch.Tensor) -> torch.Tensor:
+            mean = policy_mean(obs)
             return mean + args.action_noise * torch.randn(
                 mean.shape, generator=noise, device=mean.device
             )
@@ -183,6 +192,7 @@ def evaluate(args: EvalArgs) -> dict:
         "mentor_target_observed": task.dropout.end < 0.5 and task.use_mentor,
         "episode_seconds": task.episode_seconds,
         "action_noise": args.action_noise,
+        "program_alone": args.program_alone,
         "friction": effective_friction(policy.sim.robot_contact, policy.sim.course_contact),
         "seed": args.seed,
         CODE_KEY: code,
@@ -230,6 +240,7 @@ def format_table(result: dict) -> str:
         ),
         ("episodes", f"{result['episodes']} of at most {result['episode_seconds']:g} s"),
         ("floor", f"friction {result['friction']:g}, action noise {result['action_noise']:g}"),
+        ("actions", "zero: the program alone" if result.get("program_alone") else "the policy's"),
         ("success", f"{100 * result['success_rate']:5.1f} %"),
         (
             "clean success",

@@ -7,6 +7,7 @@ Example::
     python -m train.jump --task gap --seed 3 --dry-run          # print the steps' commands
     python -m train.jump --task gap --seed 0 --program shipped --baseline   # the mentor's A/B
     python -m train.jump --task gap --seed 0 --program shipped --baseline --algo ars   # ... with ARS
+    python -m train.jump --task gap --seed 0 --program shipped --stage-friction 0.4 1.0   # stages on every floor
 
 The task (:data:`train.jump_tasks.TASKS`: ``gap``, ``hurdle``) declares the plan: the gait search,
 the leap searches in order, stages 1-3 over the last program, the evaluation and the analysis
@@ -54,6 +55,10 @@ class JumpArgs:
     program: str | None = None
     """Train the stages over this leap program file instead of searching one (``shipped``: the
     task's program shipped in ``results/``, that of its stages there); the run starts at stage 1."""
+    stage_friction: tuple[float, float] | None = None
+    """Train the stages (and the baseline) on floors of friction U(LOW, HIGH) per env
+    (``train.stage --randomization.friction``, e.g. ``0.4 1.0``); default: the simulation's floor
+    (friction 0.5), as the paper."""
     baseline: bool = False
     """Also train and evaluate the baseline (no mentor, random gap starts from the start) over the
     same program at the stages' env steps: the mentor's A/B."""
@@ -88,6 +93,8 @@ def main(argv: list[str] | None = None) -> None:
         header["program"] = str(program)
     if args.baseline:
         header["baseline"] = True
+    if args.stage_friction is not None:
+        header["stage_friction"] = list(args.stage_friction)
     with exit_on_error(catch=(ValueError, RuntimeError)):
         steps = task.plan(
             seed=args.seed,
@@ -97,6 +104,7 @@ def main(argv: list[str] | None = None) -> None:
             algo=args.algo,
             program=None if program is None else Path(program),
             baseline=args.baseline,
+            stage_friction=args.stage_friction,
         )
         run_plan(steps, run_dir, header=header, dry_run=args.dry_run, stop_after=args.stop_after)
 

@@ -13,7 +13,9 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
 5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases);
 6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`;
 7. ``stage_1`` .. ``stage_3``: the paper's stages over the program (:mod:`train.stage`);
-8. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`);
+8. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`), and under
+   each of :data:`EVALUATION_CONDITIONS` (``eval_friction_1.0``, ...), and the program alone (the
+   zero action, ``train.eval --program-alone``) under each of them beside it (``eval_program``, ...);
 9. ``analysis``: :mod:`train.analyze`'s paths and motors.
 
 The gait and the fixed-start searches start from perturbed starts (the searches' default: joint
@@ -41,6 +43,14 @@ NOMINAL_FLOOR = ("--perturbation.friction", "0.5", "0.5")
 """The simulation's own floor (friction 0.5, robot and course)."""
 FLOOR_FRICTION = (0.4, 1.0)
 """Friction coefficients [-] of the floors a result has to hold on (drawn uniformly per start)."""
+EVALUATION_CONDITIONS: dict[str, tuple[str, ...]] = {
+    "friction_0.4": ("--friction", "0.4"),
+    "friction_0.7": ("--friction", "0.7"),
+    "friction_1.0": ("--friction", "1.0"),
+    "noise_0.03": ("--action-noise", "0.03"),
+}
+"""The conditions besides the simulation's floor (friction 0.5) that every evaluation is run under
+("Jumps that hold"), by the name its step ends with: other floors and action noise."""
 WIDE_FREQUENCY = (1.5, 6.0)
 """PMTG frequency range [Hz] of the leap searches: room above the gait for the run-up and the sync."""
 SYNC_PHASE = 3.9
@@ -118,6 +128,7 @@ class JumpTask:
         algo: str = "ppo",
         program: Path | None = None,
         baseline: bool = False,
+        stage_friction: tuple[float, float] | None = None,
     ) -> list[Step]:
         """The task's steps at ``seed`` (each tool's seed derived from it).
 
@@ -131,6 +142,9 @@ class JumpTask:
                 plan then starts at stage 1).
             baseline: Also train the baseline (one stage, no mentor, random gap starts from the
                 start) over the same program at the stages' env steps, and evaluate it as stage 3.
+            stage_friction: Train the stages (and the baseline) on floors of friction drawn from
+                this range per env (``train.stage --randomization.friction``); ``None``: on the
+                simulation's floor, as the paper.
         """
         if algo not in LEARNERS:
             raise ValueError(f"the stages' learner must be one of {sorted(LEARNERS)}, got {algo!r}")
@@ -142,7 +156,7 @@ class JumpTask:
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
         searches = [] if program is not None else [_gait_step(base), *task._leap_steps(base, leap_algorithm)]
         trained = Output("leap_floors") if program is None else str(program)
-        stages = task._stage_steps(seed, trained, baseline, algo)
+        stages = task._stage_steps(seed, trained, baseline, algo, stage_friction)
         return [*searches, *stages, *task._evaluation_steps(baseline)]
 
     def _leap_steps(self, seed: int, algorithm: str) -> list[Step]:
@@ -215,15 +229,18 @@ class JumpTask:
         ]  # fmt: skip
         return steps
 
-    def _stage_steps(self, seed: int, program: str | Output, baseline: bool, algo: str) -> list[Step]:
+    def _stage_steps(
+        self, seed: int, program: str | Output, baseline: bool, algo: str, friction: tuple[float, float] | None
+    ) -> list[Step]:
         learner = LEARNERS[algo]
+        floors = () if friction is None else ("--randomization.friction", *(f"{f:g}" for f in friction))
         common = (
             "--run-dir", "{run_dir}", "--leap-program", program, "--course", self.course,
             "--gap-size", f"{self.gap_size:g}", *learner.envs, "--population", "4",
             "--eval-envs-per-member", "16", "--mentor-ranges.m1", "0.3", "0.7",
             "--mentor-ranges.m2", "0.25", "0.35", "--mentor-ranges.m3", "0.1", "0.3",
             "--mentor-ranges.m4", "0.0", "0.1", "--mentor-ranges.m5", "0.1", "0.15",
-            "--search.ranking", "cleared", *learner.options, "--seed", str(seed),
+            "--search.ranking", "cleared", *learner.options, *floors, "--seed", str(seed),
         )  # fmt: skip
         stages = [
             (s, iterations, learner.first if s == "1" else ())
@@ -243,19 +260,26 @@ class JumpTask:
         ]
 
     def _evaluation_steps(self, baseline: bool) -> list[Step]:
+        policies = [("eval", (), "3")]  # (step, its options, the protocol and the file's stage)
+        if baseline:
+            policies.append(("eval_baseline", (), "baseline"))
+        policies.append(("eval_program", ("--program-alone",), "3"))
+        conditions = {"": (), **{f"_{name}": options for name, options in EVALUATION_CONDITIONS.items()}}
         return [
             *(
                 Step(
-                    name=name,
+                    name=name + suffix,
                     tool="train.eval",
                     args=(
-                        "--checkpoint", "{run_dir}", "--stage", stage, "--gap-size", f"{self.gap_size:g}",
-                        "--episodes", "100", "--json", f"{{out}}/eval_stage_{stage}.json",
+                        "--checkpoint", "{run_dir}", "--stage", stage, *zero, "--gap-size",
+                        f"{self.gap_size:g}", "--episodes", "100", *options, "--json",
+                        f"{{out}}/eval_stage_{stage}.json",
                     ),
                     result=f"eval_stage_{stage}.json",
                     state=None,
                 )
-                for name, stage in (("eval", "3"), *((("eval_baseline", "baseline"),) if baseline else ()))
+                for name, zero, stage in policies
+                for suffix, options in conditions.items()
             ),
             Step(
                 name="analysis",
