@@ -197,11 +197,11 @@ def test_action_noise_perturbs_the_policy_repeatably(tmp_path, device):
 
 def test_program_alone_acts_with_zeros_whatever_the_policy(tmp_path, device):
     loud = write_checkpoint(tmp_path / "loud.pt", config=dataclasses.replace(SMALL, policy_output_gain=1.0))
-    silent = write_checkpoint(tmp_path / "silent.pt", config=dataclasses.replace(SMALL, policy_output_gain=0.0))
+    zero_gain = write_checkpoint(tmp_path / "0.pt", config=dataclasses.replace(SMALL, policy_output_gain=0.0))
     options = dict(episodes=2, num_envs=2, episode_seconds=0.3, device=device)
     own = evaluate(EvalArgs(checkpoint=loud, **options))
     alone = evaluate(EvalArgs(checkpoint=loud, program_alone=True, **options))
-    zero = evaluate(EvalArgs(checkpoint=silent, **options))
+    zero = evaluate(EvalArgs(checkpoint=zero_gain, **options))
     assert alone["program_alone"] and not own["program_alone"]
     assert alone["per_episode"] == zero["per_episode"] != own["per_episode"]
     noisy = evaluate(EvalArgs(checkpoint=loud, program_alone=True, action_noise=0.5, **options))

@@ -7,7 +7,7 @@ Example::
     python -m train.jump --task gap --seed 3 --dry-run          # print the steps' commands
     python -m train.jump --task gap --seed 0 --program shipped --baseline   # the mentor's A/B
     python -m train.jump --task gap --seed 0 --program shipped --baseline --algo ars   # ... with ARS
-    python -m train.jump --task gap --seed 0 --program shipped --stage-friction 0.4 1.0   # stages on every floor
+    python -m train.jump --task gap --seed 0 --program shipped --stage-friction 0.4 1.0   # on every floor
 
 The task (:data:`train.jump_tasks.TASKS`: ``gap``, ``hurdle``) declares the plan: the gait search,
 the leap searches in order, stages 1-3 over the last program, the evaluation and the analysis

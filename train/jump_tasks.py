@@ -230,7 +230,12 @@ class JumpTask:
         return steps
 
     def _stage_steps(
-        self, seed: int, program: str | Output, baseline: bool, algo: str, friction: tuple[float, float] | None
+        self,
+        seed: int,
+        program: str | Output,
+        baseline: bool,
+        algo: str,
+        friction: tuple[float, float] | None,
     ) -> list[Step]:
         learner = LEARNERS[algo]
         floors = () if friction is None else ("--randomization.friction", *(f"{f:g}" for f in friction))
