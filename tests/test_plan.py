@@ -128,6 +128,11 @@ def test_a_plan_over_a_given_program_trains_the_stages_and_the_baseline_at_their
     floors = task.plan(seed=5, program=Path("given.json"), stage_friction=(0.4, 1.0))
     for s in floors[:3]:
         assert s.args[s.args.index("--randomization.friction") + 1 :][:2] == ("0.4", "1")
+    noisier = task.plan(seed=5, program=Path("given.json"), baseline=True, action_std=0.03)
+    for s in noisier[:4]:
+        assert s.args[s.args.index("--ppo.init-noise-std") + 1] == "0.03"
+    with pytest.raises(ValueError, match="PPO's"):
+        task.plan(seed=5, algo="ars", action_std=0.03)
 
     def iterations(step: Step) -> int:
         return int(step.args[step.args.index("--iterations") + 1])

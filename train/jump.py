@@ -59,6 +59,9 @@ class JumpArgs:
     """Train the stages (and the baseline) on floors of friction U(LOW, HIGH) per env
     (``train.stage --randomization.friction``, e.g. ``0.4 1.0``); default: the simulation's floor
     (friction 0.5), as the paper."""
+    action_std: float | None = None
+    """PPO's action std in every stage (``--ppo.init-noise-std``) instead of 0.01
+    (:data:`train.jump_tasks.LEARNERS`)."""
     baseline: bool = False
     """Also train and evaluate the baseline (no mentor, random gap starts from the start) over the
     same program at the stages' env steps: the mentor's A/B."""
@@ -95,6 +98,8 @@ def main(argv: list[str] | None = None) -> None:
         header["baseline"] = True
     if args.stage_friction is not None:
         header["stage_friction"] = list(args.stage_friction)
+    if args.action_std is not None:
+        header["action_std"] = args.action_std
     with exit_on_error(catch=(ValueError, RuntimeError)):
         steps = task.plan(
             seed=args.seed,
@@ -105,6 +110,7 @@ def main(argv: list[str] | None = None) -> None:
             program=None if program is None else Path(program),
             baseline=args.baseline,
             stage_friction=args.stage_friction,
+            action_std=args.action_std,
         )
         run_plan(steps, run_dir, header=header, dry_run=args.dry_run, stop_after=args.stop_after)
 

@@ -129,6 +129,7 @@ class JumpTask:
         program: Path | None = None,
         baseline: bool = False,
         stage_friction: tuple[float, float] | None = None,
+        action_std: float | None = None,
     ) -> list[Step]:
         """The task's steps at ``seed`` (each tool's seed derived from it).
 
@@ -145,9 +146,19 @@ class JumpTask:
             stage_friction: Train the stages (and the baseline) on floors of friction drawn from
                 this range per env (``train.stage --randomization.friction``); ``None``: on the
                 simulation's floor, as the paper.
+            action_std: PPO's action std in every stage instead of the learner's (0.01).
         """
         if algo not in LEARNERS:
             raise ValueError(f"the stages' learner must be one of {sorted(LEARNERS)}, got {algo!r}")
+        learner = LEARNERS[algo]
+        if action_std is not None:
+            if "--ppo.init-noise-std" not in learner.options:
+                raise ValueError(f"an action std is PPO's; the {algo} learner explores in its parameters")
+            if not action_std > 0.0:
+                raise ValueError(f"the action std must be > 0, got {action_std}")
+            options = list(learner.options)
+            options[options.index("--ppo.init-noise-std") + 1] = f"{action_std:g}"
+            learner = dataclasses.replace(learner, options=tuple(options))
         task = self
         if gap_size is not None or course is not None:
             size = self.gap_size if gap_size is None else gap_size
@@ -156,7 +167,7 @@ class JumpTask:
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
         searches = [] if program is not None else [_gait_step(base), *task._leap_steps(base, leap_algorithm)]
         trained = Output("leap_floors") if program is None else str(program)
-        stages = task._stage_steps(seed, trained, baseline, algo, stage_friction)
+        stages = task._stage_steps(seed, trained, baseline, learner, stage_friction)
         return [*searches, *stages, *task._evaluation_steps(baseline)]
 
     def _leap_steps(self, seed: int, algorithm: str) -> list[Step]:
@@ -234,10 +245,9 @@ class JumpTask:
         seed: int,
         program: str | Output,
         baseline: bool,
-        algo: str,
+        learner: Learner,
         friction: tuple[float, float] | None,
     ) -> list[Step]:
-        learner = LEARNERS[algo]
         floors = () if friction is None else ("--randomization.friction", *(f"{f:g}" for f in friction))
         common = (
             "--run-dir", "{run_dir}", "--leap-program", program, "--course", self.course,
