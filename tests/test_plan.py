@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from train import plan
-from train.jump_tasks import EVALUATION_CONDITIONS, TASKS
+from train.jump_tasks import EVALUATION_FRICTIONS, EVALUATION_NOISE, TASKS
 from train.plan import Output, Repeat, Step
 
 TOOL = str(Path(__file__).with_name("plan_tool.py"))
@@ -89,7 +89,7 @@ def test_a_plan_refuses_unknown_outputs_and_stop_points(tmp_path):
 def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsys, tmp_path):
     steps = TASKS[name].plan(seed=5)
     names = [s.name for s in steps]
-    assert names[0] == "gait" and names[-2:] == ["eval_program_noise_0.03", "analysis"]
+    assert names[0] == "gait" and names[-2:] == ["eval_program_friction_1.0_noise_0.03", "analysis"]
     assert names[names.index("stage_1") : names.index("eval") + 2] == [
         "stage_1", "stage_2", "stage_3", "eval", "eval_friction_0.4"
     ]  # fmt: skip
@@ -115,7 +115,8 @@ def test_a_plan_over_a_given_program_trains_the_stages_and_the_baseline_at_their
     task = TASKS["gap"]
     steps = task.plan(seed=5, program=Path("given.json"), baseline=True)
     names = [s.name for s in steps]
-    conditions = ["", *(f"_{c}" for c in EVALUATION_CONDITIONS)]
+    floors = ["", *(f"_friction_{mu:.1f}" for mu in EVALUATION_FRICTIONS)]
+    conditions = [*floors, *(f"{f}_noise_{EVALUATION_NOISE:g}" for f in floors)]
     evaluations = [f"{p}{c}" for p in ("eval", "eval_baseline", "eval_program") for c in conditions]
     assert names == ["stage_1", "stage_2", "stage_3", "stage_baseline", *evaluations, "analysis"]
     by_name = {s.name: s for s in steps}
@@ -123,8 +124,9 @@ def test_a_plan_over_a_given_program_trains_the_stages_and_the_baseline_at_their
         assert s.args[s.args.index("--leap-program") + 1] == "given.json"
         assert "--randomization.friction" not in s.args
     assert "--program-alone" in by_name["eval_program_friction_1.0"].args
-    friction = by_name["eval_baseline_friction_1.0"].args
-    assert friction[friction.index("--friction") + 1] == "1.0" and "--program-alone" not in friction
+    both = by_name["eval_baseline_friction_1.0_noise_0.03"].args
+    assert both[both.index("--friction") + 1] == "1.0" and both[both.index("--action-noise") + 1] == "0.03"
+    assert "--program-alone" not in both
     floors = task.plan(seed=5, program=Path("given.json"), stage_friction=(0.4, 1.0))
     for s in floors[:3]:
         assert s.args[s.args.index("--randomization.friction") + 1 :][:2] == ("0.4", "1")

@@ -14,8 +14,10 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
 6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`;
 7. ``stage_1`` .. ``stage_3``: the paper's stages over the program (:mod:`train.stage`);
 8. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`), and under
-   each of :data:`EVALUATION_CONDITIONS` (``eval_friction_1.0``, ...), and the program alone (the
-   zero action, ``train.eval --program-alone``) under each of them beside it (``eval_program``, ...);
+   the other floors of :data:`EVALUATION_FRICTIONS` and under :data:`EVALUATION_NOISE` on each floor
+   (``eval_friction_1.0``, ``eval_noise_0.03``, ``eval_friction_1.0_noise_0.03``, ...), and the program
+   alone (the zero action, ``train.eval --program-alone``) beside it under each
+   (``eval_program``, ...);
 9. ``analysis``: :mod:`train.analyze`'s paths and motors.
 
 The gait and the fixed-start searches start from perturbed starts (the searches' default: joint
@@ -43,14 +45,10 @@ NOMINAL_FLOOR = ("--perturbation.friction", "0.5", "0.5")
 """The simulation's own floor (friction 0.5, robot and course)."""
 FLOOR_FRICTION = (0.4, 1.0)
 """Friction coefficients [-] of the floors a result has to hold on (drawn uniformly per start)."""
-EVALUATION_CONDITIONS: dict[str, tuple[str, ...]] = {
-    "friction_0.4": ("--friction", "0.4"),
-    "friction_0.7": ("--friction", "0.7"),
-    "friction_1.0": ("--friction", "1.0"),
-    "noise_0.03": ("--action-noise", "0.03"),
-}
-"""The conditions besides the simulation's floor (friction 0.5) that every evaluation is run under
-("Jumps that hold"), by the name its step ends with: other floors and action noise."""
+EVALUATION_FRICTIONS = (0.4, 0.7, 1.0)
+"""Floors [-] besides the simulation's (0.5) that every evaluation also runs on ("Jumps that hold")."""
+EVALUATION_NOISE = 0.03
+"""Std of the action noise every evaluation also runs under, on each floor ("Jumps that hold")."""
 WIDE_FREQUENCY = (1.5, 6.0)
 """PMTG frequency range [Hz] of the leap searches: room above the gait for the run-up and the sync."""
 SYNC_PHASE = 3.9
@@ -279,7 +277,9 @@ class JumpTask:
         if baseline:
             policies.append(("eval_baseline", (), "baseline"))
         policies.append(("eval_program", ("--program-alone",), "3"))
-        conditions = {"": (), **{f"_{name}": options for name, options in EVALUATION_CONDITIONS.items()}}
+        floors = {"": (), **{f"_friction_{f:.1f}": ("--friction", f"{f:.1f}") for f in EVALUATION_FRICTIONS}}
+        noise = {"": (), f"_noise_{EVALUATION_NOISE:g}": ("--action-noise", f"{EVALUATION_NOISE:g}")}
+        conditions = {f + n: (*fo, *no) for n, no in noise.items() for f, fo in floors.items()}
         return [
             *(
                 Step(
