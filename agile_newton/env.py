@@ -31,6 +31,7 @@ whole stage population.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import newton
@@ -56,19 +57,14 @@ from .state_bank import StateBank
 from .task import DEFAULT_MENTOR, WALKING_HEIGHT, TaskConfig
 from .terminations import Trunk, check_termination, read_trunk
 
-OBS_LAYOUT: dict[str, tuple[int, int]] = {}
-_start = 0
-for _name, _size in (
-    ("goal", 3),
-    ("imu", 5),
-    ("joints", MOTOR_COUNT),
-    ("lidar", AZIMUTH_COUNT * ELEVATION_COUNT),
-    ("prev_action", ACTION_DIM),
-    ("tg", TG_STATE_DIM),
-):
-    OBS_LAYOUT[_name] = (_start, _start + _size)
-    _start += _size
-OBS_DIM = _start
+_SIZES = {"goal": 3, "imu": 5, "joints": MOTOR_COUNT, "lidar": AZIMUTH_COUNT * ELEVATION_COUNT,
+          "prev_action": ACTION_DIM, "tg": TG_STATE_DIM}  # fmt: skip
+_ENDS = list(itertools.accumulate(_SIZES.values()))
+OBS_LAYOUT: dict[str, tuple[int, int]] = {
+    name: (end - size, end) for (name, size), end in zip(_SIZES.items(), _ENDS, strict=True)
+}
+"""Slice ``(start, end)`` of each part of the observation."""
+OBS_DIM = _ENDS[-1]
 """Observation size per env."""
 GOAL_DUMMY = (0.0, 0.0, 0.0)
 """Values that replace the goal vector when the mentor observation is dropped out."""
