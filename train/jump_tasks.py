@@ -273,7 +273,7 @@ class JumpTask:
         ]
 
     def _evaluation_steps(self, baseline: bool) -> list[Step]:
-        policies = [("eval", (), "3")]  # (step, its options, the protocol and the file's stage)
+        policies = [("eval", (), "3")]  # (step, its options, the protocol and its file's stage)
         if baseline:
             policies.append(("eval_baseline", (), "baseline"))
         policies.append(("eval_program", ("--program-alone",), "3"))
@@ -286,14 +286,14 @@ class JumpTask:
                     name=name + suffix,
                     tool="train.eval",
                     args=(
-                        "--checkpoint", "{run_dir}", "--stage", stage, *zero, "--gap-size",
+                        "--checkpoint", "{run_dir}", "--stage", stage, *extra, "--gap-size",
                         f"{self.gap_size:g}", "--episodes", "100", *options, "--json",
                         f"{{out}}/eval_stage_{stage}.json",
                     ),
                     result=f"eval_stage_{stage}.json",
                     state=None,
                 )
-                for name, zero, stage in policies
+                for name, extra, stage in policies
                 for suffix, options in conditions.items()
             ),
             Step(
