@@ -124,6 +124,19 @@ class LeapController:
         )
         """Attitude feedback gains of each env's program, ``(E, T)``
         (:attr:`~agile_newton.leap_program.LeapFamily.feedback_terms`); ``None`` without the feedback."""
+        speed = {
+            key: torch.as_tensor(decoded[key], dtype=torch.float32, device=device)
+            for key in ("speed_reference", "speed_trigger", "speed_gains")
+            if family.speed_feedback
+        }
+        self.speed_reference = speed.get("speed_reference")
+        """Reference speed of each env's speed feedback [m/s], ``(E,)``; ``None`` without it."""
+        self.speed_trigger = speed.get("speed_trigger")
+        """Trigger distance's gain on the speed error per env [m per m/s], ``(E,)``; ``None`` without it."""
+        self.speed_gains = speed.get("speed_gains")
+        """The delta's gains on the speed error per env, ``(E, KNOT_DIM)`` [action units per m/s];
+        ``None`` without the speed feedback."""
+        self._trigger_speed = torch.zeros(num_envs, device=device)
         signal, pattern = feedback_map(family.feedback_terms)
         self._signal = torch.tensor(signal, device=device)
         self._pattern = torch.as_tensor(pattern, dtype=torch.float32, device=device)
@@ -142,6 +155,7 @@ class LeapController:
         self.fired_phase.masked_fill_(mask, math.nan)
         self._unland(mask)
         self._speed.masked_fill_(mask, 0.0)
+        self._trigger_speed.masked_fill_(mask, 0.0)
         self._to_trigger.masked_fill_(mask, math.inf)
 
     def _unland(self, mask: torch.Tensor) -> None:
@@ -231,14 +245,35 @@ class LeapController:
             self._flight_steps = torch.where(airborne, self._flight_steps + 1, 0)
             self._flown |= self._flight_steps >= MIN_FLIGHT_STEPS
         self.step_count += 1
-        fire = (self.trigger_step < 0) & (edge_distance <= self.trigger_distance)
+        fire = (self.trigger_step < 0) & (edge_distance <= self.effective_trigger_distance())
         self.trigger_step = torch.where(fire, self.step_count, self.trigger_step)
+        self._trigger_speed = torch.where(fire, self._speed, self._trigger_speed)
         if phase is not None:
             self.fired_phase = torch.where(fire, phase, self.fired_phase)
             self._phase = phase.clone()
         if speed is not None:
             self._speed += SPEED_SMOOTHING * (torch.nan_to_num(speed) - self._speed)
-        self._to_trigger = edge_distance - self.trigger_distance
+        self._to_trigger = edge_distance - self.effective_trigger_distance()
+
+    def speed_error(self) -> torch.Tensor | None:
+        """The speed feedback's error ``v_r - v`` [m/s], ``(E,)``; ``None`` without the speed feedback.
+
+        Live before an env's trigger, frozen at its value at the trigger after it.
+        """
+        if self.speed_reference is None:
+            return None
+        speed = torch.where(self.trigger_step >= 0, self._trigger_speed, self._speed)
+        return self.speed_reference - speed
+
+    def effective_trigger_distance(self) -> torch.Tensor:
+        """Trigger distance of each env now [m], ``(E,)``.
+
+        The program's, less the speed feedback's gain times the speed error (not below zero).
+        """
+        error = self.speed_error()
+        if error is None:
+            return self.trigger_distance
+        return (self.trigger_distance - self.speed_trigger * error).clamp(min=0.0)
 
     def act(self, pmtg: PMTG, action: torch.Tensor, view: SensorView) -> torch.Tensor:
         """A leap step's first half, before the physics: the action the PMTG executes.
@@ -301,23 +336,32 @@ class LeapController:
         frac = (u - index.float()).clamp(0.0, 1.0)[:, None]
         rows = torch.arange(len(t), device=self.device)
         value = self._values[rows, index] * (1.0 - frac) + self._values[rows, index + 1] * frac
-        value = torch.where((u >= last)[:, None], torch.zeros_like(value), value)
         approach = self.approach
+        error = self.speed_error()
+        if error is not None:  # on the run-up and through the program; the base gait after it
+            correction = error[:, None] * self.speed_gains
+            approach = approach + correction
+            value = value + correction
+        value = torch.where((u >= last)[:, None], torch.zeros_like(value), value)
         if self.trigger_phase is not None:
             approach = approach.clone()
-            approach[:, 0] += self.sync_offset()
+            approach[:, 0] += self.sync_offset(approach[:, 0])
         return torch.where((t < 0.0)[:, None], approach, value)
 
-    def sync_offset(self) -> torch.Tensor:
+    def sync_offset(self, approach_frequency: torch.Tensor | None = None) -> torch.Tensor:
         """The phase sync's frequency offset of the next step [action units], ``(E,)``.
 
-        The offset ``df`` [Hz] nearest to ``sync_bias`` (at most ``sync_max_offset``, and within
-        the frequency range) with which the phase reaches the trigger phase, modulo a cycle, in the
-        time the trunk needs to the trigger point at its smoothed speed; with none in reach, the
-        offset that comes nearest, clipped. Zero before the first observation.
+        Over the base gait's frequency plus ``approach_frequency`` [action units], ``(E,)`` (default:
+        the program's approach offset). The offset ``df`` [Hz] nearest to ``sync_bias`` (at most
+        ``sync_max_offset``, and within the frequency range) with which the phase reaches the
+        trigger phase, modulo a cycle, in the time the trunk needs to the trigger point at its
+        smoothed speed; with none in reach, the offset that comes nearest, clipped. Zero before the
+        first observation.
         """
         lo, hi = self.frequency_range
-        f = unit_to_range((self.base[0] + self.approach[:, 0]).clamp(-1.0, 1.0), self.frequency_range)
+        if approach_frequency is None:
+            approach_frequency = self.approach[:, 0]
+        f = unit_to_range((self.base[0] + approach_frequency).clamp(-1.0, 1.0), self.frequency_range)
         tau = (self._to_trigger.clamp(min=0.0) / self._speed.clamp(min=MIN_SYNC_SPEED)).clamp(min=self.dt)
         error = torch.remainder(
             self.trigger_phase - self._phase - 2.0 * math.pi * f * tau + math.pi, 2.0 * math.pi

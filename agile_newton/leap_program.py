@@ -59,6 +59,17 @@ gait phase is set to ``phi_l`` (:meth:`~agile_newton.leap_controller.LeapControl
 once per episode, so that the stride after the landing starts from the same phase wherever the robot
 lands.
 
+**Speed feedback** (:attr:`LeapFamily.speed_feedback`, off by default). The spline is timed on the
+distance alone and its push is the same at every speed, so a run-up slower than the one it was
+searched for (a grippier floor slows the same gait) leaps short. With the feedback on, the program
+has :data:`SPEED_LAYOUT`'s numbers: a reference speed ``v_r`` and the gains of a linear law on the
+speed error ``e = v_r - v``, ``v`` the smoothed forward speed the phase sync reads (the leg
+odometry's). Before the trigger, ``e`` is the live error: the approach's delta gets ``e`` times
+the gains of :data:`KNOT_LAYOUT` (a speed servo on the run-up's gait), and the trigger distance
+is ``d - g_d e`` (a slow run-up triggers nearer the edge). From the trigger on, ``e`` is frozen at
+its value at the trigger and every knot's delta gets ``e`` times the same gains until the
+program's end. Zero gains change nothing.
+
 **Inputs.** The controller of a program (:class:`~agile_newton.leap_controller.LeapController`, its
 ``act`` and ``sense``) reads a :class:`~agile_newton.sensors.SensorView`, what the robot's sensors
 give: the IMU for the feedback, the leg odometry's speed for the sync, the feet's contacts for the
@@ -70,8 +81,10 @@ A program is a vector ``theta`` in [-1, 1]^D (:attr:`LeapFamily.dim`), decoded b
 :meth:`LeapFamily.decode`: the trigger distance and the knot spacing (affine maps of their
 ranges), the approach offsets (``approach_scale * theta``), the knots (``knot_scale *
 theta``), with the sync the trigger phase (``pi (theta + 1)``), with the landing reset the landing
-phase (likewise) and with the feedback its gains
-(:attr:`LeapFamily.feedback_scale` ``* theta``).
+phase (likewise), with the feedback its gains
+(:attr:`LeapFamily.feedback_scale` ``* theta``) and with the speed feedback the reference speed (an
+affine map of :attr:`LeapFamily.speed_reference`) and its gains (:attr:`LeapFamily.speed_scale`
+``* theta``).
 ``theta = 0`` triggers at the middle of the trigger range and changes nothing: the base gait.
 """
 
@@ -106,6 +119,9 @@ SYNC_LAYOUT: tuple[str, ...] = ("trigger_phase",)
 """Names of the numbers after the knots of a program with :attr:`LeapFamily.phase_sync`."""
 LANDING_LAYOUT: tuple[str, ...] = ("landing_phase",)
 """Names of the numbers after the sync's of a program with :attr:`LeapFamily.landing_reset`."""
+SPEED_LAYOUT: tuple[str, ...] = ("speed_reference", "speed_trigger", *(f"speed_{n}" for n in KNOT_LAYOUT))
+"""Names of the numbers after the feedback's of a program with :attr:`LeapFamily.speed_feedback`:
+the reference speed, the trigger distance's gain, then one gain per knot number."""
 RIGHT_SIDE = (1.0, -1.0, 1.0, -1.0)
 """Sign of each leg (FR, FL, RR, RL) in the feedback's offsets on the roll: right legs +1."""
 _LEGS = {
@@ -175,6 +191,14 @@ class LeapFamily:
     """Largest feedback gain on an angle [action units / rad] and on a rate [action units / (rad/s)]."""
     feedback_terms: tuple[str, ...] = dataclasses.field(default=FEEDBACK_LAYOUT, metadata={"added": True})
     """The gains of the attitude feedback, in a program's order (names of :data:`FEEDBACK_TERMS`)."""
+    speed_feedback: bool = dataclasses.field(default=False, metadata={"added": True})
+    """Add a linear feedback on the run-up's speed error to the trigger distance and to the delta (see
+    the module docstring); adds the numbers of :data:`SPEED_LAYOUT`, after the feedback's."""
+    speed_reference: tuple[float, float] = dataclasses.field(default=(1.5, 3.5), metadata={"added": True})
+    """Range of the speed feedback's reference speed [m/s]."""
+    speed_scale: tuple[float, float] = dataclasses.field(default=(0.5, 0.5), metadata={"added": True})
+    """Largest speed-feedback gain of the trigger distance [m / (m/s)] and of a knot number
+    [action units / (m/s)]."""
 
     def __post_init__(self):
         if self.knot_count < 1:
@@ -191,6 +215,11 @@ class LeapFamily:
             raise ValueError(f"sync_max_offset must be non-negative, got {self.sync_max_offset}")
         if not math.isfinite(self.sync_bias):
             raise ValueError(f"sync_bias must be finite, got {self.sync_bias}")
+        lo, hi = self.speed_reference
+        if not 0.0 <= lo <= hi:
+            raise ValueError(f"speed_reference must be 0 <= low <= high, got {lo} {hi}")
+        if len(self.speed_scale) != 2 or not all(v >= 0.0 for v in self.speed_scale):
+            raise ValueError(f"speed_scale must be two non-negative gains, got {self.speed_scale}")
         if len(self.feedback_scale) != 2 or not all(v >= 0.0 for v in self.feedback_scale):
             raise ValueError(f"feedback_scale must be two non-negative gains, got {self.feedback_scale}")
         unknown = sorted(set(self.feedback_terms) - set(FEEDBACK_TERMS))
@@ -203,10 +232,11 @@ class LeapFamily:
         """Numbers of a program.
 
         :data:`HEADER_LAYOUT`, ``knot_count`` knots of :data:`KNOT_DIM`, then :data:`SYNC_LAYOUT`
-        with :attr:`phase_sync`, :data:`LANDING_LAYOUT` with :attr:`landing_reset` and
-        :attr:`feedback_terms` with :attr:`attitude_feedback`.
+        with :attr:`phase_sync`, :data:`LANDING_LAYOUT` with :attr:`landing_reset`,
+        :attr:`feedback_terms` with :attr:`attitude_feedback` and :data:`SPEED_LAYOUT` with
+        :attr:`speed_feedback`.
         """
-        return self.feedback_index + (len(self.feedback_terms) if self.attitude_feedback else 0)
+        return self.speed_index + (len(SPEED_LAYOUT) if self.speed_feedback else 0)
 
     @property
     def sync_index(self) -> int:
@@ -223,6 +253,11 @@ class LeapFamily:
         """Index of the first feedback gain in a program (with :attr:`attitude_feedback`)."""
         return self.landing_index + (len(LANDING_LAYOUT) if self.landing_reset else 0)
 
+    @property
+    def speed_index(self) -> int:
+        """Index of the speed feedback's reference speed in a program (with :attr:`speed_feedback`)."""
+        return self.feedback_index + (len(self.feedback_terms) if self.attitude_feedback else 0)
+
     def decode(self, theta) -> dict[str, np.ndarray]:
         """Physical values of programs ``theta`` ``(..., dim)`` (clipped to [-1, 1]).
 
@@ -232,7 +267,9 @@ class LeapFamily:
             ``trigger_phase`` [rad], ``(...)``; with :attr:`landing_reset` ``landing_phase`` [rad],
             ``(...)``; with :attr:`attitude_feedback` also
             ``feedback``, the gains ``(..., len(feedback_terms))`` in the order of
-            :attr:`feedback_terms` [action units per rad or per rad/s].
+            :attr:`feedback_terms` [action units per rad or per rad/s]; with :attr:`speed_feedback`
+            ``speed_reference`` [m/s] and ``speed_trigger`` [m per m/s], ``(...)``, and
+            ``speed_gains`` ``(..., KNOT_DIM)`` [action units per m/s].
         """
         theta = np.clip(np.asarray(theta, dtype=np.float64), -1.0, 1.0)
         if theta.shape[-1] != self.dim:
@@ -251,7 +288,12 @@ class LeapFamily:
             decoded["landing_phase"] = math.pi * (theta[..., self.landing_index] + 1.0)
         if self.attitude_feedback:
             scale = np.array([self.feedback_scale[name.endswith("_d")] for name in self.feedback_terms])
-            decoded["feedback"] = scale * theta[..., self.feedback_index :]
+            decoded["feedback"] = scale * theta[..., self.feedback_index : self.speed_index]
+        if self.speed_feedback:
+            i = self.speed_index
+            decoded["speed_reference"] = unit_to_range(theta[..., i], self.speed_reference)
+            decoded["speed_trigger"] = self.speed_scale[0] * theta[..., i + 1]
+            decoded["speed_gains"] = self.speed_scale[1] * theta[..., i + 2 : i + len(SPEED_LAYOUT)]
         return decoded
 
     def layout(self) -> list[str]:
@@ -260,7 +302,8 @@ class LeapFamily:
         sync = SYNC_LAYOUT if self.phase_sync else ()
         landing = LANDING_LAYOUT if self.landing_reset else ()
         feedback = self.feedback_terms if self.attitude_feedback else ()
-        return [*HEADER_LAYOUT, *knots, *sync, *landing, *feedback]
+        speed = SPEED_LAYOUT if self.speed_feedback else ()
+        return [*HEADER_LAYOUT, *knots, *sync, *landing, *feedback, *speed]
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -373,7 +416,25 @@ def with_attitude_feedback(
     have = family.feedback_terms if family.attitude_feedback else ()
     added = tuple(name for name in dict.fromkeys(terms) if name not in have)
     fed = dataclasses.replace(family, attitude_feedback=True, feedback_terms=(*have, *added))
-    return fed, np.append(theta, np.zeros(len(added)))
+    return fed, np.insert(theta, family.speed_index, np.zeros(len(added)))
+
+
+def with_speed_feedback(family: LeapFamily, theta) -> tuple[LeapFamily, np.ndarray]:
+    """``family`` with the speed feedback on, and program ``theta`` with its numbers.
+
+    A program that has them keeps them; one that lacks them gains them at zero (the reference speed
+    at the middle of its range, every gain zero), which runs it unchanged.
+
+    Args:
+        family: The program's family.
+        theta: The program, ``(family.dim,)``.
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.shape != (family.dim,):
+        raise ValueError(f"a program of this family takes {family.dim} numbers, got {theta.shape}")
+    if family.speed_feedback:
+        return family, theta
+    return dataclasses.replace(family, speed_feedback=True), np.append(theta, np.zeros(len(SPEED_LAYOUT)))
 
 
 def feedback_map(terms: tuple[str, ...]) -> tuple[list[int], np.ndarray]:
@@ -400,6 +461,10 @@ def describe(family: LeapFamily, theta) -> dict:
     if family.attitude_feedback:
         gains = (float(v) for v in decoded["feedback"])
         extra["feedback"] = dict(zip(family.feedback_terms, gains, strict=True))
+    if family.speed_feedback:
+        extra["speed_reference"] = float(decoded["speed_reference"])
+        extra["speed_trigger"] = float(decoded["speed_trigger"])
+        extra["speed_gains"] = dict(zip(KNOT_LAYOUT, (float(v) for v in decoded["speed_gains"]), strict=True))
     return {
         **extra,
         "trigger_distance": float(decoded["trigger_distance"]),

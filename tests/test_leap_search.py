@@ -15,11 +15,13 @@ from agile_newton.leap_program import (
     HEADER_LAYOUT,
     KNOT_DIM,
     KNOT_LAYOUT,
+    SPEED_LAYOUT,
     LeapFamily,
     LeapPrior,
     with_attitude_feedback,
     with_landing_reset,
     with_phase_sync,
+    with_speed_feedback,
 )
 from agile_newton.pmtg import GAIT_DIM, GAIT_LAYOUT, PMTG, PMTGConfig
 from agile_newton.search.algorithm import ProgramArchive
@@ -325,6 +327,68 @@ def test_more_feedback_terms_extend_a_program_and_offset_their_joints():
     assert legs[:, 1] == pytest.approx([hip, -hip, hip, -hip]) and not legs[:, 0].any()
     with pytest.raises(ValueError, match="feedback_terms"):
         LeapFamily(feedback_terms=("pitch_knee_p",))
+
+
+def test_speed_feedback_moves_the_trigger_and_the_delta_by_the_speed_error_frozen_at_the_trigger():
+    family = LeapFamily(
+        knot_count=1, trigger_distance=(0.5, 0.5), knot_spacing=(0.05, 0.05), speed_reference=(2.0, 3.0)
+    )
+    fed_family, fed = with_speed_feedback(family, np.zeros(family.dim))
+    assert fed_family.layout()[-len(SPEED_LAYOUT) :] == list(SPEED_LAYOUT) and not fed.any()
+    assert with_speed_feedback(fed_family, fed)[1].tolist() == fed.tolist()  # already on: unchanged
+    # the attitude feedback's gains go before the speed's numbers, which keep theirs
+    fed[fed_family.speed_index :] = 0.1
+    both_family, both = with_attitude_feedback(fed_family, fed)
+    assert both_family.decode(both)["speed_trigger"] == pytest.approx(0.05)
+    assert not both_family.decode(both)["feedback"].any()
+    cpu = torch.device("cpu")
+    zero = LeapController(fed_family, BASE, np.zeros((1, fed_family.dim)), dt=DT, device=cpu)
+    plain = LeapController(family, BASE, np.zeros((1, family.dim)), dt=DT, device=cpu)
+    for d in (2.0, 1.0, 0.4, 0.3, 0.2):  # zero gains: the program without the feedback
+        for control in (zero, plain):
+            control.observe(torch.tensor([d]), speed=torch.tensor([1.0]))
+        assert torch.equal(zero.gait(), plain.gait()) and torch.equal(zero.trigger_step, plain.trigger_step)
+
+    theta = np.zeros(fed_family.dim)
+    i = fed_family.speed_index
+    theta[i : i + 3] = 1.0, 0.4, 0.5  # v_r 3 m/s, trigger gain 0.2 m per m/s, frequency gain 0.25 / (m/s)
+    control = LeapController(fed_family, BASE, theta[None], dt=DT, device=cpu)
+    speeds = []
+    for _ in range(40):  # the smoothed speed climbs towards 2 m/s far from the edge
+        control.observe(torch.tensor([5.0]), speed=torch.tensor([2.0]))
+        speeds.append(float(control._speed[0]))
+    error = 3.0 - speeds[-1]
+    assert control.speed_error()[0] == pytest.approx(error)
+    assert control.delta()[0, 0] == pytest.approx(0.25 * error)  # the run-up's frequency
+    assert control.delta()[0, 1:].abs().max() == 0.0
+    # a run-up 1 m/s slower than the reference triggers 0.2 m nearer the edge
+    assert control.effective_trigger_distance()[0] == pytest.approx(0.5 - 0.2 * error)
+    control.observe(torch.tensor([0.5 - 0.2 * error + 0.01]), speed=torch.tensor([2.0]))
+    assert control.trigger_step[0] == -1
+    control.observe(torch.tensor([0.5 - 0.2 * error - 0.05]), speed=torch.tensor([2.0]))
+    assert control.trigger_step[0] >= 0
+    frozen = float(control.speed_error()[0])
+    control.observe(torch.tensor([0.1]), speed=torch.tensor([3.5]))  # the leap's speed: not read
+    assert control.speed_error()[0] == pytest.approx(frozen)
+    assert control.delta()[0, 0] == pytest.approx(0.25 * frozen)  # through the program
+    for _ in range(20):
+        control.observe(torch.tensor([0.0]), speed=torch.tensor([1.0]))
+    assert control.program_time()[0] > control.duration[0] and not control.delta().any()  # the base after it
+    with pytest.raises(ValueError, match="speed_scale"):
+        LeapFamily(speed_scale=(0.5, -0.1))
+
+
+def test_a_search_adds_the_feedbacks_numbers_to_its_start_at_their_own_init_std(tmp_path):
+    args = leap_search.Args(
+        sync_phase=1.0, attitude_feedback=True, speed_feedback=True, init_std=0.1, feedback_init_std=0.3,
+        speed_init_std=0.2, population=4,
+    )  # fmt: skip
+    algorithm, _, family = leap_search._new_algorithm(args)
+    assert family.phase_sync and family.attitude_feedback and family.speed_feedback
+    std = dict(zip(family.layout(), algorithm.std, strict=True))
+    assert std["trigger_phase"] == std["knot0_frequency"] == pytest.approx(0.1)
+    assert std["roll_knee_p"] == pytest.approx(0.3) and std["speed_trigger"] == pytest.approx(0.2)
+    assert not algorithm.mean[family.speed_index :].any()
 
 
 def test_controller_reset_of_some_envs_starts_only_their_episodes_again():

@@ -1,12 +1,10 @@
 """Open-loop leap search: a batched cross-entropy search over leap programs for the stage-1 task.
 
 A leap program (:mod:`agile_newton.leap_program`) modulates a gait program (``--gait``, by
-default the bound of ``results/gait/best.json``) over the gap: approach offsets of the TG
-actions in the run-up, and from the moment the trunk comes within a searched trigger distance
-of the near edge, a piecewise-linear spline of ``--family.knot-count`` knots (TG actions, the
-constant hip and knee residuals of each leg pair, and a scale of the gait's phase-locked
-residuals) through the last strides, the flight and the landing. No policy and no feedback
-but the trigger.
+default the bound of ``results/gait/best.json``) over the gap: approach offsets in the run-up,
+then a spline of ``--family.knot-count`` knots from a searched trigger distance to the near edge,
+with the feedback laws that ``--sync-phase``, ``--landing-phase``, ``--attitude-feedback`` and
+``--speed-feedback`` add. No policy: the action is zero.
 
 Each generation, ``--population`` programs run from rest, each from ``--starts`` perturbed
 starts (:class:`agile_newton.search.starts.StartPerturbation`: joint-angle noise, a push, a yaw
@@ -57,22 +55,31 @@ import tyro
 import warp as wp
 from tqdm import tqdm
 
-from agile_newton.course import COURSE_LENGTH, HURDLE_THICKNESS, check_gap
+from agile_newton.course import HURDLE_THICKNESS
 from agile_newton.errors import UserError
 from agile_newton.leap_program import (
     FEEDBACK_LAYOUT,
     FEEDBACK_TERMS,
+    SPEED_LAYOUT,
     LeapFamily,
     describe,
     with_attitude_feedback,
     with_frequency_scale,
     with_landing_reset,
     with_phase_sync,
+    with_speed_feedback,
 )
 from agile_newton.pmtg import PMTGConfig
 from agile_newton.search import mentor_checkpoint as mentor_search
 from agile_newton.search.algorithm import ALGORITHMS, SearchAlgorithm, make_algorithm
-from agile_newton.search.leap_runner import EPISODE_SECONDS, LeapRunner, layouts, phase_spread, summary
+from agile_newton.search.leap_runner import (
+    EPISODE_SECONDS,
+    LeapRunner,
+    check_layout,
+    layouts,
+    phase_spread,
+    summary,
+)
 from agile_newton.search.program_file import (
     leap_data,
     load_leap,
@@ -82,7 +89,7 @@ from agile_newton.search.program_file import (
     with_ranges,
 )
 from agile_newton.search.starts import StartPerturbation
-from agile_newton.task import CLEAR_MARGIN, CourseName
+from agile_newton.task import CourseName
 from train import checkpoint as ckpt
 from train import search_state
 from train.errors import INPUT_ERRORS, OutputError, exit_on_error
@@ -150,6 +157,12 @@ class Args:
     feedback_init_std: float = 0.3
     """Initial std of the gains that ``--attitude-feedback`` adds (the other numbers start at
     ``--init-std``)."""
+    speed_feedback: bool = False
+    """Turn the speed feedback (:attr:`agile_newton.leap_program.LeapFamily.speed_feedback`) on, with
+    zero gains, in the first generation's centre: the search then also tunes a reference speed and
+    the gains of a linear law on the run-up's speed error (the trigger distance and the delta)."""
+    speed_init_std: float = 0.3
+    """Initial std of the numbers that ``--speed-feedback`` adds."""
     height: tuple[float, float] | None = None
     """PMTG walking-height range [rad of knee] instead of the gait file's ((-0.4, 0.2)); the gait's
     height number is moved so that its height stays the same."""
@@ -250,7 +263,7 @@ class Args:
             if not 0.0 < getattr(self, name) <= EPISODE_SECONDS:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be in (0, {EPISODE_SECONDS:g}], got {getattr(self, name)}")
-        stds = ("init_std", "feedback_init_std", "min_std")
+        stds = ("init_std", "feedback_init_std", "speed_init_std", "min_std")
         for name in (*stds, "settle_seconds", "clear_bonus", "fall_cost", "hurdle_touch_cost"):
             if not getattr(self, name) >= 0.0:
                 flag = "--" + name.replace("_", "-")
@@ -266,7 +279,7 @@ class Args:
             raise ValueError(f"--gap-start-range must be low <= high, got {self.gap_start_range}")
         for g_x in (*self.gap_starts, self.gap_start, *(self.gap_start_range or ())):
             for g_s in (*self.gap_sizes, self.gap_size):
-                _check_layout(g_x, g_s, self.family)
+                check_layout(g_x, g_s, self.family)
                 if self.course == "hurdle" and g_s <= HURDLE_THICKNESS:
                     raise ValueError(
                         f"gap size {g_s:g} m: the hurdle course needs a gap wider than its "
@@ -300,20 +313,6 @@ class Args:
         if self.algorithm == "cma" and self.population < 3:
             raise ValueError(f"--algorithm cma needs a --population of at least 3, got {self.population}")
         mentor_search.check_options(self)
-
-
-def _check_layout(gap_start: float, gap_size: float, family: LeapFamily) -> None:
-    check_gap(gap_start, gap_size)
-    if gap_start + gap_size + CLEAR_MARGIN > COURSE_LENGTH:
-        raise ValueError(
-            f"a gap at {gap_start:g} m of {gap_size:g} m leaves no room to clear it ({CLEAR_MARGIN:g} m "
-            f"past its far edge within the {COURSE_LENGTH:g} m course)"
-        )
-    if gap_start - family.trigger_distance[1] <= 0.0:
-        raise ValueError(
-            f"a gap at {gap_start:g} m is nearer the start than the largest trigger distance "
-            f"({family.trigger_distance[1]:g} m)"
-        )
 
 
 def _layouts(args: Args, count: int, rng: np.random.Generator, *, evaluation: bool = False) -> np.ndarray:
@@ -408,10 +407,14 @@ def _new_algorithm(args: Args) -> tuple[SearchAlgorithm, PMTGConfig, LeapFamily]
     gait, mean = _with_range_options(args, gait, family, mean)
     mean = np.zeros(family.dim) if mean is None else mean
     family, mean = _with_phase_options(args, family, mean)
-    std = np.full(family.dim, args.init_std)
+    had = set(family.layout())
     if args.attitude_feedback:
         family, mean = with_attitude_feedback(family, mean, args.feedback_terms)
-        std = np.append(std, np.full(family.dim - len(std), args.feedback_init_std))
+    if args.speed_feedback:
+        family, mean = with_speed_feedback(family, mean)
+    added = dict.fromkeys(FEEDBACK_TERMS, args.feedback_init_std)
+    added |= dict.fromkeys(SPEED_LAYOUT, args.speed_init_std)
+    std = np.array([args.init_std if name in had else added[name] for name in family.layout()])
     algorithm = make_algorithm(
         args.algorithm,
         mean,
@@ -459,15 +462,9 @@ def _search(args: Args, options: dict, saved: search_state.Saved | None, on_gene
     runner.env_steps = 0 if saved is None else saved.env_steps
     rng, layout_rng = algorithm.rng, algorithm.rngs["layouts"]
     elite_count = algorithm.elite_count
-    bar = tqdm(
-        range(algorithm.generation, args.generations),
-        desc="leap search",
-        unit="gen",
-        file=sys.stderr,
-        dynamic_ncols=True,
-        initial=algorithm.generation,
-        total=args.generations,
-    )
+    first, total = algorithm.generation, args.generations
+    bar = tqdm(range(first, total), desc="leap search", unit="gen", file=sys.stderr, dynamic_ncols=True,
+               initial=first, total=total)  # fmt: skip
     for generation in bar:
         layout = _layouts(args, args.starts, layout_rng)  # new gap starts with --gap-start-range
         run = mentor_search.run_generation(algorithm, runner, layout, rng, seed=args.seed + generation)

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from agile_newton.course import COURSE_LENGTH, check_gap
 from agile_newton.leap_controller import LeapController
 from agile_newton.leap_program import LeapFamily
 from agile_newton.pmtg import PMTGConfig
@@ -35,6 +36,7 @@ __all__ = [
     "LeapRunOptions",
     "LeapRunner",
     "Observer",
+    "check_layout",
     "layouts",
     "phase_spread",
     "summary",
@@ -375,6 +377,21 @@ class _MotorTally:
             }
             for r, row in enumerate(("episode", "program_window"))
         }
+
+
+def check_layout(gap_start: float, gap_size: float, family: LeapFamily) -> None:
+    """Raise :class:`ValueError` for a gap layout [m] that ``family``'s programs cannot be scored on."""
+    check_gap(gap_start, gap_size)
+    if gap_start + gap_size + CLEAR_MARGIN > COURSE_LENGTH:
+        raise ValueError(
+            f"a gap at {gap_start:g} m of {gap_size:g} m leaves no room to clear it ({CLEAR_MARGIN:g} m "
+            f"past its far edge within the {COURSE_LENGTH:g} m course)"
+        )
+    if gap_start - family.trigger_distance[1] <= 0.0:
+        raise ValueError(
+            f"a gap at {gap_start:g} m is nearer the start than the largest trigger distance "
+            f"({family.trigger_distance[1]:g} m)"
+        )
 
 
 def layouts(gap_starts, gap_sizes, count: int) -> np.ndarray:
