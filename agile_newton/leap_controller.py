@@ -34,6 +34,8 @@ LANDING_MARGIN = 0.1
 bound: not the edge's corner."""
 FRONT_FEET = (0, 1)
 """Indices of the front feet (FR, FL) among a contact reading's four."""
+SPEED_ERROR_LIMIT = 1.0
+"""Largest speed error the speed feedback acts on [m/s]: a start from rest is not a slow run-up."""
 MIN_SYNC_SPEED = 0.3
 """Speed below which the phase sync takes this speed for the time to the trigger point [m/s]."""
 _CONST_INDEX = [
@@ -258,12 +260,13 @@ class LeapController:
     def speed_error(self) -> torch.Tensor | None:
         """The speed feedback's error ``v_r - v`` [m/s], ``(E,)``; ``None`` without the speed feedback.
 
-        Live before an env's trigger, frozen at its value at the trigger after it.
+        Live before an env's trigger, frozen at its value at the trigger after it; clipped to
+        :data:`SPEED_ERROR_LIMIT`.
         """
         if self.speed_reference is None:
             return None
         speed = torch.where(self.trigger_step >= 0, self._trigger_speed, self._speed)
-        return self.speed_reference - speed
+        return (self.speed_reference - speed).clamp(-SPEED_ERROR_LIMIT, SPEED_ERROR_LIMIT)
 
     def effective_trigger_distance(self) -> torch.Tensor:
         """Trigger distance of each env now [m], ``(E,)``.

@@ -63,12 +63,13 @@ lands.
 distance alone and its push is the same at every speed, so a run-up slower than the one it was
 searched for (a grippier floor slows the same gait) leaps short. With the feedback on, the program
 has :data:`SPEED_LAYOUT`'s numbers: a reference speed ``v_r`` and the gains of a linear law on the
-speed error ``e = v_r - v``, ``v`` the smoothed forward speed the phase sync reads (the leg
-odometry's). Before the trigger, ``e`` is the live error: the approach's delta gets ``e`` times
-the gains of :data:`KNOT_LAYOUT` (a speed servo on the run-up's gait), and the trigger distance
-is ``d - g_d e`` (a slow run-up triggers nearer the edge). From the trigger on, ``e`` is frozen at
-its value at the trigger and every knot's delta gets ``e`` times the same gains until the
-program's end. Zero gains change nothing.
+speed error ``e = v_r - v`` (clipped to :data:`~agile_newton.leap_controller.SPEED_ERROR_LIMIT`),
+``v`` the smoothed forward speed the phase sync reads (the leg odometry's). Before the trigger,
+``e`` is the live error: the approach's delta gets ``e`` times the gains of :data:`KNOT_LAYOUT`
+(a speed servo on the run-up's gait), and the trigger distance is ``d - g_d e`` (a slow run-up
+triggers nearer the edge). From the trigger on, ``e`` is frozen at its value at the trigger and
+every knot's delta gets ``e`` times the same gains until the program's end. Zero gains change
+nothing.
 
 **Inputs.** The controller of a program (:class:`~agile_newton.leap_controller.LeapController`, its
 ``act`` and ``sense``) reads a :class:`~agile_newton.sensors.SensorView`, what the robot's sensors

@@ -9,7 +9,7 @@ import pytest
 import torch
 import warp as wp
 
-from agile_newton.leap_controller import MIN_FLIGHT_STEPS, LeapController
+from agile_newton.leap_controller import MIN_FLIGHT_STEPS, SPEED_ERROR_LIMIT, LeapController
 from agile_newton.leap_program import (
     FEEDBACK_LAYOUT,
     HEADER_LAYOUT,
@@ -351,17 +351,18 @@ def test_speed_feedback_moves_the_trigger_and_the_delta_by_the_speed_error_froze
 
     theta = np.zeros(fed_family.dim)
     i = fed_family.speed_index
-    theta[i : i + 3] = 1.0, 0.4, 0.5  # v_r 3 m/s, trigger gain 0.2 m per m/s, frequency gain 0.25 / (m/s)
+    theta[i : i + 3] = 0.0, 0.4, 0.5  # v_r 2.5 m/s, trigger gain 0.2 m per m/s, frequency gain 0.25 / (m/s)
     control = LeapController(fed_family, BASE, theta[None], dt=DT, device=cpu)
-    speeds = []
+    control.observe(torch.tensor([5.0]), speed=torch.tensor([0.0]))
+    assert control.speed_error()[0] == pytest.approx(SPEED_ERROR_LIMIT)  # from rest: clipped
     for _ in range(40):  # the smoothed speed climbs towards 2 m/s far from the edge
         control.observe(torch.tensor([5.0]), speed=torch.tensor([2.0]))
-        speeds.append(float(control._speed[0]))
-    error = 3.0 - speeds[-1]
+    error = 2.5 - float(control._speed[0])
+    assert 0.4 < error < SPEED_ERROR_LIMIT
     assert control.speed_error()[0] == pytest.approx(error)
     assert control.delta()[0, 0] == pytest.approx(0.25 * error)  # the run-up's frequency
     assert control.delta()[0, 1:].abs().max() == 0.0
-    # a run-up 1 m/s slower than the reference triggers 0.2 m nearer the edge
+    # a run-up slower than the reference triggers nearer the edge, 0.2 m per m/s
     assert control.effective_trigger_distance()[0] == pytest.approx(0.5 - 0.2 * error)
     control.observe(torch.tensor([0.5 - 0.2 * error + 0.01]), speed=torch.tensor([2.0]))
     assert control.trigger_step[0] == -1
