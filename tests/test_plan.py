@@ -53,6 +53,23 @@ def test_steps_pass_outputs_on_repeat_to_their_goal_and_skip_when_finished(tmp_p
         plan.run_plan(steps, tmp_path, header={"task": "other"})
 
 
+def test_a_check_after_each_repeat_decides_on_the_next_from_its_own_figures(tmp_path):
+    check = _step("eval", "--start", Output("b"))  # the check of each run of b: its rate plus 0.3
+    steps = [
+        _step("a"),
+        _step("b", "--start", Output("a"), repeat=Repeat(rate="success_rate", goal=1.0, most=4, check=check)),
+        _step("c", "--start", Output("b")),
+    ]
+    record = plan.run_plan(steps, tmp_path)
+    # a 0.3; b 0.6, checked 0.9 (under 1.0); b_2 0.9, checked 1.2: done, without a b_3
+    assert list(record["steps"]) == ["a", "b", "b_eval", "b_2", "b_2_eval", "c"]
+    assert record["steps"]["b_2_eval"]["success_rate"] == pytest.approx(1.2)
+    assert _calls(tmp_path, "b_eval")[0]["start"] == str(tmp_path / "b" / "best.json")
+    assert _calls(tmp_path, "b_2_eval")[0]["start"] == str(tmp_path / "b_2" / "best.json")
+    assert _calls(tmp_path, "c")[0]["start"] == str(tmp_path / "b_2" / "best.json")  # not the check's
+    assert plan.run_plan(steps, tmp_path)["steps"] == record["steps"]  # finished: nothing runs again
+
+
 @pytest.mark.parametrize(
     "cut, resumed", [("--fail-once", True), ("--fail-early", False)], ids=["saved", "unsaved"]
 )

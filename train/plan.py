@@ -12,6 +12,10 @@ step.
 A :class:`Step` with ``repeat`` runs again from its own result until a rate reaches its goal
 (``Repeat.rate`` >= ``Repeat.goal``) or it has run ``Repeat.most`` times; each repeat is a step of
 its own (``NAME``, ``NAME_2``, ...), and later steps' :class:`Output` of ``NAME`` take the last.
+With ``Repeat.check``, an evaluation step runs after each of them (``NAME_CHECK``, ``NAME_2_CHECK``,
+... for a check named ``CHECK``; its :class:`Output` of ``NAME`` is the run just made) and its
+figures decide instead: a search's own final runs pick the best of its candidates over starts that
+chose it, and so overstate it.
 """
 
 from __future__ import annotations
@@ -52,6 +56,9 @@ class Repeat:
     """Most runs of the step, the first included."""
     start_option: str = "--start"
     """The option by which a repeat starts from the run before it."""
+    check: Step | None = None
+    """A step run after each run (an evaluation of its result), whose figures hold ``rate``; its
+    record's name is the run's followed by ``_`` and the check's name. ``None``: the run's own."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -142,7 +149,7 @@ def run_plan(
             a name.
         RuntimeError: ``run_dir`` holds the run of another header, or a step's tool failed.
     """
-    names = [name for step in steps for name in _repeats(step)]
+    names = [name for step in steps for run in _repeats(step) for name in (run, *_check_names(step, run))]
     if len(set(names)) != len(names):
         raise ValueError(f"the plan's step names repeat: {names}")
     if stop_after is not None and stop_after not in {step.name for step in steps}:
@@ -162,47 +169,58 @@ def run_plan(
             args = step.args
             if previous is not None:  # a repeat starts from the run before it
                 args = _restart(step, previous, count)
-            call = dataclasses.replace(step, args=args)
-            cmd = command(call, run_dir, outputs, name=name)
-            out = run_dir / name
-            done = record["steps"].get(name)
-            if done is None and not dry_run:
-                if step.state is not None and (out / step.state).exists():
-                    cmd.append("--resume")
-                out.mkdir(parents=True, exist_ok=True)
-                print(f"[plan] {name}: {' '.join(cmd[1:])}", flush=True)
-                started = time.perf_counter()
-                rc = subprocess.call(cmd, env={**os.environ, "PYTHONUNBUFFERED": "1"})
-                if rc != 0:
-                    raise RuntimeError(
-                        f"step {name} failed (exit code {rc}); run the plan again to resume it"
-                    )
-                result = figures(out / step.result)
-                done = {
-                    "command": " ".join(["python", *cmd[1:]]),
-                    **result,
-                    # the tool's own wall time spans the runs of a cut step before its resume
-                    "wall_s": max(time.perf_counter() - started, result.get("wall_s", 0.0)),
-                }
-                record["steps"][name] = done
-                ckpt.save_json(record, run_dir / PLAN_FILE)
-            elif dry_run:
-                print(" ".join(["python", *cmd[1:]]))
-            else:
-                print(f"[plan] {name}: finished before, skipped", flush=True)
-            outputs[step.name] = out
-            outputs[name] = out
+            done = _run(dataclasses.replace(step, args=args), name, run_dir, outputs, record, dry_run=dry_run)
+            outputs[step.name] = outputs[name] = run_dir / name
             previous = name
-            if dry_run or step.repeat is None:
+            if step.repeat is None:
                 continue
-            rate = done.get(step.repeat.rate, math.nan)
-            if rate >= step.repeat.goal:
+            for check_name in _check_names(step, name):
+                done = _run(step.repeat.check, check_name, run_dir, outputs, record, dry_run=dry_run)
+            if not dry_run and done.get(step.repeat.rate, math.nan) >= step.repeat.goal:
                 break
         if step.name == stop_after:
             break
     if not dry_run:
         print(table(record), flush=True)
     return record
+
+
+def _check_names(step: Step, run: str) -> tuple[str, ...]:
+    check = step.repeat.check if step.repeat is not None else None
+    return () if check is None else (f"{run}_{check.name}",)
+
+
+def _run(
+    step: Step, name: str, run_dir: Path, outputs: dict[str, Path], record: dict, *, dry_run: bool
+) -> dict:
+    """Run ``step`` as ``name`` unless ``record`` holds it finished; its record (``{}``: a dry run)."""
+    cmd = command(step, run_dir, outputs, name=name)
+    out = run_dir / name
+    done = record["steps"].get(name)
+    if dry_run:
+        print(" ".join(["python", *cmd[1:]]))
+        return {}
+    if done is not None:
+        print(f"[plan] {name}: finished before, skipped", flush=True)
+        return done
+    if step.state is not None and (out / step.state).exists():
+        cmd.append("--resume")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"[plan] {name}: {' '.join(cmd[1:])}", flush=True)
+    started = time.perf_counter()
+    rc = subprocess.call(cmd, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    if rc != 0:
+        raise RuntimeError(f"step {name} failed (exit code {rc}); run the plan again to resume it")
+    result = figures(out / step.result)
+    done = {
+        "command": " ".join(["python", *cmd[1:]]),
+        **result,
+        # the tool's own wall time spans the runs of a cut step before its resume
+        "wall_s": max(time.perf_counter() - started, result.get("wall_s", 0.0)),
+    }
+    record["steps"][name] = done
+    ckpt.save_json(record, run_dir / PLAN_FILE)
+    return done
 
 
 def _restart(step: Step, previous: str, count: int) -> tuple[str | Output, ...]:
