@@ -9,8 +9,12 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
    from the last one's program, from fixed gap starts, with the phase sync in the wide frequency
    range (the first one twice as long as the others: it starts from the bare gait);
 3. ``leap_gx``: random gap starts, the LiDAR's edge and the attitude feedback added;
-4. ``leap_success``: scored on the task's success (the track end in time) instead of the clear;
-5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases);
+4. ``leap_round``: the same search again from the last one's program, repeated (``leap_round_2``,
+   ...) until an evaluation of its program over :data:`CHECK_STARTS` fresh random gap starts
+   (``leap_round_check``, ``leap_round_2_check``, ...) succeeds in :data:`ROUND_GOAL`, at most
+   :data:`MOST_ROUNDS` times;
+5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases), scored on the
+   task's success (the track end in time) instead of the clear;
 6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`;
 7. ``stage_1`` .. ``stage_3``: the paper's stages over the program (:mod:`train.stage`);
 8. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`), and under
@@ -55,6 +59,12 @@ SYNC_PHASE = 3.9
 """Trigger phase [rad] the phase sync starts at (then searched)."""
 LANDING_PHASE = 1.0
 """Landing phase [rad] the landing reset starts at (then searched)."""
+ROUND_GOAL = 0.8
+"""Success over the check's starts at which the random-start rounds stop [0-1]."""
+MOST_ROUNDS = 5
+"""Most random-start rounds (``leap_round`` and its repeats)."""
+CHECK_STARTS = 100
+"""Random gap starts of the evaluation that decides on another round (the same ones after each)."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -201,6 +211,17 @@ class JumpTask:
         floors = (*random_gaps, "--perturbation.friction", *map(str, FLOOR_FRICTION))
         wide = ("--population", "32", "--starts", "16", "--final-candidates", "4")
         closed = ("trigger_phase", *(("landing_phase",) if self.landing_reset else ()), *FEEDBACK_TERMS)
+        check = Step(  # a round's program over the same fresh starts after each round
+            name="check",
+            tool="train.leap_search",
+            args=(
+                "--evaluate", Output("leap_round"), "--course", self.course, "--gap-size",
+                f"{self.gap_size:g}", *random_starts, "--evaluation-starts", str(CHECK_STARTS),
+                "--seed", str(seed + 10 * (n + 2) + 9), "--json", "{out}/eval.json",
+            ),
+            result="eval.json",
+            state=None,
+        )  # fmt: skip
         steps += [
             Step(
                 name="leap_gx",
@@ -211,19 +232,19 @@ class JumpTask:
                 ),
             ),
             Step(
-                name="leap_success",
+                name="leap_round",
                 tool="train.leap_search",
                 args=search(
-                    10 * (n + 2), "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "10",
-                    "--init-std", "0.05", "--score-success",
+                    10 * (n + 2), "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "11",
+                    "--init-std", "0.05",
                 ),
-                repeat=Repeat(rate="success_rate", goal=0.8, most=2),
+                repeat=Repeat(rate="success_rate", goal=ROUND_GOAL, most=MOST_ROUNDS, check=check),
             ),
             Step(
                 name="leap_closed",
                 tool="train.leap_search",
                 args=search(
-                    10 * (n + 3), "--start", Output("leap_success"), *random_starts, *wide,
+                    10 * (n + 3), "--start", Output("leap_round"), *random_starts, *wide,
                     "--generations", "10", "--init-std", "0.15", "--score-success", "--searched", *closed,
                 ),
             ),
