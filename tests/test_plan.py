@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from train import plan
-from train.jump_tasks import EVALUATION_FRICTIONS, EVALUATION_NOISE, MOST_ROUNDS, TASKS
+from train.jump_tasks import EVALUATION_FRICTIONS, EVALUATION_NOISE, MOST_FLOOR_ROUNDS, MOST_ROUNDS, TASKS
 from train.plan import Output, Repeat, Step
 
 TOOL = str(Path(__file__).with_name("plan_tool.py"))
@@ -124,10 +124,12 @@ def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsy
     searches = [line.split() for line in lines if "_search " in line and "--evaluate" not in line]
     seeds = [words[words.index("--seed") + 1] for words in searches]
     assert len(set(seeds)) == len(seeds) == len(searches)  # every search, repeats too, at its own seed
-    checks = [line.split() for line in lines if "--evaluate" in line]  # after each round, the same starts
-    assert len(checks) == MOST_ROUNDS and len({words[words.index("--seed") + 1] for words in checks}) == 1
-    rounds = ["leap_round", *(f"leap_round_{i}" for i in range(2, MOST_ROUNDS + 1))]
-    assert all(f"/{r}/best.json" in " ".join(check) for r, check in zip(rounds, checks, strict=True))
+    for step, most in (("leap_round", MOST_ROUNDS), ("leap_floors", MOST_FLOOR_ROUNDS)):  # checked each round
+        checks = [line.split() for line in lines if "--evaluate" in line and f"/{step}" in line]
+        assert len(checks) == most and len({words[words.index("--seed") + 1] for words in checks}) == 1
+        runs = [step, *(f"{step}_{i}" for i in range(2, most + 1))]
+        assert all(f"/{r}/best.json" in " ".join(check) for r, check in zip(runs, checks, strict=True))
+    assert "--speed-feedback" in by_name["leap_floors"].args
     leaps = [s for s in TASKS[name].plan(seed=5, leap_algorithm="cma") if s.tool == "train.leap_search"]
     assert leaps and all(s.args[s.args.index("--algorithm") + 1] == "cma" for s in leaps)
 

@@ -15,7 +15,10 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
    :data:`MOST_ROUNDS` times;
 5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases), scored on the
    task's success (the track end in time) instead of the clear;
-6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`;
+6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`, with the speed feedback
+   added (the run-up's speed error into the trigger and the delta: a grippier floor slows the gait),
+   repeated once if an evaluation over :data:`CHECK_STARTS` fresh starts on those floors
+   (``leap_floors_check``) gives it under :data:`ROUND_GOAL`;
 7. ``stage_1`` .. ``stage_3``: the paper's stages over the program (:mod:`train.stage`);
 8. ``eval``: stage 3 over 100 random gap starts without the mentor (:mod:`train.eval`), and under
    the other floors of :data:`EVALUATION_FRICTIONS` and under :data:`EVALUATION_NOISE` on each floor
@@ -60,9 +63,11 @@ SYNC_PHASE = 3.9
 LANDING_PHASE = 1.0
 """Landing phase [rad] the landing reset starts at (then searched)."""
 ROUND_GOAL = 0.8
-"""Success over the check's starts at which the random-start rounds stop [0-1]."""
+"""Success over the check's starts at which the random-start rounds (and the floors') stop [0-1]."""
 MOST_ROUNDS = 5
 """Most random-start rounds (``leap_round`` and its repeats)."""
+MOST_FLOOR_ROUNDS = 2
+"""Most rounds of the floors search (``leap_floors`` and its repeat)."""
 CHECK_STARTS = 100
 """Random gap starts of the evaluation that decides on another round (the same ones after each)."""
 
@@ -211,17 +216,20 @@ class JumpTask:
         floors = (*random_gaps, "--perturbation.friction", *map(str, FLOOR_FRICTION))
         wide = ("--population", "32", "--starts", "16", "--final-candidates", "4")
         closed = ("trigger_phase", *(("landing_phase",) if self.landing_reset else ()), *FEEDBACK_TERMS)
-        check = Step(  # a round's program over the same fresh starts after each round
-            name="check",
-            tool="train.leap_search",
-            args=(
-                "--evaluate", Output("leap_round"), "--course", self.course, "--gap-size",
-                f"{self.gap_size:g}", *random_starts, "--evaluation-starts", str(CHECK_STARTS),
-                "--seed", str(seed + 10 * (n + 2) + 9), "--json", "{out}/eval.json",
-            ),
-            result="eval.json",
-            state=None,
-        )  # fmt: skip
+
+        def check(step: str, offset: int, starts: tuple[str, ...]) -> Step:  # the same starts each round
+            return Step(
+                name="check",
+                tool="train.leap_search",
+                args=(
+                    "--evaluate", Output(step), "--course", self.course, "--gap-size", f"{self.gap_size:g}",
+                    *starts, "--evaluation-starts", str(CHECK_STARTS), "--seed", str(seed + offset + 9),
+                    "--json", "{out}/eval.json",
+                ),
+                result="eval.json",
+                state=None,
+            )  # fmt: skip
+
         steps += [
             Step(
                 name="leap_gx",
@@ -238,7 +246,10 @@ class JumpTask:
                     10 * (n + 2), "--start", Output("leap_gx"), *random_starts, *wide, "--generations", "11",
                     "--init-std", "0.05",
                 ),
-                repeat=Repeat(rate="success_rate", goal=ROUND_GOAL, most=MOST_ROUNDS, check=check),
+                repeat=Repeat(
+                    rate="success_rate", goal=ROUND_GOAL, most=MOST_ROUNDS,
+                    check=check("leap_round", 10 * (n + 2), random_starts),
+                ),
             ),
             Step(
                 name="leap_closed",
@@ -253,7 +264,11 @@ class JumpTask:
                 tool="train.leap_search",
                 args=search(
                     10 * (n + 4), "--start", Output("leap_closed"), *floors, *wide, "--generations", "10",
-                    "--init-std", "0.05", "--score-success",
+                    "--init-std", "0.05", "--score-success", "--speed-feedback",
+                ),
+                repeat=Repeat(
+                    rate="success_rate", goal=ROUND_GOAL, most=MOST_FLOOR_ROUNDS,
+                    check=check("leap_floors", 10 * (n + 4), floors),
                 ),
             ),
         ]  # fmt: skip
