@@ -70,6 +70,24 @@ def test_a_check_after_each_repeat_decides_on_the_next_from_its_own_figures(tmp_
     assert plan.run_plan(steps, tmp_path)["steps"] == record["steps"]  # finished: nothing runs again
 
 
+def test_a_checked_step_goes_on_from_its_best_run_and_hands_that_one_on(tmp_path):
+    check = _step("eval", "--start", Output("b"))  # each run of b checked at its rate plus 0.3
+    rates = '{"7": 0.6, "8": 0.2, "9": 0.4}'  # b, b_2, b_3 by their seeds: b_2 worse than b
+    repeat = Repeat(rate="success_rate", goal=1.0, most=3, check=check)
+    steps = [
+        _step("a"),
+        _step("b", "--start", Output("a"), "--seed", "7", "--seed-rates", rates, repeat=repeat),
+        _step("c", "--start", Output("b")),
+    ]
+    record = plan.run_plan(steps, tmp_path)
+    assert [record["steps"][n]["success_rate"] for n in ("b_eval", "b_2_eval", "b_3_eval")] == pytest.approx(
+        [0.9, 0.5, 0.7]
+    )
+    assert _calls(tmp_path, "b_2_eval")[0]["start"] == str(tmp_path / "b_2" / "best.json")  # the new run
+    assert _calls(tmp_path, "b_3")[0]["start"] == str(tmp_path / "b" / "best.json")  # from the best, not b_2
+    assert _calls(tmp_path, "c")[0]["start"] == str(tmp_path / "b" / "best.json")
+
+
 @pytest.mark.parametrize(
     "cut, resumed", [("--fail-once", True), ("--fail-early", False)], ids=["saved", "unsaved"]
 )

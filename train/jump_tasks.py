@@ -10,9 +10,9 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
    range (the first one twice as long as the others: it starts from the bare gait);
 3. ``leap_gx``: random gap starts, the LiDAR's edge and the attitude feedback added;
 4. ``leap_round``: the same search again from the last one's program, repeated (``leap_round_2``,
-   ...) until an evaluation of its program over :data:`CHECK_STARTS` fresh random gap starts
-   (``leap_round_check``, ``leap_round_2_check``, ...) succeeds in :data:`ROUND_GOAL`, at most
-   :data:`MOST_ROUNDS` times;
+   ..., each from the best round so far by its check) until an evaluation of its program over
+   :data:`CHECK_STARTS` fresh random gap starts (``leap_round_check``, ``leap_round_2_check``, ...)
+   succeeds in :data:`ROUND_GOAL`, at most :data:`MOST_ROUNDS` times;
 5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases), scored on the
    task's success (the track end in time) instead of the clear;
 6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`, with the speed feedback

@@ -15,7 +15,8 @@ its own (``NAME``, ``NAME_2``, ...), and later steps' :class:`Output` of ``NAME`
 With ``Repeat.check``, an evaluation step runs after each of them (``NAME_CHECK``, ``NAME_2_CHECK``,
 ... for a check named ``CHECK``; its :class:`Output` of ``NAME`` is the run just made) and its
 figures decide instead: a search's own final runs pick the best of its candidates over starts that
-chose it, and so overstate it.
+chose it, and so overstate it. A checked step keeps its best run by the check: the next repeat
+starts from it, and later steps' :class:`Output` of ``NAME`` take it.
 """
 
 from __future__ import annotations
@@ -58,7 +59,8 @@ class Repeat:
     """The option by which a repeat starts from the run before it."""
     check: Step | None = None
     """A step run after each run (an evaluation of its result), whose figures hold ``rate``; its
-    record's name is the run's followed by ``_`` and the check's name. ``None``: the run's own."""
+    record's name is the run's followed by ``_`` and the check's name. The best run by it is the
+    step's output. ``None``: the run's own figures decide, and the last run is the output."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -164,19 +166,23 @@ def run_plan(
     record["header"] = header
     outputs: dict[str, Path] = {}
     for step in steps:
-        previous: str | None = None
+        previous: str | None = None  # the run a repeat starts from: the last, or the best checked
+        best = -math.inf
         for count, name in enumerate(_repeats(step)):
             args = step.args
-            if previous is not None:  # a repeat starts from the run before it
+            if previous is not None:
                 args = _restart(step, previous, count)
             done = _run(dataclasses.replace(step, args=args), name, run_dir, outputs, record, dry_run=dry_run)
             outputs[step.name] = outputs[name] = run_dir / name
-            previous = name
             if step.repeat is None:
                 continue
             for check_name in _check_names(step, name):
                 done = _run(step.repeat.check, check_name, run_dir, outputs, record, dry_run=dry_run)
-            if not dry_run and done.get(step.repeat.rate, math.nan) >= step.repeat.goal:
+            rate = done.get(step.repeat.rate, math.nan)
+            if previous is None or step.repeat.check is None or dry_run or rate > best:
+                previous, best = name, rate
+            outputs[step.name] = run_dir / previous
+            if not dry_run and rate >= step.repeat.goal:
                 break
         if step.name == stop_after:
             break
