@@ -155,6 +155,12 @@ def test_an_option_a_saved_search_lacks_counts_as_its_default():
     search_state._check_options(Path("s.json"), {"seed": 3}, {"seed": 3, "added": False}, defaults)
     with pytest.raises(OptionError, match="--added True"):
         search_state._check_options(Path("s.json"), {"seed": 3}, {"seed": 3, "added": True}, defaults)
+    # in a nested option (a field added to the program family): its default where the state lacks it
+    nested = {"family": {"knots": 5, "added": False}}
+    search_state._check_options(Path("s.json"), {"family": {"knots": 5}}, nested, nested)
+    with pytest.raises(OptionError, match="--family"):
+        on = {"family": {"knots": 5, "added": True}}
+        search_state._check_options(Path("s.json"), {"family": {"knots": 5}}, on, nested)
 
 
 def test_a_second_writer_of_an_output_directory_is_refused(tmp_path, capsys):

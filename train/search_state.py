@@ -90,7 +90,8 @@ def hold(out: Path, *, resume: bool, options: dict, defaults: dict | None = None
             refused.
         options: The search's options (:func:`options_of`), compared with the saved ones.
         defaults: The options' defaults (:func:`options_of` of the default ``Args``): an option that
-            a saved search does not record (one added since) counts as its default there.
+            a saved search does not record (one added since, in a nested option too) counts as its
+            default there.
 
     Yields:
         The saved state of ``out`` with ``resume`` (``None`` where none was saved: the search starts
@@ -156,8 +157,17 @@ def _load(out: Path, options: dict, defaults: dict) -> Saved:
     )
 
 
+def _with_defaults(saved: dict, defaults: dict) -> dict:
+    """``saved`` with the ``defaults`` of what it does not record, in nested options too."""
+    merged = {**defaults, **saved}
+    for key, value in saved.items():
+        if isinstance(value, dict) and isinstance(defaults.get(key), dict):
+            merged[key] = _with_defaults(value, defaults[key])
+    return merged
+
+
 def _check_options(path: Path, saved: dict, options: dict, defaults: dict) -> None:
-    saved = {**defaults, **saved}
+    saved = _with_defaults(saved, defaults)
     differ = [
         key
         for key in sorted(set(saved) | set(options))
