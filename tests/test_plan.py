@@ -88,6 +88,24 @@ def test_a_checked_step_goes_on_from_its_best_run_and_hands_that_one_on(tmp_path
     assert _calls(tmp_path, "c")[0]["start"] == str(tmp_path / "b" / "best.json")
 
 
+def test_a_checked_step_stops_after_its_patience_of_runs_that_climb_no_higher(tmp_path):
+    check = _step("eval", "--start", Output("b"))  # each run of b checked at its rate plus 0.3
+    rates = '{"7": 0.6, "8": 0.2, "9": 0.6, "10": 0.9}'  # b_3 only equals b; b_4 would reach the goal
+    repeat = Repeat(rate="success_rate", goal=1.1, most=4, check=check, patience=2)
+    steps = [
+        _step("a"),
+        _step("b", "--start", Output("a"), "--seed", "7", "--seed-rates", rates, repeat=repeat),
+        _step("c", "--start", Output("b")),
+    ]
+    record = plan.run_plan(steps, tmp_path)
+    assert list(record["steps"]) == ["a", "b", "b_eval", "b_2", "b_2_eval", "b_3", "b_3_eval", "c"]
+    assert _calls(tmp_path, "c")[0]["start"] == str(tmp_path / "b" / "best.json")
+    with pytest.raises(ValueError, match="patience needs a check"):
+        Repeat(rate="success_rate", goal=1.0, most=3, patience=2)
+    with pytest.raises(ValueError, match="patience needs a check"):
+        Repeat(rate="success_rate", goal=1.0, most=3, check=check, patience=0)
+
+
 @pytest.mark.parametrize(
     "cut, resumed", [("--fail-once", True), ("--fail-early", False)], ids=["saved", "unsaved"]
 )

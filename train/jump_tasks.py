@@ -12,7 +12,8 @@ a seed, into the declared :class:`~train.plan.Step` list that ``python -m train.
 4. ``leap_round``: the same search again from the last one's program, repeated (``leap_round_2``,
    ..., each from the best round so far by its check) until an evaluation of its program over
    :data:`CHECK_STARTS` fresh random gap starts (``leap_round_check``, ``leap_round_2_check``, ...)
-   succeeds in :data:`ROUND_GOAL`, at most :data:`MOST_ROUNDS` times;
+   succeeds in :data:`ROUND_GOAL`, at most :data:`MOST_ROUNDS` times, and no more once
+   :data:`ROUND_PATIENCE` rounds in a row have checked no better than the best before them;
 5. ``leap_closed``: the closed-loop numbers only (the feedback gains and the phases), scored on the
    task's success (the track end in time) instead of the clear;
 6. ``leap_floors``: on floors of every friction in :data:`FLOOR_FRICTION`, with the speed feedback
@@ -66,6 +67,8 @@ ROUND_GOAL = 0.8
 """Success over the check's starts at which the random-start rounds (and the floors') stop [0-1]."""
 MOST_ROUNDS = 5
 """Most random-start rounds (``leap_round`` and its repeats)."""
+ROUND_PATIENCE = 2
+"""Rounds in a row that check no better than the best before them, after which the rounds stop."""
 MOST_FLOOR_ROUNDS = 2
 """Most rounds of the floors search (``leap_floors`` and its repeat)."""
 CHECK_STARTS = 100
@@ -247,7 +250,7 @@ class JumpTask:
                     "--init-std", "0.05",
                 ),
                 repeat=Repeat(
-                    rate="success_rate", goal=ROUND_GOAL, most=MOST_ROUNDS,
+                    rate="success_rate", goal=ROUND_GOAL, most=MOST_ROUNDS, patience=ROUND_PATIENCE,
                     check=check("leap_round", 10 * (n + 2), random_starts),
                 ),
             ),

@@ -61,6 +61,13 @@ class Repeat:
     """A step run after each run (an evaluation of its result), whose figures hold ``rate``; its
     record's name is the run's followed by ``_`` and the check's name. The best run by it is the
     step's output. ``None``: the run's own figures decide, and the last run is the output."""
+    patience: int | None = None
+    """With a ``check``: stop once this many runs in a row have checked no better than the best run
+    before them (a search that has stopped climbing). ``None``: run until the goal or ``most``."""
+
+    def __post_init__(self):
+        if self.patience is not None and (self.check is None or self.patience < 1):
+            raise ValueError(f"a repeat's patience needs a check and at least 1 run, not {self.patience}")
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -168,6 +175,7 @@ def run_plan(
     for step in steps:
         previous: str | None = None  # the run a repeat starts from: the last, or the best checked
         best = -math.inf
+        stale = 0  # checked runs in a row no better than the best before them
         for count, name in enumerate(_repeats(step)):
             args = step.args
             if previous is not None:
@@ -179,10 +187,11 @@ def run_plan(
             for check_name in _check_names(step, name):
                 done = _run(step.repeat.check, check_name, run_dir, outputs, record, dry_run=dry_run)
             rate = done.get(step.repeat.rate, math.nan)
+            stale = 0 if previous is None or rate > best else stale + 1
             if previous is None or step.repeat.check is None or dry_run or rate > best:
                 previous, best = name, rate
             outputs[step.name] = run_dir / previous
-            if not dry_run and rate >= step.repeat.goal:
+            if not dry_run and (rate >= step.repeat.goal or stale == step.repeat.patience):
                 break
         if step.name == stop_after:
             break
