@@ -814,6 +814,31 @@ def test_hurdle_touch_cost_lowers_the_score_of_the_episodes_that_touched(monkeyp
     assert costly["score"] == pytest.approx(free["score"] - [[0.3, 0.0]])
 
 
+def test_flight_bonus_pays_each_episode_for_its_longest_flight(monkeypatch):
+    from agile_newton.pmtg import PMTGConfig
+
+    family = LeapFamily(knot_count=1, trigger_distance=(0.5, 0.5))
+    layout = layouts((2.0,), (0.9,), 2)
+    gait = PMTGConfig(gait=tuple(BASE * 0.1))
+    flights = torch.tensor([0.25, 0.1])  # env 0's longest flight 0.25 s, env 1's 0.1 s
+
+    def run(bonus: float) -> dict:
+        args = leap_search.Args(seconds=0.2, gap_starts=(2.0,), flight_bonus=bonus)
+        runner = LeapRunner(2, args, gait, family)
+        step = runner.env.step
+
+        def stepped(action):
+            *out, info = step(action)
+            return (*out, {**info, "longest_flight": flights})
+
+        monkeypatch.setattr(runner.env, "step", stepped)
+        return runner.run(np.zeros((1, family.dim)), layout, np.random.default_rng(0), seed=0)
+
+    plain, paid = run(0.0), run(2.0)
+    assert paid["longest_flight"] == pytest.approx(np.array([[0.25, 0.1]]))
+    assert paid["score"] == pytest.approx(plain["score"] + [[0.5, 0.2]])
+
+
 class _SumRunner:
     """A stand-in for the :class:`~agile_newton.search.leap_runner.LeapRunner`: a program scores its sum."""
 

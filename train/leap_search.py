@@ -6,23 +6,23 @@ then a spline of ``--family.knot-count`` knots from a searched trigger distance 
 with the feedback laws that ``--sync-phase``, ``--landing-phase``, ``--attitude-feedback`` and
 ``--speed-feedback`` add. No policy: the action is zero.
 
-Each generation, ``--population`` programs run from rest, each from ``--starts`` perturbed
-starts (:class:`agile_newton.search.starts.StartPerturbation`: joint-angle noise, a push, a yaw
-rate, a friction coefficient) over the gap layouts of ``--gap-starts`` x ``--gap-sizes`` (cycled
-over the starts), all in one batched :class:`~agile_newton.env.MentorEnv`
-(:class:`agile_newton.search.leap_runner.LeapRunner`). A start scores how far
-its trunk got past the far edge (at most :data:`~agile_newton.task.CLEAR_MARGIN`), plus
-``--clear-bonus`` when it cleared the gap (trunk ``CLEAR_MARGIN`` past the far edge and upright
-``--settle-seconds`` later), minus ``--fall-cost`` when it fell (into the gap, or over), and on
-the hurdle course minus ``--hurdle-touch-cost`` when a toe touched the hurdle's top. A
-program's fitness is its mean score over the starts. The cross-entropy method
+Each generation, ``--population`` programs run from rest, each from ``--starts`` perturbed starts
+(:class:`agile_newton.search.starts.StartPerturbation`: joint-angle noise, a push, a yaw rate, a
+friction coefficient) over the gap layouts of ``--gap-starts`` x ``--gap-sizes`` (cycled over the
+starts), all in one batched :class:`~agile_newton.env.MentorEnv`
+(:class:`agile_newton.search.leap_runner.LeapRunner`). A start scores how far its trunk got past
+the far edge (at most :data:`~agile_newton.task.CLEAR_MARGIN`), plus ``--clear-bonus`` when it
+cleared the gap (trunk ``CLEAR_MARGIN`` past the far edge and upright ``--settle-seconds`` later),
+minus ``--fall-cost`` when it fell (into the gap, or over), and on the hurdle course minus
+``--hurdle-touch-cost`` when a toe touched the hurdle's top, plus ``--flight-bonus`` times its
+longest flight. A program's fitness is its mean score over the starts. The cross-entropy method
 (:mod:`agile_newton.search.cem`; ``--algorithm cma`` for CMA-ES) keeps the ``--elite-fraction``
 best and draws the next generation from their mean and std (of the numbers ``--searched`` names,
 or of all; the others stay as the start has them); the best program so far, by its mean fitness
 over every generation that ran it (:class:`~agile_newton.search.algorithm.ProgramArchive`), is
 carried over unchanged and scored again. The search's state is saved after every generation
-(:mod:`train.search_state`) and ``--resume`` goes on from it. At the
-end the ``--final-candidates`` best distinct programs run again from ``population * starts /
+(:mod:`train.search_state`) and ``--resume`` goes on from it. At the end the
+``--final-candidates`` best distinct programs run again from ``population * starts /
 final_candidates`` new starts each, and the best by that run is written to ``OUT/best.json``
 (program, decoded knots, PMTG settings, the options, env steps, wall time) beside
 ``OUT/generations.csv``::
@@ -217,6 +217,8 @@ class Args:
     program that clears the gap and then slows down earns no bonus."""
     fall_cost: float = 0.5
     """Score a fall costs [m]."""
+    flight_bonus: float = 0.0
+    """Score per second of the episode's longest flight [m/s]: pays a leap for its time in the air."""
     hurdle_touch_cost: float = 0.0
     """Score it costs [m] that a toe touched the hurdle's top in the episode (``--course hurdle``):
     a search that asks the crossing to clear the hurdle, not to step on it."""
@@ -263,8 +265,8 @@ class Args:
             if not 0.0 < getattr(self, name) <= EPISODE_SECONDS:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be in (0, {EPISODE_SECONDS:g}], got {getattr(self, name)}")
-        stds = ("init_std", "feedback_init_std", "speed_init_std", "min_std")
-        for name in (*stds, "settle_seconds", "clear_bonus", "fall_cost", "hurdle_touch_cost"):
+        stds = ("init_std", "feedback_init_std", "speed_init_std", "min_std", "settle_seconds")
+        for name in (*stds, "clear_bonus", "fall_cost", "flight_bonus", "hurdle_touch_cost"):
             if not getattr(self, name) >= 0.0:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be non-negative, got {getattr(self, name)}")

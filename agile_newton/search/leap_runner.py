@@ -79,6 +79,8 @@ class LeapRunOptions(Protocol):
     """Score of a cleared gap (or a success) on top of the distance past the far edge [m]."""
     fall_cost: float
     """Score a fall costs [m]."""
+    flight_bonus: float
+    """Score per second of the longest flight [m/s]."""
     hurdle_touch_cost: float
     """Score a toe on the hurdle's top costs [m]."""
     device: str
@@ -283,6 +285,7 @@ class LeapRunner:
             + args.clear_bonus * (success if args.score_success else cleared).float()
             - args.fall_cost * (fell | overflow).float()
             - args.hurdle_touch_cost * touched.float()
+            + args.flight_bonus * flight
         )
         out = {
             "score": score,
