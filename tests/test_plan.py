@@ -168,6 +168,11 @@ def test_the_registered_plans_run_every_stage_over_their_last_search(name, capsy
     assert "--speed-feedback" in by_name["leap_floors"].args
     leaps = [s for s in TASKS[name].plan(seed=5, leap_algorithm="cma") if s.tool == "train.leap_search"]
     assert leaps and all(s.args[s.args.index("--algorithm") + 1] == "cma" for s in leaps)
+    paid = [s for s in TASKS[name].plan(seed=5, flight_bonus=2.0) if s.tool == "train.leap_search"]
+    assert paid and all(s.args[s.args.index("--flight-bonus") + 1] == "2" for s in paid)
+    assert all("--flight-bonus" not in s.args for s in steps)  # the plan's own searches: no bonus
+    with pytest.raises(ValueError, match="flight bonus"):
+        TASKS[name].plan(seed=5, flight_bonus=-1.0)
 
 
 def test_a_plan_over_a_given_program_trains_the_stages_and_the_baseline_at_their_env_steps():

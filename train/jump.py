@@ -50,6 +50,9 @@ class JumpArgs:
     """Course instead of the task's."""
     leap_algorithm: Literal["cem", "cma"] = "cem"
     """Algorithm of the leap searches (``train.leap_search --algorithm``); the gait search's is CEM."""
+    flight_bonus: float = 0.0
+    """Score per second of a start's longest flight in every leap search (``train.leap_search
+    --flight-bonus``) [m/s]; 0: none, as the plan."""
     algo: Literal["ppo", "ars"] = "ppo"
     """The stages' learner (``train.stage --algo``; :data:`train.jump_tasks.LEARNERS`)."""
     program: str | None = None
@@ -89,6 +92,8 @@ def main(argv: list[str] | None = None) -> None:
     header = {"task": args.task, "seed": args.seed, "gap_size": args.gap_size, "course": args.course}
     if args.leap_algorithm != "cem":  # the runs before these options recorded none
         header["leap_algorithm"] = args.leap_algorithm
+    if args.flight_bonus:
+        header["flight_bonus"] = args.flight_bonus
     if args.algo != "ppo":
         header["algo"] = args.algo
     program = _shipped(task.shipped_program) if args.program == "shipped" else args.program
@@ -106,6 +111,7 @@ def main(argv: list[str] | None = None) -> None:
             gap_size=args.gap_size,
             course=args.course,
             leap_algorithm=args.leap_algorithm,
+            flight_bonus=args.flight_bonus,
             algo=args.algo,
             program=None if program is None else Path(program),
             baseline=args.baseline,

@@ -141,6 +141,7 @@ class JumpTask:
         gap_size: float | None = None,
         course: CourseName | None = None,
         leap_algorithm: str = "cem",
+        flight_bonus: float = 0.0,
         algo: str = "ppo",
         program: Path | None = None,
         baseline: bool = False,
@@ -154,6 +155,8 @@ class JumpTask:
             gap_size: Another gap [m] (the run-up gaps below it kept).
             course: Another course.
             leap_algorithm: The leap searches' algorithm (``train.leap_search --algorithm``).
+            flight_bonus: Score per second of a start's longest flight in every leap search
+                (``train.leap_search --flight-bonus``) [m/s]; 0: none.
             algo: The stages' learner (``train.stage --algo``, :data:`LEARNERS`).
             program: A leap program file to train the stages over, in place of the searches' (the
                 plan then starts at stage 1).
@@ -166,6 +169,8 @@ class JumpTask:
         """
         if algo not in LEARNERS:
             raise ValueError(f"the stages' learner must be one of {sorted(LEARNERS)}, got {algo!r}")
+        if not flight_bonus >= 0.0:
+            raise ValueError(f"the flight bonus must be >= 0, got {flight_bonus}")
         learner = LEARNERS[algo]
         if action_std is not None:
             if "--ppo.init-noise-std" not in learner.options:
@@ -181,17 +186,21 @@ class JumpTask:
             gaps = tuple(g for g in self.run_up_gaps if g < size) + (size,)
             task = dataclasses.replace(self, gap_size=size, run_up_gaps=gaps, course=course or self.course)
         base = 1000 * seed  # each step's seed: base + its offset, apart from every other run's
-        searches = [] if program is not None else [_gait_step(base), *task._leap_steps(base, leap_algorithm)]
+        searches = []
+        if program is None:
+            searches = [_gait_step(base), *task._leap_steps(base, leap_algorithm, flight_bonus)]
         trained = Output("leap_floors") if program is None else str(program)
         stages = task._stage_steps(seed, trained, baseline, learner, stage_friction)
         return [*searches, *stages, *task._evaluation_steps(baseline)]
 
-    def _leap_steps(self, seed: int, algorithm: str) -> list[Step]:
+    def _leap_steps(self, seed: int, algorithm: str, flight_bonus: float) -> list[Step]:
+        bonus = ("--flight-bonus", f"{flight_bonus:g}") if flight_bonus > 0.0 else ()
+
         def search(offset: int, *options: str | Output) -> tuple[str | Output, ...]:
             return (
                 "--out", "{out}", "--course", self.course, "--gap-size", f"{self.gap_size:g}",
                 "--fall-cost", f"{self.fall_cost:g}", "--frequency", *map(str, WIDE_FREQUENCY),
-                "--algorithm", algorithm, "--seed", str(seed + offset), *options,
+                "--algorithm", algorithm, "--seed", str(seed + offset), *options, *bonus,
             )  # fmt: skip
 
         n = len(self.run_up_gaps)  # the searches' seed offsets are 10 apart; a repeat adds its count
