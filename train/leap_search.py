@@ -265,8 +265,8 @@ class Args:
             if not 0.0 < getattr(self, name) <= EPISODE_SECONDS:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be in (0, {EPISODE_SECONDS:g}], got {getattr(self, name)}")
-        stds = ("init_std", "feedback_init_std", "speed_init_std", "min_std", "settle_seconds")
-        for name in (*stds, "clear_bonus", "fall_cost", "flight_bonus", "hurdle_touch_cost"):
+        scores = ("clear_bonus", "fall_cost", "flight_bonus", "hurdle_touch_cost")
+        for name in ("init_std", "feedback_init_std", "speed_init_std", "min_std", "settle_seconds", *scores):
             if not getattr(self, name) >= 0.0:
                 flag = "--" + name.replace("_", "-")
                 raise ValueError(f"{flag} must be non-negative, got {getattr(self, name)}")
