@@ -187,8 +187,9 @@ def run_plan(
             for check_name in _check_names(step, name):
                 done = _run(step.repeat.check, check_name, run_dir, outputs, record, dry_run=dry_run)
             rate = done.get(step.repeat.rate, math.nan)
-            stale = 0 if previous is None or rate > best else stale + 1
-            if previous is None or step.repeat.check is None or dry_run or rate > best:
+            improved = previous is None or rate > best
+            stale = 0 if improved else stale + 1
+            if improved or step.repeat.check is None or dry_run:
                 previous, best = name, rate
             outputs[step.name] = run_dir / previous
             if not dry_run and (rate >= step.repeat.goal or stale == step.repeat.patience):
